@@ -1,0 +1,164 @@
+"""The integer law of the actor: a factorized categorical sampled with straight-through Gumbel-Softmax (STGS).
+
+For each action dimension ``k`` the actor outputs logits over ``n_k`` integers. One sample::
+
+    gumbel   G ~ Gumbel(0, 1)                                   (one per logit)
+    one_hot  D = onehot(argmax(logits + G))                     (exact in the forward pass)
+                 with the gradient of softmax((logits + G) / gumbel_temperature)   (straight-through)
+    a_int    a = <[0, 1, ..., n_k - 1], D>                      (one number per dimension, still differentiable)
+    action   x = 2 * a / (n_k - 1) - 1                          (the endpoint grid of [-1, 1])
+    log_prob log pi(a|s) = sum_k log_softmax(logits_k)[a_k]
+
+Dimensions may have different sizes (a feeder mixes n=2 capacitors with n=33 regulators): logits are padded to
+``max(n_k)`` with a very negative constant so that all dimensions are sampled in one batched op.
+"""
+
+from collections.abc import Sequence
+from typing import TypeVar
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3.common.distributions import Distribution
+from torch import nn
+
+from sb3_intsac.spaces import check_nvec, grid_value
+
+SelfIntegerDistribution = TypeVar("SelfIntegerDistribution", bound="IntegerDistribution")
+
+# Logit of a padding entry: exp() of it underflows to exactly 0, yet it stays finite, so 0 * log(0) never occurs.
+PAD_LOGIT = -1e9
+
+
+class IntegerDistribution(Distribution):
+    """
+    Factorized categorical distribution over integer action dimensions, with a reparametrized STGS sample.
+
+    Actions are grid values in [-1, 1] (see :func:`sb3_intsac.spaces.grid_value`), shape ``(batch, K)``.
+
+    :param nvec: ``[n_1, ..., n_K]``, the number of integers of each dimension (each >= 2)
+    :param gumbel_temperature: temperature of the softmax whose gradient the straight-through estimator uses
+        (not SAC's Polyak ``tau``); lower is less biased and more variable
+    """
+
+    def __init__(self, nvec: Sequence[int] | np.ndarray, gumbel_temperature: float = 1.0):
+        super().__init__()
+        if not (np.isfinite(gumbel_temperature) and gumbel_temperature > 0):
+            raise ValueError(f"gumbel_temperature must be a positive number, got {gumbel_temperature!r}")
+        self.nvec = check_nvec(nvec)
+        self.gumbel_temperature = float(gumbel_temperature)
+        n_max = int(self.nvec.max())
+        self.n = th.as_tensor(self.nvec, dtype=th.float32)  # (K,)
+        self.integers = th.arange(n_max, dtype=th.float32)  # [0, 1, ..., n_max - 1]
+        self.valid = th.arange(n_max)[None, :] < self.n[:, None]  # (K, n_max): logit j of dimension k exists
+        # Position of logit (k, j) in the actor's flat output of sum(n_k) logits (0 where padded).
+        self.flat_index = (th.cumsum(self.valid.flatten(), 0).reshape(self.valid.shape) - 1).clamp(min=0)
+        self.padded = not bool(self.valid.all())
+        self.logits: th.Tensor
+        self.log_softmax: th.Tensor
+        self.sampled_index: th.Tensor | None = None
+
+    @property
+    def max_entropy(self) -> float:
+        """Entropy of the uniform policy, ``sum_k log(n_k)`` nats."""
+        return float(np.log(self.nvec).sum())
+
+    def proba_distribution_net(self, latent_dim: int) -> nn.Module:
+        """
+        The layer that maps the actor's latent features to the ``sum(n_k)`` logits.
+
+        :param latent_dim: size of the last layer of the actor's MLP
+        """
+        return nn.Linear(latent_dim, int(self.nvec.sum()))
+
+    def _to(self, device: th.device) -> None:
+        if self.n.device != device:
+            self.n, self.integers, self.valid, self.flat_index = (
+                t.to(device) for t in (self.n, self.integers, self.valid, self.flat_index)
+            )
+
+    def proba_distribution(self: SelfIntegerDistribution, logits: th.Tensor) -> SelfIntegerDistribution:
+        """
+        Set the logits.
+
+        :param logits: flat logits, shape ``(batch, sum(n_k))``, dimension after dimension
+        :raises ValueError: some logit is NaN or infinite
+        """
+        if not bool(th.isfinite(logits).all()):
+            raise ValueError("the actor produced non-finite logits (NaN or inf): training has diverged")
+        self._to(logits.device)
+        if self.padded:
+            logits = th.where(self.valid, logits[..., self.flat_index], PAD_LOGIT)
+        else:
+            logits = logits.reshape(*logits.shape[:-1], *self.valid.shape)
+        self.logits = logits  # (batch, K, n_max)
+        self.log_softmax = th.log_softmax(logits, dim=-1)
+        self.sampled_index = None
+        return self
+
+    def rsample(self) -> th.Tensor:
+        """
+        Draw integers with STGS and map them onto the grid; gradients reach the logits.
+
+        :return: grid actions, shape ``(batch, K)``, exactly on the grid
+        """
+        uniform = th.rand_like(self.logits).clamp(min=th.finfo(self.logits.dtype).tiny)
+        gumbel = -th.log(-th.log(uniform))
+        perturbed = self.logits + gumbel
+        soft = th.softmax(perturbed / self.gumbel_temperature, dim=-1)
+        index = perturbed.argmax(dim=-1)  # Gumbel-max: an exact sample of softmax(logits)
+        one_hot = F.one_hot(index, soft.shape[-1]).to(soft.dtype) + (soft - soft.detach())  # forward: exactly 0/1
+        a_int = (one_hot * self.integers).sum(dim=-1)  # <[0..n-1], D>: exactly the sampled integer
+        self.sampled_index = index
+        return grid_value(a_int, self.n)
+
+    def sample(self) -> th.Tensor:
+        """Same as :meth:`rsample` (SAC's actor needs the reparametrized sample)."""
+        return self.rsample()
+
+    def mode(self) -> th.Tensor:
+        """The most likely integer of each dimension, mapped onto the grid, shape ``(batch, K)``."""
+        return grid_value(self.logits.argmax(dim=-1).to(self.n.dtype), self.n)
+
+    def index_log_prob(self, index: th.Tensor) -> th.Tensor:
+        """
+        ``sum_k log_softmax(logits_k)[a_k]``.
+
+        :param index: integers ``a_k``, shape ``(batch, K)``, ``int64``
+        :return: shape ``(batch,)``
+        """
+        return self.log_softmax.gather(-1, index.unsqueeze(-1)).squeeze(-1).sum(dim=-1)
+
+    def log_prob(self, actions: th.Tensor) -> th.Tensor:
+        """
+        Log-probability of given grid actions.
+
+        :param actions: grid values, shape ``(batch, K)``
+        :return: shape ``(batch,)``
+        :raises ValueError: an action is not on the grid
+        """
+        a_int = th.round((actions + 1) / 2 * (self.n - 1))
+        if not bool(th.allclose(grid_value(a_int, self.n), actions, atol=1e-5)) or bool(
+            ((a_int < 0) | (a_int > self.n - 1)).any()
+        ):
+            raise ValueError(f"actions are not on the integer grid of nvec={self.nvec.tolist()}")
+        return self.index_log_prob(a_int.long())
+
+    def entropy(self) -> th.Tensor:
+        """Analytic entropy ``-sum_k sum_j p_kj log p_kj``, shape ``(batch,)``."""
+        return -(self.log_softmax.exp() * self.log_softmax).sum(dim=(-2, -1))
+
+    def actions_from_params(self, logits: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        """Set the logits and return the mode or an STGS sample, shape ``(batch, K)``."""
+        self.proba_distribution(logits)
+        return self.get_actions(deterministic=deterministic)
+
+    def log_prob_from_params(self, logits: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Sample with STGS and return the log-probability of the sampled integers (from the indices, no float round trip).
+
+        :return: grid actions ``(batch, K)`` and their log-probability ``(batch,)``
+        """
+        actions = self.actions_from_params(logits)
+        assert self.sampled_index is not None
+        return actions, self.index_log_prob(self.sampled_index)

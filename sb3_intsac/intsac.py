@@ -1,0 +1,133 @@
+"""IntegerSAC: SB3's SAC with integer actions (aliases, on-grid warm-up, entropy target, guards)."""
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.base_class import maybe_make_env
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
+from sb3_intsac.spaces import grid_index, grid_value
+from sb3_intsac.wrappers import MultiDiscreteToBox, VecMultiDiscreteToBox, box_to_integer_action
+
+SelfIntegerSAC = TypeVar("SelfIntegerSAC", bound="IntegerSAC")
+_INTEGER_SPACES = (spaces.Discrete, spaces.MultiDiscrete)
+
+# Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
+# Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
+DEFAULT_TARGET_ENTROPY_FRACTION = 0.1
+
+
+class IntegerSAC(SAC):
+    """
+    Soft Actor-Critic with integer actions (straight-through Gumbel-Softmax actor, SB3's critics unchanged).
+
+    Everything is SB3's :class:`~stable_baselines3.SAC` except:
+
+    - ``"MlpPolicy"``, ``"CnnPolicy"`` and ``"MultiInputPolicy"`` mean the integer policies;
+    - ``Discrete`` and ``MultiDiscrete`` envs are wrapped with :class:`~sb3_intsac.wrappers.MultiDiscreteToBox`
+      for you, and :meth:`predict` returns actions of the env's own space; a ``Box`` env needs
+      ``policy_kwargs=dict(n_bins=N)`` (N points per dimension on its endpoint grid);
+    - warm-up actions (before ``learning_starts``) are uniform on the integer grid, and the replay buffer only
+      ever holds grid values;
+    - ``target_entropy="auto"`` means ``target_entropy_fraction * sum_k log(n_k)`` (the categorical policy's
+      entropy is positive, so SB3's ``-K`` would only drive the temperature to 0);
+    - ``action_noise`` and gSDE are rejected: exploration comes from the categorical policy.
+
+    :param policy: the policy model to use (``"MlpPolicy"``, ``"CnnPolicy"``, ``"MultiInputPolicy"`` or a subclass
+        of :class:`~sb3_intsac.policies.IntegerSACPolicy`)
+    :param env: the environment to learn from (if registered in Gym, can be str)
+    :param target_entropy_fraction: target entropy of ``ent_coef="auto"`` as a fraction of the maximum entropy
+    :param kwargs: every other parameter of :class:`~stable_baselines3.SAC` (``ent_coef`` a float keeps a fixed
+        temperature, as in the reference experiments)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": IntegerSACPolicy,
+        "CnnPolicy": IntegerCnnPolicy,
+        "MultiInputPolicy": IntegerMultiInputPolicy,
+    }
+    policy: IntegerSACPolicy
+
+    def __init__(
+        self,
+        policy: str | type[IntegerSACPolicy],
+        env: GymEnv | str | None,
+        target_entropy_fraction: float = DEFAULT_TARGET_ENTROPY_FRACTION,
+        **kwargs: Any,
+    ):
+        if kwargs.get("action_noise") is not None:
+            raise ValueError("IntegerSAC does not take action_noise: integer actions cannot be perturbed by noise")
+        if kwargs.get("use_sde"):
+            raise ValueError("IntegerSAC does not support gSDE (use_sde=True): it is a Gaussian exploration scheme")
+        if not 0 < target_entropy_fraction <= 1:
+            raise ValueError(f"target_entropy_fraction must be in (0, 1], got {target_entropy_fraction}")
+        if isinstance(policy, type) and not issubclass(policy, IntegerSACPolicy):
+            raise TypeError(f"IntegerSAC needs an IntegerSACPolicy (or a subclass), got {policy.__name__}")
+        env = maybe_make_env(env, kwargs.get("verbose", 0))
+        self.target_entropy_fraction = target_entropy_fraction
+        # The user's own action space when it is Discrete/MultiDiscrete: predict() answers in it.
+        self.env_action_space = env.action_space if isinstance(getattr(env, "action_space", None), _INTEGER_SPACES) else None
+        super().__init__(policy, env, **kwargs)  # type: ignore[arg-type]
+
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        space = env.action_space
+        if isinstance(space, _INTEGER_SPACES):
+            env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
+        elif not isinstance(space, spaces.Box):
+            raise TypeError(
+                f"IntegerSAC supports Box (with n_bins), MultiDiscrete and Discrete action spaces, not {space} "
+                "(Dict, Tuple and MultiBinary action spaces are not supported yet)"
+            )
+        return SAC._wrap_env(env, verbose, monitor_wrapper)
+
+    def _setup_model(self) -> None:
+        auto_target = self.target_entropy == "auto"
+        super()._setup_model()
+        if auto_target:
+            self.target_entropy = self.target_entropy_fraction * self.actor.action_dist.max_entropy
+
+    def _sample_action(
+        self,
+        learning_starts: int,
+        action_noise: ActionNoise | None = None,
+        n_envs: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Integers uniform on the grid during warm-up, then the actor's STGS sample.
+
+        :return: the action for the env (its units) and the grid action for the replay buffer
+        """
+        nvec = self.policy.nvec
+        if self.num_timesteps < learning_starts:
+            a_int = self.action_space.np_random.integers(0, nvec, size=(n_envs, len(nvec)))
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            with th.no_grad():
+                observation, _ = self.policy.obs_to_tensor(self._last_obs)
+                a_int = grid_index(self.actor(observation).cpu().numpy(), nvec)
+        buffer_action = grid_value(a_int.astype(np.float32), nvec.astype(np.float32))
+        return self.policy.unscale_action(buffer_action), buffer_action
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """
+        Like SAC's ``predict``; for a ``Discrete``/``MultiDiscrete`` env the actions are in the env's own space.
+        """
+        actions, state = super().predict(observation, state, episode_start, deterministic)
+        if self.env_action_space is not None:
+            actions = np.asarray(box_to_integer_action(actions, self.env_action_space))
+        return actions, state
+

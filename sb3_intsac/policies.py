@@ -1,0 +1,251 @@
+"""Policies for integer-action SAC: SB3's ``SACPolicy`` with an integer actor, nothing else changed."""
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    NatureCNN,
+    create_mlp,
+)
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac.policies import SACPolicy
+from torch import nn
+
+from sb3_intsac.distributions import IntegerDistribution
+from sb3_intsac.spaces import IntegerBox, check_nvec
+
+# Keys of SACPolicy's actor arguments that only its Gaussian actor has.
+_GAUSSIAN_ACTOR_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
+
+
+def resolve_nvec(
+    action_space: spaces.Space, n_bins: int | None = None, nvec: Sequence[int] | None = None
+) -> np.ndarray:
+    """
+    Find the number of integers of each action dimension.
+
+    :param action_space: the (Box) action space SAC sees
+    :param n_bins: the same number of integers for every dimension of a Box
+    :param nvec: one number per dimension
+    :return: ``nvec`` as an ``int64`` array
+    :raises TypeError: the space is not a Box
+    :raises ValueError: no grid given, a grid that contradicts the space, infinite bounds, ``n < 2``
+    """
+    if not isinstance(action_space, spaces.Box):
+        raise TypeError(
+            f"integer SAC needs a Box action space (use sb3_intsac.MultiDiscreteToBox for discrete ones), "
+            f"got {action_space}"
+        )
+    if n_bins is not None and nvec is not None:
+        raise ValueError("give either n_bins or nvec, not both")
+    n_dims = int(np.prod(action_space.shape))
+    if len(action_space.shape) != 1:
+        raise ValueError(f"integer SAC needs a flat (1-D) Box action space, got shape {action_space.shape}")
+    if n_bins is not None:
+        nvec = [n_bins] * n_dims
+    if isinstance(action_space, IntegerBox):
+        if nvec is not None and not np.array_equal(check_nvec(nvec), action_space.nvec):
+            raise ValueError(f"the action space carries nvec={action_space.nvec.tolist()}, but {list(nvec)} was given")
+        return action_space.nvec
+    if nvec is None:
+        raise ValueError(
+            f"{action_space} does not say how many integers each dimension has: pass policy_kwargs=dict(n_bins=N) "
+            "(or nvec=[...]), or wrap the env with sb3_intsac.MultiDiscreteToBox"
+        )
+    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        raise ValueError(f"a Box with infinite bounds cannot be discretized: {action_space}")
+    nvec = check_nvec(nvec)
+    if len(nvec) != n_dims:
+        raise ValueError(f"nvec has {len(nvec)} entries but the action space has {n_dims} dimensions")
+    return nvec
+
+
+class IntegerActor(BasePolicy):
+    """
+    Actor network for integer SAC: features -> MLP -> ``sum(n_k)`` logits -> :class:`IntegerDistribution`.
+
+    Modelled on SB3's SAC ``Actor`` without its Gaussian layers. Its actions are K grid values in [-1, 1],
+    one per integer dimension (not one-hot), so the critic keeps the input size of continuous SAC.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (a Box with K dimensions)
+    :param net_arch: Network architecture
+    :param features_extractor: Network to extract features
+    :param features_dim: Number of features
+    :param nvec: number of integers of each action dimension
+    :param activation_fn: Activation function
+    :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    """
+
+    action_space: spaces.Box
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: nn.Module,
+        features_dim: int,
+        nvec: Sequence[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        gumbel_temperature: float = 1.0,
+        normalize_images: bool = True,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        self.net_arch = net_arch
+        self.features_dim = features_dim
+        self.activation_fn = activation_fn
+        self.nvec = check_nvec(nvec)
+        self.gumbel_temperature = gumbel_temperature
+
+        self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
+        last_layer_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
+        self.action_dist = IntegerDistribution(self.nvec, gumbel_temperature)
+        self.logits = self.action_dist.proba_distribution_net(last_layer_dim)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                activation_fn=self.activation_fn,
+                features_extractor=self.features_extractor,
+                nvec=self.nvec.tolist(),
+                gumbel_temperature=self.gumbel_temperature,
+            )
+        )
+        return data
+
+    def get_logits(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: observations
+        :return: flat logits, shape ``(batch, sum(n_k))``
+        """
+        features = self.extract_features(obs, self.features_extractor)
+        return self.logits(self.latent_pi(features))
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self.action_dist.actions_from_params(self.get_logits(obs), deterministic=deterministic)
+
+    def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        return self.action_dist.log_prob_from_params(self.get_logits(obs))
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self(observation, deterministic)
+
+
+class IntegerSACPolicy(SACPolicy):
+    """
+    SAC policy with an :class:`IntegerActor`; the critics are SB3's ``ContinuousCritic``, unchanged.
+
+    The critic's action input has K entries (one grid value per integer dimension), not ``sum(n_k)`` one-hot
+    entries: exactly the input size of continuous SAC on the same env.
+
+    The grid comes from the action space when it carries one (:class:`~sb3_intsac.spaces.IntegerBox`, e.g. from
+    :class:`~sb3_intsac.wrappers.MultiDiscreteToBox`), else from ``n_bins`` (the same number of integers for
+    every dimension of a Box, on the endpoint grid ``low + a * (high - low) / (n_bins - 1)``) or ``nvec``.
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: The specification of the policy and value networks.
+    :param activation_fn: Activation function
+    :param use_sde: must be False: gSDE is a Gaussian exploration scheme and has no meaning for integer actions
+    :param n_bins: number of integers of every dimension of a Box action space
+    :param nvec: number of integers of each dimension
+    :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient (default 1.0)
+    :param features_extractor_class: Features extractor to use.
+    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
+    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
+    :param n_critics: Number of critic networks to create.
+    :param share_features_extractor: Whether to share or not the features extractor between the actor and the critic
+    """
+
+    actor: IntegerActor
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        use_sde: bool = False,
+        n_bins: int | None = None,
+        nvec: Sequence[int] | None = None,
+        gumbel_temperature: float = 1.0,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+    ):
+        if use_sde:
+            raise ValueError(
+                "use_sde=True is not supported by IntegerSACPolicy: gSDE perturbs a Gaussian mean and integer "
+                "actions have none; exploration comes from the categorical policy itself"
+            )
+        # Set before SACPolicy.__init__, which builds the actor through make_actor().
+        self.nvec = resolve_nvec(action_space, n_bins, nvec)
+        self.gumbel_temperature = gumbel_temperature
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=net_arch,
+            activation_fn=activation_fn,
+            use_sde=False,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        for key in _GAUSSIAN_ACTOR_KEYS[1:]:
+            data.pop(key)
+        data.update(nvec=self.nvec.tolist(), gumbel_temperature=self.gumbel_temperature)
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:  # type: ignore[override]
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        for key in _GAUSSIAN_ACTOR_KEYS:
+            actor_kwargs.pop(key)
+        return IntegerActor(**actor_kwargs, nvec=self.nvec, gumbel_temperature=self.gumbel_temperature).to(self.device)
+
+
+class IntegerCnnPolicy(IntegerSACPolicy):
+    """:class:`IntegerSACPolicy` with SB3's ``NatureCNN`` features extractor, for image observations."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+
+
+class IntegerMultiInputPolicy(IntegerSACPolicy):
+    """:class:`IntegerSACPolicy` with SB3's ``CombinedExtractor``, for ``Dict`` observations."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
