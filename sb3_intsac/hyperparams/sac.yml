@@ -1,0 +1,51 @@
+# Continuous SAC baseline (`--algo sac`), read by `python -m sb3_intsac.train` when -conf is not given.
+#
+# Where the numbers come from: rl_zoo3's hyperparams/sac.yml (rl-baselines3-zoo, tuned entries), with
+#   - gSDE removed (use_sde, log_std_init, use_expln): the integer policy has no counterpart, and the
+#     baseline must differ from intsac only in its action distribution;
+#   - ent_coef fixed to the reference temperatures (Reacher 0.005, Hopper 0.05, HalfCheetah 0.02,
+#     Walker2D 0.06), the same as in intsac.yml.
+# An env without an entry of its own uses `default`.
+
+default:
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+
+# rl_zoo3 sac.yml, unchanged
+Pendulum-v1:
+  n_timesteps: 20000
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+
+# rl_zoo3 sac.yml `pybullet-defaults` (HalfCheetahBulletEnv-v0), without gSDE, ent_coef 0.02
+HalfCheetahBulletEnv-v0: &pybullet-defaults
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  learning_rate: !!float 7.3e-4
+  buffer_size: 300000
+  batch_size: 256
+  ent_coef: 0.02
+  gamma: 0.98
+  tau: 0.02
+  train_freq: 8
+  gradient_steps: 8
+  learning_starts: 10000
+  policy_kwargs: "dict(net_arch=[400, 300])"
+
+# rl_zoo3 sac.yml: pybullet-defaults with a linear learning rate schedule; ent_coef 0.05
+HopperBulletEnv-v0:
+  <<: *pybullet-defaults
+  learning_rate: lin_7.3e-4
+  ent_coef: 0.05
+
+# rl_zoo3 sac.yml: pybullet-defaults with a linear learning rate schedule; ent_coef 0.06
+Walker2DBulletEnv-v0:
+  <<: *pybullet-defaults
+  learning_rate: lin_7.3e-4
+  ent_coef: 0.06
+
+# rl_zoo3 sac.yml: pybullet-defaults with 3e5 steps; ent_coef 0.005
+ReacherBulletEnv-v0:
+  <<: *pybullet-defaults
+  n_timesteps: !!float 3e5
+  ent_coef: 0.005

@@ -1,0 +1,424 @@
+"""
+The RL Zoo glue behind ``python -m sb3_intsac.train`` and ``python -m sb3_intsac.enjoy``.
+
+rl_zoo3 does the work (argument parsing, env creation, callbacks, saving, Optuna); this module only
+
+* registers ``intsac`` (:class:`~sb3_intsac.IntegerSAC`) next to rl_zoo3's algorithms, with an Optuna sampler
+  and converter,
+* imports the env registrations (PyBullet, PowerGym) when they are installed,
+* points ``intsac``, ``sac`` and ``ppo`` at the YAML files shipped in ``sb3_intsac/hyperparams``,
+* adds ``--n-bins`` (the grid of a Box action space, for ``intsac`` and the discretized ``ppo`` baseline),
+* checks ``--env`` and the YAML entry up front, so that a mistake names the env, the file and the key.
+"""
+
+import argparse
+import contextlib
+import difflib
+import importlib
+import inspect
+import sys
+import types
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import optuna
+import yaml
+from gymnasium import spaces
+from rl_zoo3 import exp_manager as zoo_exp_manager
+from rl_zoo3.exp_manager import ExperimentManager
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, convert_offpolicy_params
+from rl_zoo3.utils import ALGOS, get_wrapper_class
+
+from sb3_intsac.intsac import IntegerSAC
+
+HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+# Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
+OWN_ALGOS = ("intsac", "sac", "ppo")
+# Algorithms for which ``--n-bins`` discretizes a Box action space
+DISCRETIZING_ALGOS = ("intsac", "ppo")
+DEFAULT_N_BINS = 17
+DISCRETIZE_WRAPPER = "sb3_intsac.wrappers.Discretize"
+
+# Keys that rl_zoo3's ExperimentManager consumes itself, plus ours (``n_bins``)
+ZOO_KEYS = {
+    "n_timesteps",
+    "n_envs",
+    "normalize",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "callback",
+    "env_kwargs",
+    "monitor_kwargs",
+    "noise_type",
+    "noise_std",
+    "n_bins",
+}
+# Constructor arguments that the launcher passes itself, from the command line
+COMMAND_LINE_KEYS = {
+    "env": "--env",
+    "seed": "--seed",
+    "verbose": "--verbose",
+    "device": "--device",
+    "tensorboard_log": "--tensorboard-log",
+}
+SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
+
+
+class HyperparameterError(ValueError):
+    """A YAML file (or a ``-params`` override) that the launcher cannot use."""
+
+
+def import_env_packages() -> None:
+    """
+    Register the project's environments in gymnasium's registry.
+
+    PyBullet envs come from ``pybullet_envs_gymnasium`` (extra ``bullet``), the PowerGym envs from
+    ``sb3_intsac.envs.powergym`` (extra ``powergym``); either is skipped when it is not installed.
+    """
+    for module in ("pybullet_envs_gymnasium", "sb3_intsac.envs.powergym"):
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            pass
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Optuna search space
+
+
+def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Sampler for IntegerSAC hyperparameters: rl_zoo3's SAC space (learning rate, batch size, gamma, tau,
+    train_freq, net_arch) plus the buffer size, a fixed or automatic entropy coefficient (with the fraction of
+    the maximal entropy to target) and the Gumbel-Softmax temperature.
+
+    :param trial: the Optuna trial
+    :param n_actions: number of action dimensions (unused, kept for rl_zoo3's signature)
+    :param n_envs: number of environments (unused)
+    :param additional_args: rl_zoo3's extra arguments (unused: no HER for integer actions)
+    :return: keyword arguments for ``IntegerSAC``
+    """
+    sampled = {
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 0.002, log=True),
+        # From 2**5=32 to 2**10=1024
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 5, 10),
+        "buffer_size": trial.suggest_categorical("buffer_size", [10_000, 100_000, 1_000_000]),
+        "train_freq": trial.suggest_int("train_freq", 1, 10),
+        "tau": trial.suggest_float("tau", 0.001, 0.08, log=True),
+        "net_arch": trial.suggest_categorical("net_arch", ["small", "medium", "big"]),
+        "ent_coef_mode": trial.suggest_categorical("ent_coef_mode", ["fixed", "auto"]),
+        "gumbel_temperature": trial.suggest_float("gumbel_temperature", 0.1, 2.0, log=True),
+    }
+    if sampled["ent_coef_mode"] == "fixed":
+        sampled["ent_coef"] = trial.suggest_float("ent_coef", 0.001, 0.3, log=True)
+    else:
+        sampled["target_entropy_fraction"] = trial.suggest_float("target_entropy_fraction", 0.05, 1.0)
+
+    trial.set_user_attr("gamma", 1 - sampled["one_minus_gamma"])
+    trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
+    return convert_intsac_params(sampled)
+
+
+def convert_intsac_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    Turn the raw values of an Optuna trial (see :func:`sample_intsac_params`) into ``IntegerSAC`` arguments.
+
+    :param sampled_params: ``trial.params``
+    :return: keyword arguments for ``IntegerSAC``
+    """
+    params = dict(sampled_params)
+    if params.pop("ent_coef_mode", "fixed") == "auto":
+        params["ent_coef"] = "auto"
+    gumbel_temperature = params.pop("gumbel_temperature", None)
+    hyperparams = convert_offpolicy_params(params)
+    if gumbel_temperature is not None:
+        hyperparams["policy_kwargs"]["gumbel_temperature"] = gumbel_temperature
+    return hyperparams
+
+
+def register_algorithm() -> None:
+    """Add ``intsac`` to rl_zoo3's algorithms, samplers and converters (idempotent)."""
+    ALGOS["intsac"] = IntegerSAC
+    HYPERPARAMS_SAMPLER["intsac"] = sample_intsac_params
+    HYPERPARAMS_CONVERTER["intsac"] = convert_intsac_params
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Checking a YAML entry
+
+
+def _constructor_parameters(algo_class: type) -> set[str]:
+    """Names accepted by ``algo_class.__init__``, following ``**kwargs`` up the class hierarchy."""
+    names: set[str] = set()
+    for klass in algo_class.__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        parameters = inspect.signature(klass.__init__).parameters.values()
+        names |= {p.name for p in parameters if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+        if not any(p.kind == p.VAR_KEYWORD for p in parameters):
+            break
+    return names - {"self"}
+
+
+def evaluate_policy_kwargs(value: Any) -> dict[str, Any]:
+    """
+    Evaluate ``policy_kwargs`` the way rl_zoo3 does (a string is Python, with ``nn`` and ``th`` in scope).
+
+    :param value: the YAML value, a dict or a string such as ``"dict(net_arch=[64, 64])"``
+    :return: the keyword arguments as a dict
+    """
+    if isinstance(value, str):
+        value = eval(value, dict(vars(zoo_exp_manager)))
+    if not isinstance(value, dict):
+        raise TypeError(f"expected a dict, got {type(value).__name__}")
+    return value
+
+
+def _wrapper_names(value: Any) -> list[Any]:
+    """The class names listed in an ``env_wrapper`` / ``callback`` value (a name, a {name: kwargs}, or a list)."""
+    entries = value if isinstance(value, list) else [value]
+    return [next(iter(entry)) if isinstance(entry, dict) and len(entry) == 1 else entry for entry in entries]
+
+
+def check_entry(hyperparams: dict[str, Any], algo: str) -> None:
+    """
+    Check one YAML entry before rl_zoo3 uses it.
+
+    :param hyperparams: the entry (after ``-params`` overrides)
+    :param algo: the algorithm name (a key of ``ALGOS``)
+    :raise HyperparameterError: naming the key that is unknown, missing or has a value that cannot be used
+    """
+    accepted = ZOO_KEYS | _constructor_parameters(ALGOS[algo])
+    for key, value in hyperparams.items():
+        if key in COMMAND_LINE_KEYS:
+            raise HyperparameterError(f"key '{key}': set it on the command line ({COMMAND_LINE_KEYS[key]})")
+        if key not in accepted:
+            close = difflib.get_close_matches(key, sorted(accepted), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise HyperparameterError(f"key '{key}': not a hyperparameter of {ALGOS[algo].__name__}{hint}")
+        try:
+            _check_value(key, value)
+        except Exception as error:
+            raise HyperparameterError(f"key '{key}': invalid value {value!r}: {error}") from error
+    if "policy" not in hyperparams:
+        raise HyperparameterError("key 'policy': missing (e.g. policy: 'MlpPolicy')")
+    if "n_timesteps" not in hyperparams:
+        raise HyperparameterError("key 'n_timesteps': missing (-n overrides it, but rl_zoo3 needs it)")
+
+
+def _check_value(key: str, value: Any) -> None:
+    if key == "policy_kwargs":
+        evaluate_policy_kwargs(value)
+    elif key in SCHEDULE_KEYS and isinstance(value, str):
+        schedule, initial_value = value.split("_")
+        assert schedule == "lin", "schedules are written lin_<initial value>"
+        float(initial_value)
+    elif key == "n_timesteps":
+        int(value)
+    elif key == "n_bins":
+        assert isinstance(value, int) and value >= 2, "expected an integer >= 2"
+    elif key in ("env_wrapper", "vec_env_wrapper", "callback") and value is not None:
+        for name in _wrapper_names(value):
+            if isinstance(name, str):
+                module, _, attribute = name.rpartition(".")
+                getattr(importlib.import_module(module), attribute)
+
+
+def _select_entry(hyperparams_dict: dict[str, Any], env_id: str, is_atari: bool) -> tuple[str, dict[str, Any]]:
+    """The entry rl_zoo3 will pick: the env id, else ``atari`` for Atari games, else ``default``."""
+    for name in (env_id, "atari" if is_atari else None, "default"):
+        if name is not None and name in hyperparams_dict:
+            return name, hyperparams_dict[name]
+    raise HyperparameterError(f"no entry '{env_id}' and no 'default' entry")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The experiment manager
+
+
+class IntegerExperimentManager(ExperimentManager):
+    """
+    rl_zoo3's ``ExperimentManager`` with the project's defaults.
+
+    * Without ``-conf``, ``intsac``, ``sac`` and ``ppo`` read ``sb3_intsac/hyperparams/<algo>.yml``.
+    * The YAML entry is checked first; an error names the file, the entry and the key.
+    * For a Box action space, ``n_bins`` (``--n-bins``, else the entry's ``n_bins``, else 17) sets
+      ``policy_kwargs["n_bins"]`` of ``intsac`` and wraps the env of ``ppo`` in
+      :class:`~sb3_intsac.wrappers.Discretize`; it is recorded as ``n_bins`` in the run's ``config.yml``.
+
+    :param args: the parsed command line (with ``n_bins``)
+    :param algo: algorithm name
+    :param env_id: environment id
+    :param args_and_kwargs: everything else, as for rl_zoo3's ``ExperimentManager``
+    """
+
+    def __init__(self, args: argparse.Namespace, algo: str, env_id: str, *args_and_kwargs, **kwargs) -> None:
+        if kwargs.get("config") is None and algo in OWN_ALGOS:
+            kwargs["config"] = str(HYPERPARAMS_DIR / f"{algo}.yml")
+        super().__init__(args, algo, env_id, *args_and_kwargs, **kwargs)
+        self.n_bins_argument: int | None = getattr(args, "n_bins", None)
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        is_yaml = self.config.endswith((".yml", ".yaml"))
+        if is_yaml:
+            self._check_yaml_file()
+        hyperparams, saved_hyperparams = super().read_hyperparameters()
+        if is_yaml:
+            self._check_entry(hyperparams)
+        self._apply_n_bins(hyperparams, saved_hyperparams)
+        return hyperparams, saved_hyperparams
+
+    def _check_yaml_file(self) -> None:
+        try:
+            with open(self.config) as file:
+                hyperparams_dict = yaml.safe_load(file)
+        except (OSError, yaml.YAMLError) as error:
+            raise HyperparameterError(f"{self.config}: {error}") from error
+        if not isinstance(hyperparams_dict, dict):
+            raise HyperparameterError(f"{self.config}: expected a mapping from env ids to hyperparameters")
+        try:
+            name, entry = _select_entry(hyperparams_dict, self.env_name.gym_id, self._is_atari)
+            if not isinstance(entry, dict):
+                raise HyperparameterError(f"expected a mapping of hyperparameters, got {entry!r}")
+        except HyperparameterError as error:
+            raise HyperparameterError(f"{self.config}: {error}") from error
+        self._entry_name = name
+
+    def _check_entry(self, hyperparams: dict[str, Any]) -> None:
+        try:
+            check_entry(hyperparams, self.algo)
+        except HyperparameterError as error:
+            raise HyperparameterError(f"{self.config}: entry '{self._entry_name}': {error}") from error
+
+    def _apply_n_bins(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any]) -> None:
+        n_bins = self.n_bins_argument or hyperparams.pop("n_bins", None) or DEFAULT_N_BINS
+        saved_hyperparams.pop("n_bins", None)
+        if self.algo not in DISCRETIZING_ALGOS or not isinstance(self._probe_action_space(hyperparams), spaces.Box):
+            if self.n_bins_argument is not None:
+                print(f"--n-bins ignored: {self.algo} on {self.env_name.gym_id} has no Box action space to discretize")
+            return
+        saved_hyperparams["n_bins"] = n_bins
+        if self.algo == "intsac":
+            policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
+            hyperparams["policy_kwargs"] = {**policy_kwargs, "n_bins": n_bins}
+        else:
+            env_wrapper = _with_discretize(hyperparams.get("env_wrapper"), n_bins)
+            hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper
+        print(f"Discretizing the Box action space into {n_bins} bins per dimension")
+
+    def _probe_action_space(self, hyperparams: dict[str, Any]) -> spaces.Space:
+        """The action space the agent will see: one env, made with the entry's env kwargs and wrappers."""
+        env_kwargs = hyperparams.get("env_kwargs", self.env_kwargs) or {}
+        wrapper = get_wrapper_class(hyperparams)
+        env = gym.spec(self.env_name.gym_id).make(**env_kwargs)
+        try:
+            return (wrapper(env) if wrapper is not None else env).action_space
+        finally:
+            env.close()
+
+    def hyperparameters_optimization(self) -> None:
+        if self.algo != "intsac":
+            return super().hyperparameters_optimization()
+        # rl_zoo3 replaces the entry's policy_kwargs by the sampled ones; n_bins (and any other policy
+        # keyword the sampler does not touch) must survive into every trial
+        fixed_policy_kwargs = dict(self._hyperparams.get("policy_kwargs") or {})
+        sample = HYPERPARAMS_SAMPLER[self.algo]
+
+        def sample_keeping_policy_kwargs(*args) -> dict[str, Any]:
+            sampled = sample(*args)
+            sampled["policy_kwargs"] = {**fixed_policy_kwargs, **sampled.get("policy_kwargs", {})}
+            return sampled
+
+        with _patched(HYPERPARAMS_SAMPLER, {self.algo: sample_keeping_policy_kwargs}, item=True):
+            return super().hyperparameters_optimization()
+
+
+def _with_discretize(env_wrapper: Any, n_bins: int) -> list[Any]:
+    """``env_wrapper`` as a list ending with ``Discretize(n_bins)`` (an existing one gets the new ``n_bins``)."""
+    wrappers = [] if env_wrapper is None else list(env_wrapper) if isinstance(env_wrapper, list) else [env_wrapper]
+    wrappers = [wrapper for wrapper in wrappers if _wrapper_names(wrapper) != [DISCRETIZE_WRAPPER]]
+    return [*wrappers, {DISCRETIZE_WRAPPER: {"n_bins": n_bins}}]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The command line
+
+
+def _check_env(parser: argparse.ArgumentParser, env_id: str, gym_packages: list[str]) -> None:
+    for module in gym_packages:
+        importlib.import_module(module)
+    registered = sorted(gym.envs.registry.keys())
+    if env_id not in registered:
+        close = difflib.get_close_matches(env_id, registered, n=3)
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        parser.error(f"argument --env: unknown environment '{env_id}'{hint}\nRegistered environments: {', '.join(registered)}")
+
+
+def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
+    """
+    An ``ArgumentParser`` for rl_zoo3's ``train()`` / ``enjoy()`` that knows the launcher's extras.
+
+    :param command: ``"train"`` (adds ``--n-bins``) or ``"enjoy"`` (looks for runs in ``logs`` by default)
+    :return: the parser class
+    """
+
+    class LauncherArgumentParser(argparse.ArgumentParser):
+        def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+            if command == "train":
+                self.add_argument(
+                    "--n-bins",
+                    type=int,
+                    default=None,
+                    help="Grid points per dimension of a Box action space for intsac and ppo "
+                    f"(default: the entry's n_bins, else {DEFAULT_N_BINS})",
+                )
+            else:
+                self.set_defaults(folder="logs")
+            parsed = super().parse_args(args, namespace)
+            if command == "train" and parsed.n_bins is not None and parsed.n_bins < 2:
+                self.error("argument --n-bins: must be at least 2")
+            _check_env(self, str(parsed.env), parsed.gym_packages)
+            return parsed
+
+    return LauncherArgumentParser
+
+
+@contextlib.contextmanager
+def _patched(target: Any, values: dict[str, Any], item: bool = False) -> Iterator[None]:
+    """Temporarily set attributes (or items, with ``item=True``) of ``target``."""
+    get: Callable = target.__getitem__ if item else lambda name: getattr(target, name)
+    put: Callable = target.__setitem__ if item else lambda name, value: setattr(target, name, value)
+    old = {name: get(name) for name in values}
+    for name, value in values.items():
+        put(name, value)
+    try:
+        yield
+    finally:
+        for name, value in old.items():
+            put(name, value)
+
+
+def run(command: str) -> None:
+    """
+    Run rl_zoo3's ``train()`` or ``enjoy()`` with ``intsac`` registered and the launcher's defaults.
+
+    :param command: ``"train"`` or ``"enjoy"``
+    """
+    register_algorithm()
+    import_env_packages()
+    module = importlib.import_module(f"rl_zoo3.{command}")
+    argparse_module = types.SimpleNamespace(**vars(argparse))
+    argparse_module.ArgumentParser = make_parser_class(command)
+    patches = {"argparse": argparse_module}
+    if command == "train":
+        patches["ExperimentManager"] = IntegerExperimentManager
+    with _patched(module, patches):
+        try:
+            getattr(module, command)()
+        except HyperparameterError as error:
+            print(f"error: {error}", file=sys.stderr)
+            sys.exit(2)
