@@ -1,0 +1,39 @@
+"""``python -m sb3_intsac.envs.powergym download|verify``: fetch or check PowerGym's circuit data."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import data
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sb3_intsac.envs.powergym", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    dl = sub.add_parser("download", help="download every data file (pinned upstream commit) and verify it")
+    dl.add_argument("--dest", default=None, help="target folder (default: the per-user cache)")
+    dl.add_argument("--url", default=None, help=f"base URL (default: ${data.URL_ENV_VAR}, else upstream on GitHub)")
+    dl.add_argument("--timeout", type=float, default=30.0, help="seconds before a stalled download is given up")
+    ve = sub.add_parser("verify", help="check a data folder against the manifest")
+    ve.add_argument("folder", nargs="?", default=None, help=f"default: ${data.DATA_ENV_VAR}, else the user cache")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "download":
+            root = data.fetch(args.dest, base_url=args.url, timeout=args.timeout)
+            print(f"PowerGym data ready in {root}")
+            print(f"(point {data.DATA_ENV_VAR} there, or leave it unset to use the user cache)")
+        else:
+            root = data.find_data_dir(args.folder, download=False)
+            absent = []
+            for folder in ("13Bus", "34Bus", "123Bus", "8500-Node"):
+                absent += data.verify_system(root, folder)
+            print(f"{root}: all files match the manifest" + (f"; absent optional files: {absent}" if absent else ""))
+    except (data.PowerGymDataError, data.PowerGymDownloadError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""Where PowerGym's circuit data lives: find it, download it, verify it.
+
+The project never ships upstream's data files. They are looked up in this order:
+
+1. an explicit ``data_dir=`` argument;
+2. the environment variable ``SB3_INTSAC_POWERGYM_DATA``;
+3. a per-user cache directory (``$XDG_CACHE_HOME/sb3_intsac/powergym/<commit>``, on Windows
+   ``%LOCALAPPDATA%``), filled on first use by downloading from the pinned upstream commit.
+
+A data folder is laid out like upstream's repository: it holds ``systems/<system>/...``. Every file
+is checked against ``manifest.tsv`` (git blob SHA-1s of upstream commit ``c9fc6d8``), shipped
+with this package. Downloads are atomic (temporary file in the target folder, verify, rename),
+time out, and an unreachable server gives one error that says what to set instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import http.client
+import os
+import sys
+import tempfile
+import urllib.error
+import urllib.request
+import warnings
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Iterable, Optional, Union
+
+UPSTREAM_REPO = "siemens/powergym"
+UPSTREAM_COMMIT = "c9fc6d8357308a1f2bd2389474b56089c2a6bd78"
+DEFAULT_BASE_URL = f"https://raw.githubusercontent.com/{UPSTREAM_REPO}/{UPSTREAM_COMMIT}/"
+
+#: Environment variable naming a data folder (one that holds ``systems/``).
+DATA_ENV_VAR = "SB3_INTSAC_POWERGYM_DATA"
+#: Environment variable overriding the download base URL (a mirror, or a local server in tests).
+URL_ENV_VAR = "SB3_INTSAC_POWERGYM_URL"
+
+#: Files that may be missing without the data being broken (SPEC 6.5, B16): 8500-Node's load shape
+#: is not in every copy of upstream's data; the 8500Node env then needs ``substitute_load_shape=True``.
+OPTIONAL_FILES = frozenset({"systems/8500-Node/loadshape/bic_loadshape.csv"})
+
+HOW_TO_GET = (
+    f"Run `python -m sb3_intsac.envs.powergym download` (downloads {UPSTREAM_REPO}@{UPSTREAM_COMMIT[:7]} "
+    f"into the user cache), or set {DATA_ENV_VAR} to a folder holding upstream's systems/ "
+    "(a checkout of that commit), or pass data_dir=."
+)
+
+
+class PowerGymDataError(FileNotFoundError):
+    """A data file is missing or does not match the manifest."""
+
+
+class PowerGymDownloadError(OSError):
+    """The data could not be downloaded."""
+
+
+@dataclass(frozen=True)
+class ManifestEntry:
+    path: str  # relative to the data folder, with forward slashes
+    sha1: str  # git blob SHA-1
+    size: Optional[int]  # bytes; None where upstream's manifest does not know it
+
+
+def load_manifest() -> dict[str, ManifestEntry]:
+    """The manifest shipped in the package, by relative path."""
+    text = resources.files(__package__).joinpath("manifest.tsv").read_text(encoding="utf-8")
+    entries = {}
+    for line in text.splitlines()[1:]:
+        if not line.strip():
+            continue
+        path, sha1, size = line.split("\t")
+        entries[path] = ManifestEntry(path, sha1, int(size) if size.isdigit() else None)
+    return entries
+
+
+def git_blob_sha1(data: bytes) -> str:
+    """The SHA-1 git gives a file's content (``git hash-object``)."""
+    h = hashlib.sha1()
+    h.update(b"blob %d\0" % len(data))
+    h.update(data)
+    return h.hexdigest()
+
+
+def system_files(system_folder: str, manifest: Optional[dict] = None) -> list[ManifestEntry]:
+    manifest = manifest or load_manifest()
+    prefix = f"systems/{system_folder}/"
+    return [e for p, e in manifest.items() if p.startswith(prefix)]
+
+
+_verified: dict[tuple, bool] = {}
+
+
+def verify_file(root: Path, entry: ManifestEntry) -> None:
+    """Raise :class:`PowerGymDataError` unless ``root/entry.path`` exists and matches the manifest."""
+    path = root / entry.path
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise PowerGymDataError(f"PowerGym data file missing: {path}. {HOW_TO_GET}") from None
+    key = (str(path), st.st_size, st.st_mtime_ns, entry.sha1)
+    if key in _verified:
+        return
+    if entry.size is not None and st.st_size != entry.size:
+        raise PowerGymDataError(
+            f"PowerGym data file corrupt: {path} has {st.st_size} bytes, the manifest says {entry.size}. {HOW_TO_GET}"
+        )
+    digest = git_blob_sha1(path.read_bytes())
+    if digest != entry.sha1:
+        raise PowerGymDataError(
+            f"PowerGym data file corrupt: {path} has git blob SHA-1 {digest}, the manifest says {entry.sha1}. "
+            f"{HOW_TO_GET}"
+        )
+    _verified[key] = True
+
+
+def verify(root: Union[str, Path], paths: Iterable[str]) -> None:
+    """Verify the named manifest paths under ``root`` (each must exist and match)."""
+    manifest = load_manifest()
+    root = Path(root)
+    for p in paths:
+        verify_file(root, manifest[p])
+
+
+def verify_system(root: Union[str, Path], system_folder: str) -> list[str]:
+    """Verify all of a system's files; return the optional files that are absent."""
+    root = Path(root)
+    absent = []
+    for entry in system_files(system_folder):
+        if entry.path in OPTIONAL_FILES and not (root / entry.path).exists():
+            absent.append(entry.path)
+            continue
+        verify_file(root, entry)
+    return absent
+
+
+def default_cache_dir() -> Path:
+    """The per-user cache folder for this commit's data."""
+    if sys.platform.startswith("win"):
+        base = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData" / "Local"))
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "sb3_intsac" / "powergym" / UPSTREAM_COMMIT[:12]
+
+
+def _as_data_root(folder: Path) -> Path:
+    """Accept a folder holding ``systems/`` or the ``systems/`` folder itself."""
+    if (folder / "systems").is_dir():
+        return folder
+    if folder.name == "systems" and folder.is_dir():
+        return folder.parent
+    return folder
+
+
+def find_data_dir(
+    data_dir: Union[None, str, Path] = None,
+    system_folder: Optional[str] = None,
+    download: bool = True,
+) -> Path:
+    """The data folder to use (holding ``systems/``), verified for ``system_folder`` if given.
+
+    Only the per-user cache is ever written to (downloaded into on first use when ``download``);
+    an explicit ``data_dir`` or ``$SB3_INTSAC_POWERGYM_DATA`` is used read-only.
+    """
+    if data_dir is None and os.environ.get(DATA_ENV_VAR):
+        data_dir = os.environ[DATA_ENV_VAR]
+    if data_dir is not None:
+        root = _as_data_root(Path(data_dir).expanduser())
+        if not root.is_dir():
+            raise PowerGymDataError(f"PowerGym data folder {root} does not exist. {HOW_TO_GET}")
+        if system_folder is not None:
+            verify_system(root, system_folder)
+        return root
+    root = default_cache_dir()
+    if system_folder is not None:
+        try:
+            verify_system(root, system_folder)
+        except PowerGymDataError:
+            if not download:
+                raise
+            fetch(root, [e.path for e in system_files(system_folder)])
+            verify_system(root, system_folder)
+    return root
+
+
+def _download_one(url: str, dest: Path, entry: ManifestEntry, timeout: float) -> None:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".part")
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout) as response:
+            while True:
+                chunk = response.read(1 << 16)
+                if not chunk:
+                    break
+                out.write(chunk)
+        data = tmp.read_bytes()
+        digest = git_blob_sha1(data)
+        if digest != entry.sha1:
+            raise PowerGymDataError(
+                f"downloaded {url} does not match the manifest (git blob SHA-1 {digest}, expected {entry.sha1}); "
+                "nothing was written"
+            )
+        os.replace(tmp, dest)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def fetch(
+    dest: Union[str, Path, None] = None,
+    paths: Optional[Iterable[str]] = None,
+    base_url: Optional[str] = None,
+    timeout: float = 30.0,
+) -> Path:
+    """Download (the named, else all) manifest files into ``dest`` that are not already there and valid.
+
+    :param dest: target data folder (default: the per-user cache)
+    :param paths: manifest paths (default: every file of the manifest)
+    :param base_url: where ``<base_url><path>`` is served (default: ``$SB3_INTSAC_POWERGYM_URL``, else
+        upstream's pinned commit on GitHub)
+    :param timeout: seconds before a stalled connection is given up
+    :return: the data folder
+    """
+    manifest = load_manifest()
+    root = Path(dest).expanduser() if dest is not None else default_cache_dir()
+    base_url = base_url or os.environ.get(URL_ENV_VAR) or DEFAULT_BASE_URL
+    if not base_url.endswith("/"):
+        base_url += "/"
+    wanted = list(paths) if paths is not None else list(manifest)
+    unknown = [p for p in wanted if p not in manifest]
+    if unknown:
+        raise ValueError(f"not in the PowerGym manifest: {unknown}")
+    for p in wanted:
+        entry = manifest[p]
+        try:
+            verify_file(root, entry)
+            continue
+        except PowerGymDataError:
+            pass
+        url = base_url + p
+        try:
+            _download_one(url, root / p, entry, timeout)
+        except urllib.error.HTTPError as exc:
+            if p in OPTIONAL_FILES:
+                warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped")
+                continue
+            raise PowerGymDownloadError(f"could not download {url}: HTTP {exc.code} {exc.reason}. {HOW_TO_GET}") from None
+        except PowerGymDataError as exc:
+            if p in OPTIONAL_FILES:
+                warnings.warn(f"optional PowerGym file {p} skipped: {exc}")
+                continue
+            raise
+        except (urllib.error.URLError, OSError, http.client.HTTPException) as exc:
+            reason = getattr(exc, "reason", exc)
+            raise PowerGymDownloadError(
+                f"could not download PowerGym data from {url} ({reason}); is this machine offline? "
+                f"Set {DATA_ENV_VAR} to a folder holding upstream's systems/ (a checkout of "
+                f"{UPSTREAM_REPO}@{UPSTREAM_COMMIT[:7]}), pass data_dir=, or set {URL_ENV_VAR} to a mirror."
+            ) from None
+    return root

@@ -1,0 +1,561 @@
+"""PowerGym's Volt-Var control environments as gymnasium envs (faithful to upstream by default).
+
+Upstream: siemens/powergym ``c9fc6d8`` (Fan, Lee, Wang 2021, MIT licence). The numbers this env
+produces are those of upstream's ``Env`` on the same OpenDSS engine: same devices in the same
+order, same tap and battery models, same load profiles, same observation vector and reward,
+upstream's quirks included (``docs/powergym.md`` lists them). What changed is the interface
+(gymnasium 1.x, one OpenDSS context per env, nothing written to disk) and the speed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional, Sequence, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import data
+from .circuit import REG_MAX_TAP, REG_MIN_TAP, REG_NUM_TAPS, REG_TAP_STEP, Circuit, read_battery_csv
+from .loads import HOURS, build_profiles, find_load_names, loadshape_files
+
+CAP_W = 1 / 33
+REG_W = 1 / 33
+REG_ACT_NUM = 33
+BAT_ACT_NUM = 33
+BAT_MODE_NUM = BAT_ACT_NUM // 2  # action 16 = idle
+V_LOW, V_HIGH = 0.95, 1.05
+
+#: Bounds of the observation space. Upstream's bounds (0.8..1.2 pu, 0..33, -1..1) are violated by the
+#: env's own observations (B14, B17); these contain every value the env can return (it clips to them).
+OBS_V_BOUNDS = (0.0, 10.0)
+OBS_DIS_BOUNDS = (-10.0, 10.0)
+
+
+@dataclass(frozen=True)
+class SystemInfo:
+    """Upstream's ``_SYS_INFO`` and reward weights for one feeder (SPEC 1 and 2)."""
+
+    name: str
+    folder: str
+    master: str
+    power_w: float
+    dis_w: float
+    dis_w_soc: float
+    soc_w_soc: float
+    source_bus: str
+
+
+SYSTEMS = {
+    s.name: s
+    for s in (
+        SystemInfo("13Bus", "13Bus", "IEEE13Nodeckt_daily.dss", 10.0, 6 / 33, 1 / 33, 20 / 33, "sourcebus"),
+        SystemInfo("34Bus", "34Bus", "ieee34Mod1_daily.dss", 1.0, 10 / 33, 4 / 33, 500 / 33, "sourcebus"),
+        SystemInfo("123Bus", "123Bus", "IEEE123Master_daily.dss", 10.0, 7 / 33, 5 / 33, 500 / 33, "150"),
+        SystemInfo("8500Node", "8500-Node", "Master_daily.dss", 1.0, 200 / 33, 100 / 33, 10000 / 33, "e192860"),
+    )
+}
+
+#: Files of the 8500Node substitute load shape (SPEC 6.5): 35040 hourly rows, one 24-h profile.
+SUBSTITUTE_LOADSHAPE_FILES = (
+    "systems/13Bus/loadshape/LoadShape1.CSV",
+    "systems/13Bus/loadshape/LoadShape2.CSV",
+    "systems/13Bus/loadshape/LoadShape3.CSV",
+    "systems/123Bus/loadshape/PaperLoadShape.csv",
+)
+
+PHYSICS_MODES = ("upstream", "corrected")
+
+
+def reward_weights(system: str, soc_penalty: bool = False, scale: float = 1.0) -> dict[str, float]:
+    """Upstream's reward weights (``env_register.py``); ``soc_w`` is multiplied by ``scale**2``."""
+    info = SYSTEMS[system]
+    dis_w, soc_w = (info.dis_w_soc, info.soc_w_soc) if soc_penalty else (info.dis_w, 0.0)
+    if scale != 1:
+        soc_w = soc_w * scale**2
+    return {"power_w": info.power_w, "cap_w": CAP_W, "reg_w": REG_W, "soc_w": soc_w, "dis_w": dis_w}
+
+
+_UPSTREAM_NAME = re.compile(
+    r"^(?P<system>13Bus|34Bus|123Bus|8500Node)(?P<cbat>_cbat)?(?P<soc>_soc)?(?:_s(?P<scale>\d+(?:\.\d+)?|\.\d+))?$"
+)
+
+
+def parse_upstream_name(name: str) -> dict[str, Any]:
+    """Constructor kwargs for an upstream env name such as ``"123Bus_soc_s1.5"``.
+
+    The scale is the whole number after ``_s`` (``_s15`` is 15, ``_s2.25`` is 2.25). Upstream's regex
+    keeps only one digit after the optional ``x.`` part, so upstream maps ``_s15`` and ``_s10`` to 1.0
+    and ``_s2.25`` to 2.2 (B9); pass ``upstream_scale_parsing=True`` to :func:`make_upstream` for that.
+    """
+    m = _UPSTREAM_NAME.match(name)
+    if m is None:
+        raise ValueError(
+            f"unknown PowerGym env name {name!r}: expected <system>[_cbat][_soc][_s<scale>] with system one of "
+            f"{sorted(SYSTEMS)}, e.g. '123Bus_soc_s1.5'"
+        )
+    kwargs: dict[str, Any] = {"system": m["system"]}
+    if m["cbat"]:
+        kwargs["continuous_battery"] = True
+    if m["soc"]:
+        kwargs["soc_penalty"] = True
+    if m["scale"] is not None:
+        kwargs["scale"] = float(m["scale"])
+    return kwargs
+
+
+def upstream_scale(name: str) -> Optional[float]:
+    """The scale upstream's ``env_register.py`` reads from a name (its regex and slicing, bug B9)."""
+    m = re.match(r".*(_s)([0-9]*[.])?[0-9]+?", name)
+    if m is None or not m.group(0).endswith(tuple("0123456789")):
+        return None
+    return float(m.group(0)[m.end(1):])
+
+
+class PowerGymEnv(gym.Env):
+    """Volt-Var control of an IEEE distribution feeder with integer device actions (PowerGym).
+
+    One step is one hour; an episode is one day (24 steps, then ``truncated=True``).
+
+    Action (discrete battery): ``MultiDiscrete([2]*nC + [33]*nR + [33]*nB)``, in this order: capacitor
+    open/closed, regulator tap number 0..32 (ratio 0.9..1.1), battery level 0..32 (16 idle, above 16
+    discharge, below charge). With ``continuous_battery`` it is ``Tuple(MultiDiscrete([2]*nC +
+    [33]*nR), Box(-1, 1, (nB,)))`` (a flat vector of both parts is accepted too).
+
+    Observation (float32): per-unit voltages of every node (buses in OpenDSS order, nodes sorted),
+    capacitor states, tap *ratios*, then ``[soc, discharge power / max_kw]`` per battery.
+
+    Reward: ``-power_w * loss_ratio + voltage_violation + control_cost``; ``info`` carries the terms
+    and upstream's averages (see ``docs/powergym.md``).
+
+    :param system: ``"13Bus"``, ``"34Bus"``, ``"123Bus"`` or ``"8500Node"``
+    :param soc_penalty: upstream's ``_soc`` variant (terminal state-of-charge penalty, other weights)
+    :param continuous_battery: upstream's ``_cbat`` variant (a ``Box`` battery action)
+    :param scale: upstream's ``_s<scale>`` variant: every load multiplier times ``scale``, ``soc_w`` times ``scale**2``
+    :param data_dir: folder holding upstream's ``systems/`` (default: ``$SB3_INTSAC_POWERGYM_DATA``, else the user cache)
+    :param load_profiles: the profiles ``reset()`` draws from when none is given: ``"train"`` (even indices),
+        ``"test"`` (odd indices), ``"all"``, or a sequence of indices
+    :param substitute_load_shape: 8500Node only: use the one-profile substitute of SPEC 6.5 when
+        ``bic_loadshape.csv`` is absent
+    :param dss_control: baseline: OpenDSS's own RegControls/CapControls act, the action is ignored and
+        batteries stay idle (upstream's ``dss_act``); same reward accounting
+    :param physics: ``"upstream"`` (default, upstream's numbers) or ``"corrected"``: battery kvar from the
+        power factor, 3-phase delta batteries rated line-to-line, kWh not rounded
+    :param reset_mode: ``"soft"`` (default: rewrite loadshapes and devices, re-initialize the solution;
+        bit-identical to a recompile) or ``"compile"`` (recompile the circuit at every reset, as upstream)
+    :param download: allow downloading the data into the user cache when it is missing
+    :param render_mode: ``None`` or ``"rgb_array"``
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        system: str = "13Bus",
+        *,
+        soc_penalty: bool = False,
+        continuous_battery: bool = False,
+        scale: float = 1.0,
+        data_dir: Union[None, str, Path] = None,
+        load_profiles: Union[str, Sequence[int]] = "train",
+        substitute_load_shape: bool = False,
+        dss_control: bool = False,
+        physics: str = "upstream",
+        reset_mode: str = "soft",
+        download: bool = True,
+        render_mode: Optional[str] = None,
+    ):
+        super().__init__()
+        if system not in SYSTEMS:
+            raise ValueError(f"unknown PowerGym system {system!r}; choose one of {list(SYSTEMS)}")
+        if physics not in PHYSICS_MODES:
+            raise ValueError(f"physics must be one of {PHYSICS_MODES}, not {physics!r}")
+        if reset_mode not in ("soft", "compile"):
+            raise ValueError(f"reset_mode must be 'soft' or 'compile', not {reset_mode!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
+        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale must be a positive number, not {scale!r}")
+        self.info = SYSTEMS[system]
+        self.system = system
+        self.soc_penalty = bool(soc_penalty)
+        self.continuous_battery = bool(continuous_battery)
+        self.scale = float(scale)
+        self.dss_control = bool(dss_control)
+        self.physics = physics
+        self.reset_mode = "compile" if dss_control else reset_mode
+        self.render_mode = render_mode
+        self.weights = reward_weights(system, soc_penalty, scale)
+        self.power_w = self.weights["power_w"]
+        self.cap_w, self.reg_w = self.weights["cap_w"], self.weights["reg_w"]
+        self.soc_w, self.dis_w = self.weights["soc_w"], self.weights["dis_w"]
+        self.horizon = HOURS
+
+        # ---- data
+        self.data_dir = data.find_data_dir(data_dir, self.info.folder, download=download)
+        self.system_dir = self.data_dir / "systems" / self.info.folder
+        master = self.system_dir / self.info.master
+        self.load_names = find_load_names(master)
+        self.loadshape_files = self._loadshape_files(substitute_load_shape)
+        self.profiles = build_profiles(self.loadshape_files, len(self.load_names), self.scale)
+        self.num_profiles = len(self.profiles)
+        self.profile_pool = self._profile_pool(load_profiles)
+
+        # ---- circuit
+        self.circuit = Circuit(master, self.load_names, read_battery_csv(self.system_dir / "Battery.csv"), dss_control)
+        c = self.circuit
+        self.cap_names = [f"Capacitor.{n}" for n in c.cap_names]
+        self.reg_names = [f"Regulator.{n}" for n in c.reg_names]
+        self.bat_names = [f"Battery.{n}" for n in c.bat_names]
+        self.bus_names = c.bus_names
+        self.bus_nnodes = c.bus_nnodes
+        self.n_cap, self.n_reg, self.n_bat = len(c.cap_names), len(c.reg_names), len(c.bat_names)
+        self._corrected = physics == "corrected"
+        if self._corrected:
+            self._rate_delta_batteries()
+
+        bats = c.batteries
+        self.bat_max_kw = np.array([b.max_kw for b in bats])
+        self.bat_pf = np.array([b.pf for b in bats])
+        self.bat_max_kwh = np.array([b.max_kwh for b in bats])
+        self.bat_initial_kwh = np.array([b.initial_kwh for b in bats])
+        self.bat_initial_soc = self.bat_initial_kwh / self.bat_max_kwh
+        self.bat_delta_kw = self.bat_max_kw / BAT_MODE_NUM
+        # avail_kw[i, b] = (i - 16) * max_kw / 16  (> 0 discharge)
+        self.bat_avail_kw = (np.arange(BAT_ACT_NUM)[:, None] - BAT_MODE_NUM) * self.bat_delta_kw[None, :]
+        self.bat_duration = c.dss.ActiveCircuit.Solution.StepSize / 3600.0
+
+        # ---- spaces
+        self.nvec = np.array([2] * self.n_cap + [REG_ACT_NUM] * self.n_reg + [BAT_ACT_NUM] * self.n_bat, dtype=np.int64)
+        if self.continuous_battery:
+            self.action_space = spaces.Tuple(
+                (
+                    spaces.MultiDiscrete(self.nvec[: self.n_cap + self.n_reg]),
+                    spaces.Box(-1.0, 1.0, (self.n_bat,), dtype=np.float32),
+                )
+            )
+        else:
+            self.action_space = spaces.MultiDiscrete(self.nvec)
+        n = c.num_nodes
+        low = np.concatenate(
+            [np.full(n, OBS_V_BOUNDS[0]), np.zeros(self.n_cap), np.full(self.n_reg, REG_MIN_TAP),
+             np.tile([0.0, OBS_DIS_BOUNDS[0]], self.n_bat)]
+        ).astype(np.float32)
+        high = np.concatenate(
+            [np.full(n, OBS_V_BOUNDS[1]), np.ones(self.n_cap), np.full(self.n_reg, REG_MAX_TAP),
+             np.tile([1.0, OBS_DIS_BOUNDS[1]], self.n_bat)]
+        ).astype(np.float32)
+        # the tap ratio is computed in float64 and may round above 1.1 in float32; widen by one ulp
+        high[n + self.n_cap : n + self.n_cap + self.n_reg] = np.nextafter(np.float32(REG_MAX_TAP), np.float32(2))
+        low[n + self.n_cap : n + self.n_cap + self.n_reg] = np.nextafter(np.float32(REG_MIN_TAP), np.float32(0))
+        self._obs_low, self._obs_high = low, high
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.obs_dim = len(low)
+
+        self._bus_first_node = c.bus_first_node
+        self._steps = 0
+        self._needs_compile = False  # the constructor just compiled
+        self.t = 0
+        self.load_profile: Optional[int] = None
+        self._reset_state()
+
+    # ------------------------------------------------------------------ construction helpers
+    def _loadshape_files(self, substitute: bool) -> list[Path]:
+        files = loadshape_files(self.system_dir / "loadshape")
+        if files:
+            return files
+        if self.system != "8500Node":
+            raise data.PowerGymDataError(f"no loadshape CSVs in {self.system_dir / 'loadshape'}. {data.HOW_TO_GET}")
+        if not substitute:
+            raise data.PowerGymDataError(
+                f"8500Node's daily load shape {self.system_dir / 'loadshape' / 'bic_loadshape.csv'} is missing "
+                "(it is not in every copy of upstream's data). Put it there, or pass substitute_load_shape=True to use "
+                "the substitute profile built from the 13Bus and 123Bus load shapes (one profile; see docs/powergym.md)."
+            )
+        data.verify(self.data_dir, SUBSTITUTE_LOADSHAPE_FILES)
+        return [self.data_dir / p for p in SUBSTITUTE_LOADSHAPE_FILES]
+
+    def _profile_pool(self, load_profiles) -> np.ndarray:
+        all_idx = np.arange(self.num_profiles)
+        if isinstance(load_profiles, str):
+            if load_profiles == "all" or self.num_profiles == 1:
+                pool = all_idx
+            elif load_profiles == "train":
+                pool = all_idx[0::2]
+            elif load_profiles == "test":
+                pool = all_idx[1::2]
+            else:
+                raise ValueError(f"load_profiles must be 'train', 'test', 'all' or a list of indices, not {load_profiles!r}")
+        else:
+            pool = np.array([self._check_profile(i) for i in load_profiles], dtype=np.int64)
+            if len(pool) == 0:
+                raise ValueError("load_profiles is empty")
+        return pool
+
+    def _check_profile(self, idx) -> int:
+        if isinstance(idx, (bool, np.bool_)) or not isinstance(idx, (int, np.integer)):
+            raise ValueError(f"load_profile must be an integer, not {idx!r}")
+        if not 0 <= idx < self.num_profiles:
+            raise ValueError(
+                f"load_profile {idx} does not exist: {self.system} has {self.num_profiles} profiles (0..{self.num_profiles - 1})"
+            )
+        return int(idx)
+
+    def _rate_delta_batteries(self) -> None:
+        """Corrected physics: a 3-phase delta generator's kV is line-to-line (fixes B6)."""
+        c = self.circuit.dss.ActiveCircuit
+        self._kv_fixes = []
+        for name in self.circuit.bat_names:
+            c.Generators.Name = name
+            if c.Generators.Phases == 3 and c.Generators.IsDelta:
+                c.SetActiveElement(f"Generator.{name}")
+                c.SetActiveBus(c.ActiveCktElement.BusNames[0])
+                kv_ll = c.ActiveBus.kVBase * math.sqrt(3)
+                if abs(c.Generators.kV - kv_ll) / kv_ll > 0.2:
+                    self._kv_fixes.append((name, kv_ll))
+        self._apply_kv_fixes()
+
+    def _apply_kv_fixes(self) -> None:
+        for name, kv in getattr(self, "_kv_fixes", []):
+            self.circuit.set_generator_kv(name, kv)
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        profile = options.pop("load_profile", None)
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}; the only option is 'load_profile'")
+        if profile is None:
+            profile = int(self.profile_pool[self.np_random.integers(len(self.profile_pool))])
+        self.load_profile = self._check_profile(profile)
+
+        c = self.circuit
+        if self.reset_mode == "compile" or self._needs_compile:
+            if self._needs_compile or self._steps > 0 or self.reset_mode == "compile":
+                c.compile()
+                if self._corrected:
+                    self._apply_kv_fixes()
+            c.set_load_profile(self.profiles[self.load_profile])
+            c.reset_regulators()
+        else:
+            c.set_load_profile(self.profiles[self.load_profile])
+            c.reset_devices()
+            c.command("Set mode=Daily number=1 hour=0 stepsize=3600 sec=0")  # re-initializes the solution
+        self._needs_compile = False
+        self._steps = 0
+        self._reset_state()
+        converged = c.solve_no_control()
+        self._needs_compile = not converged
+        obs = self._observation(c.node_voltages_pu())
+        info = {"load_profile": self.load_profile, "converged": converged}
+        return obs, info
+
+    def _reset_state(self) -> None:
+        self.t = 0
+        self.cap_status = np.ones(self.n_cap, dtype=np.int64)
+        self.reg_tap_number = np.full(self.n_reg, REG_NUM_TAPS, dtype=np.int64)
+        self.reg_tap = np.full(self.n_reg, REG_MAX_TAP)
+        self.bat_kwh = self.bat_initial_kwh.copy()
+        self.bat_soc = self.bat_kwh / self.bat_max_kwh
+        self.bat_state = np.full(self.n_bat, BAT_MODE_NUM, dtype=np.int64)
+        self.bat_cmd_kw = np.zeros(self.n_bat)
+        self.bat_actual_kw = np.zeros(self.n_bat)
+
+    def step(self, action):
+        if self.load_profile is None:
+            raise RuntimeError("call reset() before step()")
+        c = self.circuit
+        if self.dss_control:
+            # baseline (upstream's dss_step): OpenDSS's controllers act, the action is ignored
+            prev_caps, prev_taps = c.capacitor_states(), self._tap_numbers(c.regulator_taps())
+            self.bat_cmd_kw = np.zeros(self.n_bat)
+            self.bat_state = np.full(self.n_bat, BAT_MODE_NUM, dtype=np.int64)
+            dis_err = np.zeros(self.n_bat)
+        else:
+            caps, taps, bat = self._parse_action(action)
+            cap_diff = np.abs(self.cap_status - caps).astype(np.float64)
+            self.cap_status = caps
+            c.set_capacitors(caps)
+            ratios = taps * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP
+            reg_diff = np.abs((self.reg_tap - ratios) / REG_TAP_STEP)
+            self.reg_tap_number, self.reg_tap = taps, ratios
+            c.set_regulators(taps, ratios, write_num_taps=not self._corrected)
+            kw, dis_err = self._battery_command(bat)
+            kvar = kw * np.tan(np.arccos(self.bat_pf)) if self._corrected else kw / self.bat_pf
+            c.set_generators(kw, kvar)
+            self.bat_cmd_kw = kw
+        converged = c.solve()
+        if not converged:
+            self._needs_compile = True  # start the next episode from a fresh compile
+        if self.dss_control:
+            self.cap_status = c.capacitor_states()
+            self.reg_tap = c.regulator_taps()
+            self.reg_tap_number = self._tap_numbers(self.reg_tap)
+            cap_diff = np.abs(prev_caps - self.cap_status).astype(np.float64)
+            reg_diff = np.abs(prev_taps - self.reg_tap_number).astype(np.float64)
+        actual = c.generator_powers_kw() if self.n_bat else np.zeros(0)
+        if not np.all(np.isfinite(actual)):
+            actual = np.nan_to_num(actual)
+            converged = False
+        self.bat_actual_kw = actual
+        kwh = np.clip(self.bat_kwh + actual * self.bat_duration, 0.0, self.bat_max_kwh)
+        self.bat_kwh = kwh if self._corrected else np.rint(kwh)  # B7: Python round(), ties to even
+        self.bat_soc = self.bat_kwh / self.bat_max_kwh
+        soc_err = np.abs(self.bat_soc - self.bat_initial_soc)
+        self.t += 1
+        self._steps += 1
+
+        voltages = c.node_voltages_pu()
+        if not np.all(np.isfinite(voltages)):
+            converged = False
+        loss_ratio = -c.losses_kw() / c.total_power_kw()
+        if not math.isfinite(loss_ratio):
+            loss_ratio, converged = 1.0, False
+        loss_ratio = min(max(loss_ratio, 0.0), 1.0)
+        vol_reward = self._voltage_reward(np.nan_to_num(voltages, nan=0.0))
+        soc_term = self.soc_w * soc_err.sum() if self.t == self.horizon else 0.0
+        ctrl_reward = -(self.cap_w * cap_diff.sum() + self.reg_w * reg_diff.sum() + soc_term + self.dis_w * dis_err.sum())
+        reward = -self.power_w * loss_ratio + vol_reward + ctrl_reward
+        info = {
+            "power_loss_ratio": loss_ratio,
+            "vol_reward": vol_reward,
+            "ctrl_reward": ctrl_reward,
+            "av_cap_err": cap_diff.sum() / (self.n_cap + 1e-10),
+            "av_reg_err": reg_diff.sum() / (self.n_reg + 1e-10),
+            "av_dis_err": dis_err.sum() / (self.n_bat + 1e-10),
+            "av_soc_err": soc_err.sum() / (self.n_bat + 1e-10),
+            "av_soc": self.bat_soc.sum() / (self.n_bat + 1e-10),
+            "converged": converged,
+        }
+        obs = self._observation(voltages)
+        truncated = self.t >= self.horizon
+        return obs, float(reward), False, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import render_feeder
+
+        return render_feeder(self)
+
+    def close(self):
+        pass
+
+    # ------------------------------------------------------------------ pieces of a step
+    def _parse_action(self, action):
+        """Check an action and split it into capacitor, tap and battery parts (raise ValueError naming the device)."""
+        n_cr = self.n_cap + self.n_reg
+        if self.continuous_battery:
+            if isinstance(action, tuple) and len(action) == 2:
+                discrete, bat = action
+            else:
+                flat = np.asarray(action)
+                if flat.ndim != 1 or flat.shape[0] != n_cr + self.n_bat:
+                    raise ValueError(
+                        f"{self.system} continuous-battery action must be a tuple (MultiDiscrete of {n_cr}, Box of "
+                        f"{self.n_bat}) or a flat vector of {n_cr + self.n_bat}; got shape {flat.shape}"
+                    )
+                discrete, bat = flat[:n_cr], flat[n_cr:]
+            ints = self._integers(discrete, n_cr, self.nvec[:n_cr])
+            bat = np.asarray(bat, dtype=np.float64)
+            if bat.shape != (self.n_bat,):
+                raise ValueError(f"{self.system} battery action must have shape ({self.n_bat},), got {bat.shape}")
+            for k, x in enumerate(bat):
+                if not (-1.0 <= x <= 1.0):
+                    raise ValueError(f"action for {self.bat_names[k]} must be in [-1, 1], got {x}")
+        else:
+            ints = self._integers(action, len(self.nvec), self.nvec)
+            bat = ints[n_cr:]
+        return ints[: self.n_cap], ints[self.n_cap : n_cr], bat
+
+    def _device_name(self, k: int) -> str:
+        names = self.cap_names + self.reg_names + self.bat_names
+        return names[k]
+
+    def _integers(self, action, size: int, nvec: np.ndarray) -> np.ndarray:
+        a = np.asarray(action)
+        if a.shape != (size,):
+            raise ValueError(f"{self.system} action must have shape ({size},) (one entry per device: {self._device_list(size)}), got shape {a.shape}")
+        if a.dtype.kind in "iu":
+            ints = a.astype(np.int64)
+        elif a.dtype.kind == "b":
+            ints = a.astype(np.int64)
+        elif a.dtype.kind == "f":
+            bad = ~np.isfinite(a) | (a != np.round(a))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"action for {self._device_name(k)} must be an integer, got {a[k]}")
+            ints = a.astype(np.int64)
+        else:
+            raise ValueError(f"{self.system} action must be integers, got dtype {a.dtype}")
+        bad = (ints < 0) | (ints >= nvec)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"action for {self._device_name(k)} must be in 0..{nvec[k] - 1}, got {ints[k]}")
+        return ints
+
+    def _device_list(self, size: int) -> str:
+        names = (self.cap_names + self.reg_names + self.bat_names)[:size]
+        return ", ".join(names) if len(names) <= 8 else f"{', '.join(names[:4])}, ..., {names[-1]}"
+
+    def _battery_command(self, bat):
+        """Commanded kW per battery (> 0 discharge) and the discharge error, with upstream's energy limits."""
+        kwh_per_step = self.bat_kwh / self.bat_duration
+        room_per_step = (self.bat_kwh - self.bat_max_kwh) / self.bat_duration
+        if self.continuous_battery:
+            kw = np.clip(bat, -1.0, 1.0) * self.bat_max_kw
+            kw = np.where(kw > 0, np.minimum(kwh_per_step, kw), np.maximum(room_per_step, kw))
+            self.bat_state = np.full(self.n_bat, -1, dtype=np.int64)
+            return kw, np.maximum(0.0, kw) / self.bat_max_kw
+        state = np.clip(np.asarray(bat, dtype=np.int64), 0, BAT_ACT_NUM - 1)
+        kw = np.empty(self.n_bat)
+        for b in range(self.n_bat):
+            i = int(state[b])
+            avail = self.bat_avail_kw[:, b]
+            delta = self.bat_delta_kw[b]
+            if i > BAT_MODE_NUM and avail[i] > kwh_per_step[b]:
+                i -= math.ceil((avail[i] - kwh_per_step[b]) / delta - 1e-8)
+            elif i < BAT_MODE_NUM and avail[i] < room_per_step[b]:
+                i += math.ceil((room_per_step[b] - avail[i]) / delta - 1e-8)
+            state[b] = i
+            kw[b] = avail[i]
+        self.bat_state = state
+        return kw, np.maximum(0.0, kw) / self.bat_max_kw
+
+    @staticmethod
+    def _tap_numbers(ratios: np.ndarray) -> np.ndarray:
+        return np.rint((ratios - REG_MIN_TAP) / REG_TAP_STEP).astype(np.int64)
+
+    def _observation(self, voltages: np.ndarray) -> np.ndarray:
+        bat = np.empty(2 * self.n_bat)
+        bat[0::2] = self.bat_soc
+        bat[1::2] = -self.bat_actual_kw / self.bat_max_kw
+        obs = np.concatenate([voltages, self.cap_status, self.reg_tap, bat]).astype(np.float32)
+        np.nan_to_num(obs, copy=False, nan=0.0)
+        return np.clip(obs, self._obs_low, self._obs_high, out=obs)
+
+    def _voltage_reward(self, voltages: np.ndarray) -> float:
+        vmax = np.maximum.reduceat(voltages, self._bus_first_node)
+        vmin = np.minimum.reduceat(voltages, self._bus_first_node)
+        return float(np.sum(np.minimum(0.0, V_HIGH - vmax) + np.minimum(0.0, vmin - V_LOW)))
+
+
+def make_upstream(name: str, *, upstream_scale_parsing: bool = False, **kwargs) -> PowerGymEnv:
+    """An env from one of upstream's names (``"13Bus"``, ``"34Bus_cbat"``, ``"123Bus_soc_s1.5"``, ...).
+
+    Extra keyword arguments go to :class:`PowerGymEnv` (e.g. ``data_dir``, ``dss_control``).
+    """
+    spec = parse_upstream_name(name)
+    if upstream_scale_parsing:
+        scale = upstream_scale(name)
+        if scale is None:
+            spec.pop("scale", None)
+        else:
+            spec["scale"] = scale
+    spec.update(kwargs)
+    return PowerGymEnv(**spec)
