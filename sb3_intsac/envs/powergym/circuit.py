@@ -345,10 +345,11 @@ class Circuit:
                 i = coll.Next
         return out
 
-    def element_bus(self, element: str) -> Optional[int]:
+    def element_bus(self, element: str, terminal: int = 0) -> Optional[int]:
+        """Index in ``bus_names`` of the bus at an element's terminal (0-based)."""
         c = self.dss.ActiveCircuit
         c.SetActiveElement(element)
-        bus = c.ActiveCktElement.BusNames[0].split(".")[0].lower()
+        bus = c.ActiveCktElement.BusNames[terminal].split(".")[0].lower()
         return self.bus_names.index(bus) if bus in self.bus_names else None
 
     def command(self, text: str) -> None:
