@@ -214,13 +214,15 @@ def _check_value(key: str, value: Any) -> None:
     if key == "policy_kwargs":
         evaluate_policy_kwargs(value)
     elif key in SCHEDULE_KEYS and isinstance(value, str):
-        schedule, initial_value = value.split("_")
-        assert schedule == "lin", "schedules are written lin_<initial value>"
+        schedule, _, initial_value = value.partition("_")
+        if schedule != "lin":
+            raise ValueError("expected a number or a linear schedule lin_<initial value>")
         float(initial_value)
     elif key == "n_timesteps":
         int(value)
     elif key == "n_bins":
-        assert isinstance(value, int) and value >= 2, "expected an integer >= 2"
+        if not isinstance(value, int) or value < 2:
+            raise ValueError("expected an integer >= 2")
     elif key in ("env_wrapper", "vec_env_wrapper", "callback") and value is not None:
         for name in _wrapper_names(value):
             if isinstance(name, str):

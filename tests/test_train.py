@@ -1,0 +1,292 @@
+"""The RL Zoo launchers (``python -m sb3_intsac.train`` / ``sb3_intsac.enjoy``), run as subprocesses like rl_zoo3's tests."""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import venv
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pytest
+import yaml
+from gymnasium import spaces
+from stable_baselines3 import PPO, SAC
+
+from sb3_intsac import IntegerSAC
+from sb3_intsac import zoo
+
+REPO = Path(__file__).resolve().parent.parent
+ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO}
+# Tiny budgets: a few hundred steps, one small network, one thread
+TINY = {
+    "intsac": ["-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])"],
+    "sac": ["-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])"],
+    "ppo": ["-params", "n_envs:1", "n_steps:64", "batch_size:32", "n_epochs:1", "policy_kwargs:dict(net_arch=[32])"],
+}
+TIMEOUT = 240
+
+
+def run_module(module: str, *args: str, cwd: Path, python: str = sys.executable) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.run(
+        [python, "-m", module, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT
+    )
+
+
+def train(
+    algo: str, env_id: str, log_folder: Path, *extra: str, n_timesteps: int = 200, params: list[str] | None = None
+) -> subprocess.CompletedProcess:
+    args = ["--algo", algo, "--env", env_id, "-n", str(n_timesteps), "-f", str(log_folder), "--seed", "0"]
+    args += ["--num-threads", "1", "--eval-freq", "-1", *extra, *(TINY[algo] if params is None else params)]
+    return run_module("sb3_intsac.train", *args, cwd=log_folder.parent)
+
+
+def assert_ok(result: subprocess.CompletedProcess) -> None:
+    assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+
+
+def run_dir(log_folder: Path, algo: str, env_id: str, run_id: int = 1) -> Path:
+    return log_folder / algo / f"{env_id}_{run_id}"
+
+
+def saved_config(log_folder: Path, algo: str, env_id: str, name: str = "config.yml") -> dict:
+    with open(run_dir(log_folder, algo, env_id) / env_id / name) as file:
+        return dict(yaml.load(file, Loader=yaml.UnsafeLoader))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> Path:
+    """One tiny run per algorithm on Pendulum-v1 (intsac and ppo with --n-bins 9), shared by the tests below."""
+    log_folder = tmp_path_factory.mktemp("runs") / "logs"
+    for algo, extra in [("intsac", ["--n-bins", "9"]), ("sac", []), ("ppo", ["--n-bins", "9"])]:
+        assert_ok(train(algo, "Pendulum-v1", log_folder, *extra))
+    return log_folder
+
+
+@pytest.mark.parametrize("algo", ["intsac", "sac", "ppo"])
+def test_train_leaves_loadable_model(runs: Path, algo: str):
+    model = ALGO_CLASSES[algo].load(run_dir(runs, algo, "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.num_timesteps >= 200
+    config = saved_config(runs, algo, "Pendulum-v1")
+    if algo == "sac":
+        # The continuous baseline has no grid
+        assert "n_bins" not in config
+    else:
+        assert config["n_bins"] == 9
+        assert saved_config(runs, algo, "Pendulum-v1", "args.yml")["n_bins"] == 9
+
+
+def test_n_bins_sets_the_grid_of_intsac(runs: Path, tmp_path: Path):
+    model = IntegerSAC.load(run_dir(runs, "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [9]
+    observations = np.array([model.observation_space.sample() for _ in range(256)])
+    actions, _ = model.predict(observations, deterministic=False)
+    # The endpoint grid of Pendulum's [-2, 2] torque with 9 points
+    grid = np.linspace(-2.0, 2.0, 9)
+    assert np.abs(actions.reshape(-1, 1) - grid).min(axis=1).max() < 1e-5
+
+    # Without --n-bins: 17 points (the default), recorded in the config too
+    log_folder = tmp_path / "logs"
+    assert_ok(train("intsac", "Pendulum-v1", log_folder, n_timesteps=110))
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [17]
+    assert saved_config(log_folder, "intsac", "Pendulum-v1")["n_bins"] == 17
+
+
+def test_n_bins_discretizes_ppo(runs: Path):
+    model = PPO.load(run_dir(runs, "ppo", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.action_space == spaces.MultiDiscrete([9])
+    assert saved_config(runs, "ppo", "Pendulum-v1")["env_wrapper"] == [{"sb3_intsac.wrappers.Discretize": {"n_bins": 9}}]
+
+
+@pytest.mark.parametrize("algo", ["intsac", "ppo"])
+def test_enjoy_evaluates_a_run(runs: Path, algo: str):
+    result = run_module(
+        "sb3_intsac.enjoy", "--algo", algo, "--env", "Pendulum-v1", "-f", str(runs), "--no-render", "-n", "400",
+        cwd=runs.parent,
+    )  # fmt: skip
+    assert_ok(result)
+    assert "2 Episodes" in result.stdout
+    assert "Mean reward" in result.stdout
+
+
+def test_continue_training(runs: Path):
+    log_folder = runs.parent / "continued"
+    trained = run_dir(runs, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
+    result = train("intsac", "Pendulum-v1", log_folder, "-i", str(trained), "--n-bins", "9", n_timesteps=150)
+    assert_ok(result)
+    assert "Loading pretrained agent" in result.stdout
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [9]
+    # rl_zoo3 restarts the timestep count, the gradient updates go on from the trained agent's
+    assert model._n_updates > IntegerSAC.load(trained, device="cpu")._n_updates
+
+
+def test_env_without_entry_uses_default(tmp_path: Path):
+    # CartPole-v1 has no entry in intsac.yml, and a Discrete action space (no n_bins)
+    log_folder = tmp_path / "logs"
+    result = train("intsac", "CartPole-v1", log_folder, "--n-bins", "9", n_timesteps=150)
+    assert_ok(result)
+    assert "Using 'default' hyperparameters" in result.stdout
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "CartPole-v1") / "CartPole-v1.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [2]
+    assert "n_bins" not in saved_config(log_folder, "intsac", "CartPole-v1")
+
+
+def test_optimize_with_storage(tmp_path: Path):
+    log_folder = tmp_path / "logs"
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    optimize = ["-optimize", "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "1", "--pruner", "none"]
+    optimize += ["--storage", storage, "--study-name", "tiny", "--no-optim-plots", "--n-bins", "5"]
+    optimize += ["--optimization-log-path", str(tmp_path / "trials")]
+    assert_ok(train("intsac", "Pendulum-v1", log_folder, *optimize))
+
+    study = optuna.load_study(study_name="tiny", storage=storage)
+    trials = [trial for trial in study.trials if trial.state == optuna.trial.TrialState.COMPLETE]
+    assert len(trials) == 2
+    for trial in trials:
+        # Every trial keeps the --n-bins grid, whatever policy_kwargs the sampler drew
+        model = IntegerSAC.load(tmp_path / "trials" / f"trial_{trial.number}" / "best_model.zip", device="cpu")
+        assert model.policy.nvec.tolist() == [5]
+        assert model.policy.gumbel_temperature == pytest.approx(trial.params["gumbel_temperature"])
+        assert model.ent_coef == ("auto" if trial.params["ent_coef_mode"] == "auto" else trial.params["ent_coef"])
+
+    # Train with the hyperparameters of one trial (rl_zoo3's --trial-id, through the intsac converter;
+    # no policy_kwargs in -params, which would replace the trial's)
+    trial = trials[1]
+    result = train("intsac", "Pendulum-v1", tmp_path / "from_trial", "--storage", storage, "--study-name", "tiny",
+                   "--trial-id", str(trial.number), "--n-bins", "5", n_timesteps=100,
+                   params=["-params", "learning_starts:100"])  # fmt: skip
+    assert_ok(result)
+    model = IntegerSAC.load(run_dir(tmp_path / "from_trial", "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [5]
+    assert model.policy.gumbel_temperature == pytest.approx(trial.params["gumbel_temperature"])
+    assert model.batch_size == 2 ** trial.params["batch_size_pow"]
+
+
+def test_sigint_saves_the_model(tmp_path: Path):
+    log_folder = tmp_path / "logs"
+    args = ["--algo", "intsac", "--env", "Pendulum-v1", "-n", "1000000", "-f", str(log_folder), "--seed", "0"]
+    args += ["--num-threads", "1", "--eval-freq", "-1", "--log-interval", "1", *TINY["intsac"]]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sb3_intsac.train", *args],
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    watchdog = threading.Timer(TIMEOUT, process.kill)
+    watchdog.start()
+    try:
+        output = []
+        assert process.stdout is not None
+        for line in process.stdout:
+            output.append(line)
+            # The first log table is printed at the end of the first episode, inside model.learn()
+            if "total_timesteps" in line:
+                process.send_signal(signal.SIGINT)
+                break
+        output.append(process.stdout.read())
+        returncode = process.wait()
+    finally:
+        watchdog.cancel()
+    assert returncode == 0, "".join(output)[-3000:]
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert 200 <= model.num_timesteps < 1_000_000
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["--algo", "intsak", "--env", "Pendulum-v1"], ["invalid choice: 'intsak'", "'intsac'", "'sac'", "'ppo'"]),
+        (["--algo", "intsac", "--env", "Pendulm-v1"], ["unknown environment 'Pendulm-v1'", "Pendulum-v1", "CartPole-v1"]),
+    ],
+)
+def test_unknown_algo_or_env_lists_the_choices(tmp_path: Path, args: list[str], expected: list[str]):
+    result = run_module("sb3_intsac.train", *args, "-f", str(tmp_path / "logs"), cwd=tmp_path)
+    assert result.returncode == 2
+    for text in expected:
+        assert text in result.stderr
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_rat: 0.001\n", ["'learning_rat'", "'Pendulum-v1'", "learning_rate"]),
+        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  policy_kwargs: 'dict(net_arch=[32]'\n", ["'policy_kwargs'"]),
+        ("default:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_rate: fast\n", ["'learning_rate'", "'default'"]),
+        ("Pendulum-v1:\n  n_timesteps: 100\n   policy: MlpPolicy\n", ["line 3"]),
+    ],
+)  # fmt: skip
+def test_malformed_yaml_names_file_and_key(tmp_path: Path, content: str, expected: list[str]):
+    config = tmp_path / "broken.yml"
+    config.write_text(content)
+    result = run_module("sb3_intsac.train", "--algo", "intsac", "--env", "Pendulum-v1", "-conf", str(config),
+                        "-f", str(tmp_path / "logs"), cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    for text in [str(config), *expected]:
+        assert text in result.stderr
+
+
+@pytest.mark.parametrize("algo", zoo.OWN_ALGOS)
+def test_shipped_hyperparams(algo: str):
+    path = zoo.HYPERPARAMS_DIR / f"{algo}.yml"
+    # The top-level hyperparams/ is the same file (a link), not a copy that can drift
+    assert (REPO / "hyperparams" / f"{algo}.yml").resolve() == path.resolve()
+    zoo.register_algorithm()
+    with open(path) as file:
+        hyperparams_dict = yaml.safe_load(file)
+    for env_id in ["default", "Pendulum-v1", "ReacherBulletEnv-v0", "HopperBulletEnv-v0",
+                   "HalfCheetahBulletEnv-v0", "Walker2DBulletEnv-v0"]:  # fmt: skip
+        entry = hyperparams_dict[env_id]
+        zoo.check_entry(dict(entry), algo)
+        assert not {"use_sde", "sde_sample_freq"} & set(entry)
+        policy_kwargs = zoo.evaluate_policy_kwargs(entry.get("policy_kwargs", {}))
+        assert not {"log_std_init", "use_expln"} & set(policy_kwargs)
+    if algo != "ppo":
+        reference_temperatures = {"ReacherBulletEnv-v0": 0.005, "HopperBulletEnv-v0": 0.05,
+                                  "HalfCheetahBulletEnv-v0": 0.02, "Walker2DBulletEnv-v0": 0.06}  # fmt: skip
+        for env_id, ent_coef in reference_temperatures.items():
+            assert hyperparams_dict[env_id]["ent_coef"] == ent_coef
+
+
+def test_installed_wheel_trains_from_outside_the_repo(tmp_path: Path):
+    # Build the wheel, install it without its dependencies into a fresh venv that sees this interpreter's
+    # packages (no download), and train from a directory that is not the repository
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist"), str(REPO)],
+        check=True, capture_output=True, timeout=TIMEOUT,
+    )  # fmt: skip
+    (wheel,) = (tmp_path / "dist").glob("sb3_intsac-*.whl")
+    environment = tmp_path / "venv"
+    venv.create(environment, with_pip=False)
+    python = str(environment / "bin" / "python")
+    site_packages = subprocess.run(
+        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], check=True, capture_output=True, text=True
+    ).stdout.strip()
+    outer = subprocess.run(
+        [sys.executable, "-c", "import site, sysconfig; print('\\n'.join(site.getsitepackages() + [sysconfig.get_paths()['purelib']]))"],
+        check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    Path(site_packages, "outer.pth").write_text(outer)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index", str(wheel)],
+        check=True, capture_output=True, timeout=TIMEOUT,
+    )  # fmt: skip
+
+    workdir = tmp_path / "elsewhere"
+    workdir.mkdir()
+    args = ["--algo", "intsac", "--env", "Pendulum-v1", "-n", "100", "-f", "logs", "--seed", "0", "--num-threads", "1"]
+    result = run_module("sb3_intsac.train", *args, "--eval-freq", "-1", cwd=workdir, python=python)
+    assert_ok(result)
+    # The YAML came from the installed package, not from the repository
+    assert f"Loading hyperparameters from: {site_packages}" in result.stdout
+    assert (workdir / "logs" / "intsac" / "Pendulum-v1_1" / "Pendulum-v1.zip").is_file()
+    shutil.rmtree(environment)
