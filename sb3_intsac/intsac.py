@@ -13,7 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
-from sb3_intsac.spaces import grid_index, grid_value
+from sb3_intsac.spaces import check_finite_box, grid_index, grid_value
 from sb3_intsac.wrappers import MultiDiscreteToBox, VecMultiDiscreteToBox, box_to_integer_action
 
 SelfIntegerSAC = TypeVar("SelfIntegerSAC", bound="IntegerSAC")
@@ -81,7 +81,9 @@ class IntegerSAC(SAC):
         space = env.action_space
         if isinstance(space, _INTEGER_SPACES):
             env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
-        elif not isinstance(space, spaces.Box):
+        elif isinstance(space, spaces.Box):
+            check_finite_box(space)
+        else:
             raise TypeError(
                 f"IntegerSAC supports Box (with n_bins), MultiDiscrete and Discrete action spaces, not {space} "
                 "(Dict, Tuple and MultiBinary action spaces are not supported yet)"

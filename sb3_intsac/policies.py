@@ -19,7 +19,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from sb3_intsac.distributions import IntegerDistribution
-from sb3_intsac.spaces import IntegerBox, check_nvec
+from sb3_intsac.spaces import IntegerBox, check_finite_box, check_nvec
 
 # Keys of SACPolicy's actor arguments that only its Gaussian actor has.
 _GAUSSIAN_ACTOR_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
@@ -59,8 +59,7 @@ def resolve_nvec(
             f"{action_space} does not say how many integers each dimension has: pass policy_kwargs=dict(n_bins=N) "
             "(or nvec=[...]), or wrap the env with sb3_intsac.MultiDiscreteToBox"
         )
-    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-        raise ValueError(f"a Box with infinite bounds cannot be discretized: {action_space}")
+    check_finite_box(action_space)
     nvec = check_nvec(nvec)
     if len(nvec) != n_dims:
         raise ValueError(f"nvec has {len(nvec)} entries but the action space has {n_dims} dimensions")

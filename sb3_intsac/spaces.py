@@ -36,6 +36,14 @@ def check_nvec(nvec: Sequence[int] | np.ndarray) -> np.ndarray:
     return array.astype(np.int64)
 
 
+def check_finite_box(space: spaces.Box) -> None:
+    """
+    :raises ValueError: the Box has an infinite bound, so it has no endpoint grid
+    """
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        raise ValueError(f"a Box with infinite bounds cannot be discretized: {space}")
+
+
 def grid_value(a_int: ArrayLike, nvec: ArrayLike) -> ArrayLike:
     """
     Map integers to the endpoint grid of [-1, 1]: ``x = 2 * a / (n - 1) - 1``.

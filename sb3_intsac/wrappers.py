@@ -16,7 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from sb3_intsac.spaces import IntegerBox, as_integers, check_nvec
+from sb3_intsac.spaces import IntegerBox, as_integers, check_finite_box, check_nvec
 
 IntegerSpace = spaces.Discrete | spaces.MultiDiscrete
 
@@ -53,7 +53,7 @@ def box_to_integer_action(action: np.ndarray, space: IntegerSpace) -> np.ndarray
     return a_int.astype(space.dtype)
 
 
-class MultiDiscreteToBox(gym.ActionWrapper):
+class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """
     Expose a ``MultiDiscrete`` or ``Discrete`` env through an :class:`IntegerBox` over ``[0, n_k - 1]``.
 
@@ -64,7 +64,8 @@ class MultiDiscreteToBox(gym.ActionWrapper):
     """
 
     def __init__(self, env: gym.Env):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ActionWrapper.__init__(self, env)
         nvec, _ = integer_space_nvec(env.action_space)
         self.action_space = IntegerBox(nvec)
 
@@ -93,7 +94,7 @@ class VecMultiDiscreteToBox(VecEnvWrapper):
         return self.venv.reset()
 
 
-class Discretize(gym.ActionWrapper):
+class Discretize(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """
     Turn a ``Box`` env into a ``MultiDiscrete`` one with ``n_bins`` points per dimension on the endpoint grid.
 
@@ -105,12 +106,12 @@ class Discretize(gym.ActionWrapper):
     """
 
     def __init__(self, env: gym.Env, n_bins: int | Sequence[int] = 17):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, n_bins=n_bins)
+        gym.ActionWrapper.__init__(self, env)
         box = env.action_space
         if not isinstance(box, spaces.Box) or len(box.shape) != 1:
             raise TypeError(f"Discretize needs a flat Box action space, got {box}")
-        if not (np.all(np.isfinite(box.low)) and np.all(np.isfinite(box.high))):
-            raise ValueError(f"a Box with infinite bounds cannot be discretized: {box}")
+        check_finite_box(box)
         nvec = check_nvec(np.broadcast_to(n_bins, box.shape) if np.ndim(n_bins) == 0 else n_bins)
         if nvec.shape != box.shape:
             raise ValueError(f"n_bins has {len(nvec)} entries but the action space has {box.shape[0]} dimensions")

@@ -1,0 +1,120 @@
+"""Sweep the entropy setting of IntegerSAC on Pendulum-v1: fixed temperatures against auto targets.
+
+Each run trains IntegerSAC with Pendulum's rl-zoo SAC settings (learning_rate 1e-3, the rest SB3 defaults) and
+evaluates the deterministic policy every ``--eval-freq`` steps on a separate env. One JSON file per run under
+``--out`` (written atomically; finished runs are skipped on a re-run), then a markdown table of the final returns.
+
+    python -m benchmarks.entropy_sweep --out docs/benchmarks/entropy_sweep
+"""
+
+import argparse
+import itertools
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+SETTINGS = {
+    "fixed 0.02": dict(ent_coef=0.02),
+    "fixed 0.05": dict(ent_coef=0.05),
+    "auto 0.05": dict(ent_coef="auto", target_entropy_fraction=0.05),
+    "auto 0.1": dict(ent_coef="auto", target_entropy_fraction=0.1),
+    "auto 0.25": dict(ent_coef="auto", target_entropy_fraction=0.25),
+    "auto 0.5": dict(ent_coef="auto", target_entropy_fraction=0.5),
+}
+
+
+def run_one(setting: str, n_bins: int, seed: int, timesteps: int, eval_freq: int, eval_episodes: int) -> dict:
+    """Train one configuration and return its learning curve."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from sb3_intsac import IntegerSAC
+
+    torch.set_num_threads(1)
+    model = IntegerSAC(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_rate=1e-3,
+        policy_kwargs=dict(n_bins=n_bins),
+        seed=seed,
+        **SETTINGS[setting],  # type: ignore[arg-type]
+    )
+    eval_env = gym.make("Pendulum-v1")
+    eval_env.reset(seed=10_000 + seed)
+    curve, start = [], time.time()
+    while model.num_timesteps < timesteps:
+        model.learn(eval_freq, reset_num_timesteps=False)
+        mean, std = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
+        curve.append(dict(timesteps=model.num_timesteps, mean=float(mean), std=float(std), wall=time.time() - start))
+    return dict(setting=setting, n_bins=n_bins, seed=seed, curve=curve, ent_coef_final=float(model.ent_coef_tensor)
+                if model.ent_coef_optimizer is None else float(model.log_ent_coef.exp().item()))
+
+
+def write_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def table(out: Path) -> str:
+    """Markdown table: mean +- std over seeds of the return at each evaluation, per setting and n_bins."""
+    runs = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
+    lines = []
+    for n_bins in sorted({r["n_bins"] for r in runs}):
+        steps = sorted({c["timesteps"] for r in runs if r["n_bins"] == n_bins for c in r["curve"]})
+        lines += [f"\n**{n_bins} bins** (mean +- std over seeds of the evaluation return)\n",
+                  "| setting | seeds | " + " | ".join(f"{s} steps" for s in steps) + " | final alpha |",
+                  "|---|---|" + "---|" * len(steps) + "---|"]
+        for setting in SETTINGS:
+            group = [r for r in runs if r["n_bins"] == n_bins and r["setting"] == setting]
+            if not group:
+                continue
+            cells = []
+            for s in steps:
+                values = [c["mean"] for r in group for c in r["curve"] if c["timesteps"] == s]
+                cells.append(f"{np.mean(values):.0f} +- {np.std(values):.0f}" if values else "")
+            alpha = np.mean([r["ent_coef_final"] for r in group])
+            lines.append(f"| {setting} | {len(group)} | " + " | ".join(cells) + f" | {alpha:.3g} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("docs/benchmarks/entropy_sweep"))
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--n-bins", nargs="+", type=int, default=[9, 17])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--timesteps", type=int, default=6000)
+    parser.add_argument("--eval-freq", type=int, default=2000)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    todo = []
+    for setting, n_bins, seed in itertools.product(args.settings, args.n_bins, range(args.seeds)):
+        path = args.out / f"{setting.replace(' ', '_')}_d{n_bins}_s{seed}.json"
+        if not path.exists():
+            todo.append((path, (setting, n_bins, seed, args.timesteps, args.eval_freq, args.eval_episodes)))
+    print(f"{len(todo)} runs to do", flush=True)
+    start = time.time()
+    with ProcessPoolExecutor(args.workers) as pool:
+        futures = {pool.submit(run_one, *job): path for path, job in todo}
+        for done, future in enumerate(as_completed(futures), 1):
+            result = future.result()
+            write_atomic(futures[future], result)
+            elapsed = time.time() - start
+            print(f"[{done}/{len(todo)}] {futures[future].name}: final {result['curve'][-1]['mean']:.0f} "
+                  f"(ETA {elapsed / done * (len(todo) - done):.0f} s)", flush=True)
+    text = table(args.out)
+    (args.out / "table.md").write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_intsac import Discretize, IntegerBox, MultiDiscreteToBox, VecMultiDiscreteToBox
+from sb3_intsac.spaces import as_integers, grid_index, grid_value
+
+
+class RecordActionEnv(gym.Env):
+    """A one-step env with any action space that records the action it receives."""
+
+    def __init__(self, action_space: spaces.Space):
+        self.action_space = action_space
+        self.observation_space = spaces.Box(-1, 1, (2,), np.float32)
+        self.received = []
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        assert self.action_space.contains(action), f"{action!r} not in {self.action_space}"
+        self.received.append(action)
+        return np.zeros(2, np.float32), 0.0, False, False, {}
+
+
+INTEGER_SPACES = [spaces.Discrete(5), spaces.Discrete(3, start=-1), spaces.MultiDiscrete([2, 33, 5]),
+                  spaces.MultiDiscrete([4, 4], start=[1, -2])]
+
+
+def wrapped_envs():
+    yield MultiDiscreteToBox(gym.make("CartPole-v1"))
+    yield Discretize(gym.make("Pendulum-v1"), 9)
+    yield MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 17))
+    yield MultiDiscreteToBox(RecordActionEnv(spaces.MultiDiscrete([2, 33, 5])))
+
+
+@pytest.mark.parametrize("env", wrapped_envs(), ids=["cartpole", "pendulum-d9", "pendulum-d17-box", "multidiscrete"])
+def test_check_env(env):
+    gym_check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+
+
+@pytest.mark.parametrize("space", INTEGER_SPACES, ids=str)
+def test_round_trip_is_exact(space):
+    env = RecordActionEnv(space)
+    wrapped = MultiDiscreteToBox(env)
+    wrapped.reset(seed=0)
+    for _ in range(50):
+        original = space.sample()
+        box_action = np.atleast_1d(original - space.start).astype(np.float32)
+        assert wrapped.action_space.contains(box_action)
+        wrapped.step(box_action)
+        received = env.received[-1]
+        assert np.array_equal(received, original) and type(received) is type(original) or received == original
+        if isinstance(space, spaces.MultiDiscrete):
+            assert received.dtype == space.dtype
+
+
+@pytest.mark.parametrize("nvec", [[2], [9, 9], [2, 33, 5]])
+def test_grid_maps_round_trip(nvec):
+    nvec = np.array(nvec)
+    a_int = np.stack([np.arange(max(nvec)) % n for n in nvec], axis=1)
+    x = grid_value(a_int.astype(np.float32), nvec.astype(np.float32))
+    assert x.dtype == np.float32 and x.min() >= -1 and x.max() <= 1
+    assert np.array_equal(grid_index(x, nvec), a_int)
+    # The same floats that SB3's scale_action makes of the integer box's values (bit for bit).
+    box = IntegerBox(nvec)
+    scaled = 2.0 * ((a_int.astype(np.float32) - box.low) / (box.high - box.low)) - 1.0
+    assert np.array_equal(scaled, x)
+
+
+def test_integer_box_samples_uniformly_on_grid():
+    box = IntegerBox([2, 5, 33], seed=0)
+    samples = np.array([box.sample() for _ in range(20_000)])
+    assert samples.dtype == np.float32
+    assert np.array_equal(samples, np.round(samples)) and all(box.contains(s) for s in samples[:100])
+    for k, n in enumerate(box.nvec):
+        counts = np.bincount(samples[:, k].astype(int), minlength=n)
+        assert counts.size == n
+        assert np.abs(counts / len(samples) - 1 / n).max() < 0.02
+    assert not box.contains(np.array([0.5, 0, 0], np.float32))
+    assert box == IntegerBox([2, 5, 33]) and box != IntegerBox([2, 5, 32])
+
+
+@pytest.mark.parametrize("bad", [np.array([0.5, 3, 1]), np.array([2, 3, 1]), np.array([-1, 0, 0]),
+                                 np.array([np.nan, 0, 0]), np.array([0, 0])])
+def test_off_grid_actions_are_rejected(bad):
+    env = MultiDiscreteToBox(RecordActionEnv(spaces.MultiDiscrete([2, 33, 5])))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="not on the integer grid|shape"):
+        env.step(bad.astype(np.float32))
+    assert env.unwrapped.received == []
+
+
+def test_float_rounding_is_tolerated_but_not_more():
+    nvec = np.array([33])
+    assert as_integers(np.array([7 + 3e-6]), nvec) == 7
+    with pytest.raises(ValueError):
+        as_integers(np.array([7.01]), nvec)
+
+
+@pytest.mark.parametrize("n_bins", [2, 9, 17])
+def test_discretize_endpoint_grid(n_bins):
+    env = Discretize(gym.make("Pendulum-v1"), n_bins)
+    box = env.env.action_space
+    assert env.action_space == spaces.MultiDiscrete([n_bins])
+    values = np.array([env.action(np.array([a]))[0] for a in range(n_bins)])
+    expected = box.low[0] + np.arange(n_bins) * (box.high[0] - box.low[0]) / (n_bins - 1)
+    assert values[0] == box.low[0] and values[-1] == box.high[0]
+    np.testing.assert_allclose(values, expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="not in"):
+        env.action(np.array([n_bins]))
+
+
+def test_discretize_per_dimension_bins_and_bad_input():
+    class Box3(RecordActionEnv):
+        def __init__(self):
+            super().__init__(spaces.Box(np.array([-1, 0, -5]), np.array([1, 10, 5]), dtype=np.float32))
+
+    env = Discretize(Box3(), [3, 11, 2])
+    np.testing.assert_allclose(env.action(np.array([1, 7, 1])), [0, 7, 5])
+    with pytest.raises(ValueError, match="n >= 2"):
+        Discretize(Box3(), 1)
+    with pytest.raises(ValueError, match="entries"):
+        Discretize(Box3(), [3, 3])
+    with pytest.raises(ValueError, match="infinite"):
+        Discretize(RecordActionEnv(spaces.Box(-np.inf, np.inf, (2,), np.float32)), 5)
+    with pytest.raises(TypeError, match="Box"):
+        Discretize(gym.make("CartPole-v1"), 5)
+
+
+@pytest.mark.parametrize("space", [spaces.MultiBinary(3), spaces.Box(-1, 1, (2,)), spaces.MultiDiscrete([[2, 3], [4, 5]])],
+                         ids=str)
+def test_multidiscrete_to_box_rejects_other_spaces(space):
+    with pytest.raises(TypeError):
+        MultiDiscreteToBox(RecordActionEnv(space))
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1"])
+def test_vec_wrapper_maps_batches(env_id):
+    venv = VecMultiDiscreteToBox(make_vec_env(env_id, n_envs=3, seed=0))
+    venv.reset()
+    assert venv.action_space == IntegerBox([2])
+    venv.step(np.array([[0.0], [1.0], [1.0]], np.float32))
+    with pytest.raises(ValueError, match="not on the integer grid"):
+        venv.step(np.array([[0.0], [0.4], [1.0]], np.float32))
