@@ -9,6 +9,7 @@ import threading
 import venv
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
@@ -250,6 +251,12 @@ def test_shipped_hyperparams(algo: str):
         assert not {"use_sde", "sde_sample_freq"} & set(entry)
         policy_kwargs = zoo.evaluate_policy_kwargs(entry.get("policy_kwargs", {}))
         assert not {"log_std_init", "use_expln"} & set(policy_kwargs)
+    if algo != "sac":
+        # The PowerGym ids are registered by the launcher and have entries of their own
+        zoo.import_env_packages()
+        for env_id in ["PowerGym-13Bus-v0", "PowerGym-34Bus-v0", "PowerGym-123Bus-v0", "PowerGym-8500Node-v0"]:
+            assert env_id in gym.registry
+            zoo.check_entry(dict(hyperparams_dict[env_id]), algo)
     if algo != "ppo":
         reference_temperatures = {"ReacherBulletEnv-v0": 0.005, "HopperBulletEnv-v0": 0.05,
                                   "HalfCheetahBulletEnv-v0": 0.02, "Walker2DBulletEnv-v0": 0.06}  # fmt: skip
@@ -290,3 +297,14 @@ def test_installed_wheel_trains_from_outside_the_repo(tmp_path: Path):
     assert f"Loading hyperparameters from: {site_packages}" in result.stdout
     assert (workdir / "logs" / "intsac" / "Pendulum-v1_1" / "Pendulum-v1.zip").is_file()
     shutil.rmtree(environment)
+
+
+def test_bullet_entry_trains(tmp_path: Path):
+    # The shipped HopperBulletEnv-v0 entry as it is (warm-up only: learning_starts is 10000)
+    pytest.importorskip("pybullet_envs_gymnasium")
+    log_folder = tmp_path / "logs"
+    assert_ok(train("intsac", "HopperBulletEnv-v0", log_folder, n_timesteps=100, params=[]))
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "HopperBulletEnv-v0") / "HopperBulletEnv-v0.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [17, 17, 17]
+    assert model.ent_coef == 0.05
+    assert model.policy.net_arch == [400, 300]

@@ -50,3 +50,21 @@ ReacherBulletEnv-v0:
   <<: *pybullet-defaults
   n_timesteps: !!float 3e5
   ent_coef: 0.005
+
+# PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions (capacitors, regulator taps,
+# discrete batteries), so no n_bins; one episode is one day of 24 steps.
+# Not tuned: upstream PowerGym (siemens/powergym) ships no training script or hyperparameters, so these are
+# SB3's SAC defaults (ent_coef 'auto': target_entropy_fraction of the maximal entropy) with a 1e5-step
+# budget as a starting point. Tune with -optimize (docs/training.md) before quoting results.
+PowerGym-13Bus-v0: &powergym-defaults
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+
+PowerGym-34Bus-v0:
+  <<: *powergym-defaults
+
+PowerGym-123Bus-v0:
+  <<: *powergym-defaults
+
+PowerGym-8500Node-v0:
+  <<: *powergym-defaults

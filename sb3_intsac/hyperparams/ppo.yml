@@ -79,3 +79,20 @@ ReacherBulletEnv-v0:
                        activation_fn=nn.ReLU,
                        net_arch=dict(pi=[256, 256], vf=[256, 256])
                        )"
+
+# PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions already, nothing to
+# discretize; one episode is one day of 24 steps.
+# Not tuned: upstream PowerGym (siemens/powergym) ships no training script or hyperparameters, so these are
+# SB3's PPO defaults with a 1e5-step budget as a starting point, the same budget as intsac.yml.
+PowerGym-13Bus-v0: &powergym-defaults
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+
+PowerGym-34Bus-v0:
+  <<: *powergym-defaults
+
+PowerGym-123Bus-v0:
+  <<: *powergym-defaults
+
+PowerGym-8500Node-v0:
+  <<: *powergym-defaults
