@@ -25,9 +25,7 @@ def main(argv=None) -> int:
             print(f"(point {data.DATA_ENV_VAR} there, or leave it unset to use the user cache)")
         else:
             root = data.find_data_dir(args.folder, download=False)
-            absent = []
-            for folder in ("13Bus", "34Bus", "123Bus", "8500-Node"):
-                absent += data.verify_system(root, folder)
+            absent = data.verify_all(root)
             print(f"{root}: all files match the manifest" + (f"; absent optional files: {absent}" if absent else ""))
     except (data.PowerGymDataError, data.PowerGymDownloadError) as exc:
         print(f"error: {exc}", file=sys.stderr)

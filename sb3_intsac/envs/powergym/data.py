@@ -135,6 +135,18 @@ def verify_system(root: Union[str, Path], system_folder: str) -> list[str]:
     return absent
 
 
+def verify_all(root: Union[str, Path]) -> list[str]:
+    """Verify every manifest file under ``root``; return the optional files that are absent."""
+    root = Path(root)
+    absent = []
+    for entry in load_manifest().values():
+        if entry.path in OPTIONAL_FILES and not (root / entry.path).exists():
+            absent.append(entry.path)
+            continue
+        verify_file(root, entry)
+    return absent
+
+
 def default_cache_dir() -> Path:
     """The per-user cache folder for this commit's data."""
     if sys.platform.startswith("win"):
@@ -192,11 +204,19 @@ def _download_one(url: str, dest: Path, entry: ManifestEntry, timeout: float) ->
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout) as response:
+            expected = response.headers.get("Content-Length")
+            received = 0
             while True:
                 chunk = response.read(1 << 16)
                 if not chunk:
                     break
                 out.write(chunk)
+                received += len(chunk)
+            if expected is not None and received != int(expected):
+                raise PowerGymDownloadError(
+                    f"download of {url} was cut short ({received} of {expected} bytes); nothing was written. "
+                    "Run the download again."
+                )
         data = tmp.read_bytes()
         digest = git_blob_sha1(data)
         if digest != entry.sha1:
@@ -249,6 +269,8 @@ def fetch(
                 warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped")
                 continue
             raise PowerGymDownloadError(f"could not download {url}: HTTP {exc.code} {exc.reason}. {HOW_TO_GET}") from None
+        except PowerGymDownloadError:
+            raise
         except PowerGymDataError as exc:
             if p in OPTIONAL_FILES:
                 warnings.warn(f"optional PowerGym file {p} skipped: {exc}")

@@ -1,0 +1,447 @@
+"""PowerGym environments: fidelity to upstream's reference traces, gymnasium semantics, independence, errors.
+
+The data folder comes from ``$SB3_INTSAC_POWERGYM_DATA`` (CI: ``../shared/powergym``), else
+``<repo>/../shared/powergym``; it also holds the reference episodes in ``traces/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (dss-python)")
+
+import gymnasium as gym  # noqa: E402
+
+import sb3_intsac.envs.powergym as pg  # noqa: E402
+from sb3_intsac.envs.powergym import PowerGymEnv  # noqa: E402
+from sb3_intsac.envs.powergym.env import parse_upstream_name, reward_weights, upstream_scale  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _data_dir() -> Path:
+    if os.environ.get(pg.DATA_ENV_VAR):
+        path = Path(os.environ[pg.DATA_ENV_VAR])
+        assert (path / "systems").is_dir(), f"{pg.DATA_ENV_VAR}={path} holds no systems/ folder"
+        return path
+    path = REPO_ROOT.parent / "shared" / "powergym"
+    if not (path / "systems").is_dir():
+        pytest.skip(f"no PowerGym data: set {pg.DATA_ENV_VAR} to a folder holding upstream's systems/")
+    return path
+
+
+@pytest.fixture(scope="module")
+def data_dir() -> Path:
+    return _data_dir()
+
+
+def _traces() -> list[str]:
+    try:
+        folder = _data_dir() / "traces"
+    except pytest.skip.Exception:
+        return []
+    return sorted(p.stem for p in folder.glob("*.npz"))
+
+
+def _snapshot(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*")}
+
+
+# ---------------------------------------------------------------------------------------------- fidelity
+@pytest.mark.parametrize("trace", _traces() or ["13Bus_0"])
+def test_matches_reference_trace(data_dir, trace):
+    ref = np.load(data_dir / "traces" / f"{trace}.npz")
+    meta = json.loads(str(ref["meta_json"]))
+    system, profile = meta["env_name"], meta["profile"]
+    env = PowerGymEnv(system, data_dir=data_dir)
+    w = reward_weights(system)
+    assert [w[k] for k in ("power_w", "cap_w", "reg_w", "soc_w", "dis_w")] == [
+        float(ref[k]) for k in ("power_w", "cap_w", "reg_w", "soc_w", "dis_w")
+    ]
+    assert env.cap_names == list(ref["cap_names"])
+    assert env.reg_names == list(ref["reg_names"])
+    assert env.bat_names == list(ref["bat_names"])
+    assert env.load_names == list(ref["load_names"])
+    assert env.bus_names == list(ref["bus_names"])
+    assert env.bus_nnodes.tolist() == ref["bus_nnodes"].tolist()
+    assert env.num_profiles == meta["num_profiles"]
+    assert env.nvec.tolist() == meta["action_nvec"]
+    np.testing.assert_allclose(env.profiles[profile].T, ref["load_mult"], rtol=0, atol=1e-12)
+
+    for episode in range(2):  # the second episode starts from a soft reset of a used circuit
+        obs, info = env.reset(options={"load_profile": profile})
+        assert info["load_profile"] == profile and info["converged"]
+        np.testing.assert_allclose(obs, ref["obs0"], rtol=0, atol=1e-5)
+        assert env.circuit.hour == 0
+        for k, action in enumerate(ref["actions"]):
+            obs, reward, terminated, truncated, info = env.step(action)
+            np.testing.assert_allclose(obs, ref["obs"][k], rtol=0, atol=1e-5, err_msg=f"step {k}")
+            assert reward == pytest.approx(ref["reward"][k], abs=1e-6)
+            for key in ("power_loss_ratio", "vol_reward", "ctrl_reward", "av_cap_err", "av_reg_err",
+                        "av_dis_err", "av_soc_err", "av_soc"):
+                assert info[key] == pytest.approx(ref[f"info_{key}"][k], abs=1e-6), (key, k)
+            assert info["converged"]
+            assert not terminated and truncated == (k == 23)
+            # internal device state against upstream's read-backs
+            np.testing.assert_array_equal(env.bat_state, ref["bat_state"][k + 1])
+            np.testing.assert_allclose(env.bat_kwh, ref["bat_kwh"][k + 1], atol=0)
+            np.testing.assert_allclose(env.bat_actual_kw, ref["bat_actual_kw"][k + 1], atol=1e-6)
+            np.testing.assert_allclose(env.circuit.regulator_taps(), ref["reg_tap"][k + 1], atol=1e-12)
+            np.testing.assert_array_equal(env.circuit.capacitor_states(), ref["cap_state"][k + 1])
+            assert env.circuit.losses_kw() == pytest.approx(ref["loss_kw"][k + 1][0], abs=1e-6)
+            assert env.circuit.hour == ref["hour"][k + 1]
+        assert sum(ref["reward"]) == pytest.approx(float(np.sum(ref["reward_check"])), abs=1e-9)
+
+
+def test_soft_reset_is_bit_identical_to_recompile(data_dir):
+    """The default soft reset gives the very numbers of upstream's recompile-every-reset."""
+    soft = PowerGymEnv("34Bus", data_dir=data_dir)
+    compiled = PowerGymEnv("34Bus", data_dir=data_dir, reset_mode="compile")
+    rng = np.random.default_rng(1)
+    for profile in (3, 3, 11):
+        actions = rng.integers(0, soft.nvec, size=(6, len(soft.nvec)))
+        a, _ = soft.reset(options={"load_profile": profile})
+        b, _ = compiled.reset(options={"load_profile": profile})
+        np.testing.assert_array_equal(a, b)
+        for action in actions:
+            a, ra, *_ = soft.step(action)
+            b, rb, *_ = compiled.step(action)
+            np.testing.assert_array_equal(a, b)
+            assert ra == rb
+
+
+# ---------------------------------------------------------------------------------------------- gymnasium
+def test_gymnasium_semantics(data_dir):
+    env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
+    assert env.spec.max_episode_steps == 24
+    obs, info = env.reset(seed=3)
+    assert obs.dtype == np.float32 and obs in env.observation_space
+    assert info["load_profile"] in env.unwrapped.profile_pool
+    again, info2 = env.reset(seed=3)
+    assert info2["load_profile"] == info["load_profile"]
+    np.testing.assert_array_equal(obs, again)
+    for k in range(24):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert obs.dtype == np.float32 and obs in env.observation_space
+        assert isinstance(reward, float) and np.isfinite(reward)
+        assert terminated is False and truncated == (k == 23)
+        assert reward == pytest.approx(
+            -env.unwrapped.power_w * info["power_loss_ratio"] + info["vol_reward"] + info["ctrl_reward"], abs=1e-12
+        )
+    # train/test split: even/odd profile indices, drawn from the env's RNG
+    unwrapped = env.unwrapped
+    assert unwrapped.num_profiles == 73
+    assert set(unwrapped.profile_pool.tolist()) == set(range(0, 73, 2))
+    test_env = PowerGymEnv("13Bus", data_dir=data_dir, load_profiles="test")
+    drawn = {test_env.reset(seed=s)[1]["load_profile"] for s in range(30)}
+    assert drawn <= set(range(1, 73, 2)) and len(drawn) > 5
+    only = PowerGymEnv("13Bus", data_dir=data_dir, load_profiles=[5, 7])
+    assert {only.reset()[1]["load_profile"] for _ in range(20)} == {5, 7}
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"continuous_battery": True, "soc_penalty": True}])
+def test_env_checkers(data_dir, kwargs):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    if not kwargs:  # SB3 has no Tuple action spaces, so its checker is for the discrete-battery env
+        from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            sb3_check_env(env.unwrapped)
+
+
+def test_upstream_names_and_weights(data_dir):
+    assert parse_upstream_name("123Bus_soc_s1.5") == {"system": "123Bus", "soc_penalty": True, "scale": 1.5}
+    assert parse_upstream_name("34Bus_cbat_soc") == {"system": "34Bus", "continuous_battery": True, "soc_penalty": True}
+    assert parse_upstream_name("13Bus_s15") == {"system": "13Bus", "scale": 15.0}
+    assert parse_upstream_name("8500Node_s2.25")["scale"] == 2.25
+    for bad in ("13bus", "13Bus_soc_cbat", "13Bus_s", "123Bus_s1.5x", "9Bus"):
+        with pytest.raises(ValueError, match="unknown PowerGym env name"):
+            parse_upstream_name(bad)
+    # upstream's own regex (bug B9): one digit after the optional "x." part
+    assert upstream_scale("13Bus_s15") == 1.0 and upstream_scale("13Bus_s10") == 1.0
+    assert upstream_scale("13Bus_s2.25") == 2.2 and upstream_scale("13Bus_s1.5") == 1.5
+    assert upstream_scale("13Bus_soc") is None
+    assert reward_weights("123Bus", soc_penalty=True, scale=1.5)["soc_w"] == pytest.approx(500 / 33 * 2.25)
+    assert reward_weights("8500Node") == {"power_w": 1.0, "cap_w": 1 / 33, "reg_w": 1 / 33, "soc_w": 0.0, "dis_w": 200 / 33}
+
+    env = pg.make("13Bus_soc_s1.5", data_dir=data_dir)
+    base = PowerGymEnv("13Bus", data_dir=data_dir)
+    assert env.spec.id == "PowerGym-13Bus-v0"
+    u = env.unwrapped
+    assert u.scale == 1.5 and u.soc_w == pytest.approx(20 / 33 * 2.25) and u.dis_w == pytest.approx(1 / 33)
+    np.testing.assert_allclose(u.profiles, 1.5 * base.profiles, rtol=1e-15)
+    assert pg.make_upstream("13Bus_s15", data_dir=data_dir, upstream_scale_parsing=True).scale == 1.0
+
+
+def test_soc_penalty_only_at_the_last_step(data_dir):
+    env = PowerGymEnv("13Bus", data_dir=data_dir, soc_penalty=True)
+    env.reset(options={"load_profile": 0})
+    discharge = np.array([1, 1, 16, 16, 16, 32])
+    for k in range(24):
+        _, _, _, truncated, info = env.step(discharge)
+        soc_err = info["av_soc_err"]
+        expected_ctrl = -(env.dis_w * 1.0 + (env.soc_w * soc_err if k == 23 else 0.0))
+        if k > 0:
+            assert info["ctrl_reward"] == pytest.approx(expected_ctrl, abs=1e-9) or info["av_dis_err"] < 1
+    assert truncated and soc_err > 0
+
+
+def test_continuous_battery_matches_discrete_levels(data_dir):
+    """A Box command (i-16)/16 is the discrete level i while no energy limit is hit."""
+    disc = PowerGymEnv("13Bus", data_dir=data_dir)
+    cont = PowerGymEnv("13Bus", data_dir=data_dir, continuous_battery=True)
+    disc.reset(options={"load_profile": 4})
+    cont.reset(options={"load_profile": 4})
+    assert isinstance(cont.action_space, gym.spaces.Tuple)
+    for level in (24, 20, 16, 28):
+        a, ra, *_ = disc.step(np.array([1, 0, 10, 20, 30, level]))
+        b, rb, *_ = cont.step((np.array([1, 0, 10, 20, 30]), np.array([(level - 16) / 16], dtype=np.float32)))
+        np.testing.assert_array_equal(a, b)
+        assert ra == pytest.approx(rb, abs=1e-12)
+    flat, *_ = cont.step(np.array([1, 0, 10, 20, 30, 0.25]))  # a flat vector works too
+    assert flat in cont.observation_space
+
+
+# ---------------------------------------------------------------------------------------------- independence
+def test_independent_envs_and_unchanged_cwd(data_dir):
+    cwd = os.getcwd()
+    before = _snapshot(data_dir)
+    rng = np.random.default_rng(0)
+    specs = [("13Bus", 2), ("13Bus", 9), ("123Bus", 1)]
+    actions = {}
+    alone = {}
+    for system, profile in specs:
+        env = PowerGymEnv(system, data_dir=data_dir)
+        acts = rng.integers(0, env.nvec, size=(24, len(env.nvec)))
+        actions[(system, profile)] = acts
+        obs = [env.reset(options={"load_profile": profile})[0]]
+        obs += [env.step(a)[0] for a in acts]
+        alone[(system, profile)] = np.array(obs)
+        env.close()
+    envs = {s: PowerGymEnv(s[0], data_dir=data_dir) for s in specs}
+    together = {s: [e.reset(options={"load_profile": s[1]})[0]] for s, e in envs.items()}
+    for k in range(24):
+        for s, e in envs.items():
+            together[s].append(e.step(actions[s][k])[0])
+    for s in specs:
+        np.testing.assert_array_equal(np.array(together[s]), alone[s], err_msg=str(s))
+    assert os.getcwd() == cwd
+    assert _snapshot(data_dir) == before, "the env wrote into the data folder"
+
+
+def test_vec_envs_and_eval_callback(data_dir):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    kwargs = {"data_dir": str(data_dir)}
+    dummy = make_vec_env("PowerGym-13Bus-v0", n_envs=2, seed=0, vec_env_cls=DummyVecEnv, env_kwargs=kwargs)
+    sub = make_vec_env(
+        "PowerGym-13Bus-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv, env_kwargs=kwargs,
+        vec_env_kwargs={"start_method": "fork"},
+    )
+    a, b = dummy.reset(), sub.reset()
+    np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(0)
+    nvec = dummy.action_space.nvec
+    for _ in range(30):  # crosses an episode end (auto-reset)
+        act = rng.integers(0, nvec, size=(2, len(nvec)))
+        oa, ra, da, _ = dummy.step(act)
+        ob, rb, db, _ = sub.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, np.float32(rb))  # DummyVecEnv keeps float32 rewards
+        np.testing.assert_array_equal(da, db)
+    sub.close()
+
+    eval_env = make_vec_env("PowerGym-13Bus-v0", n_envs=1, seed=1, env_kwargs={**kwargs, "load_profiles": "test"})
+    callback = EvalCallback(eval_env, n_eval_episodes=1, eval_freq=64, verbose=0)
+    model = PPO("MlpPolicy", dummy, n_steps=32, batch_size=32, n_epochs=1, policy_kwargs={"net_arch": [32]}, seed=0)
+    model.learn(128, callback=callback)
+    assert callback.last_mean_reward < 0 and np.isfinite(callback.last_mean_reward)
+
+
+# ---------------------------------------------------------------------------------------------- errors
+def test_bad_actions_name_the_device(data_dir):
+    env = PowerGymEnv("13Bus", data_dir=data_dir)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(6, dtype=int))
+    env.reset(options={"load_profile": 0})
+    good = np.array([1, 0, 16, 16, 16, 16])
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        env.step(good[:5])
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        env.step(good.reshape(2, 3))
+    with pytest.raises(ValueError, match="Capacitor.cap2 must be in 0..1, got 2"):
+        env.step(np.array([1, 2, 16, 16, 16, 16]))
+    with pytest.raises(ValueError, match="Regulator.reg3 must be in 0..32, got 33"):
+        env.step(np.array([1, 0, 16, 16, 33, 16]))
+    with pytest.raises(ValueError, match="Battery.batt1 must be in 0..32, got -1"):
+        env.step(np.array([1, 0, 16, 16, 16, -1]))
+    with pytest.raises(ValueError, match="Regulator.reg1 must be an integer, got 16.5"):
+        env.step(np.array([1, 0, 16.5, 16, 16, 16]))
+    with pytest.raises(ValueError, match="must be integers"):
+        env.step(np.array(["a"] * 6))
+    obs, *_ = env.step(good.astype(np.float32))  # integral floats are integers
+    assert obs in env.observation_space
+    cont = PowerGymEnv("13Bus", data_dir=data_dir, continuous_battery=True)
+    cont.reset()
+    with pytest.raises(ValueError, match=r"Battery.batt1 must be in \[-1, 1\]"):
+        cont.step((good[:5], np.array([1.5])))
+    with pytest.raises(ValueError, match="battery action must have shape"):
+        cont.step((good[:5], np.array([0.5, 0.5])))
+    with pytest.raises(ValueError, match="does not exist: 13Bus has 73 profiles"):
+        env.reset(options={"load_profile": 73})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"profile": 1})
+    with pytest.raises(ValueError, match="unknown PowerGym system"):
+        PowerGymEnv("14Bus", data_dir=data_dir)
+    with pytest.raises(ValueError, match="scale must be a positive number"):
+        PowerGymEnv("13Bus", data_dir=data_dir, scale=-1)
+
+
+def test_missing_and_corrupt_data_files(data_dir, tmp_path):
+    import shutil
+
+    copy = tmp_path / "pg"
+    shutil.copytree(data_dir / "systems" / "13Bus", copy / "systems" / "13Bus")
+    PowerGymEnv("13Bus", data_dir=copy)  # a faithful copy works
+    (copy / "systems" / "13Bus" / "IEEELineCodes.dss").unlink()
+    with pytest.raises(pg.PowerGymDataError, match=r"missing: .*IEEELineCodes\.dss.*python -m sb3_intsac\.envs\.powergym download"):
+        PowerGymEnv("13Bus", data_dir=copy)
+    shutil.copy(data_dir / "systems" / "13Bus" / "IEEELineCodes.dss", copy / "systems" / "13Bus")
+    battery = copy / "systems" / "13Bus" / "Battery.csv"
+    battery.write_text(battery.read_text().replace("200", "300"))
+    with pytest.raises(pg.PowerGymDataError, match=r"corrupt: .*Battery\.csv.*SB3_INTSAC_POWERGYM_DATA"):
+        PowerGymEnv("13Bus", data_dir=copy)
+    with pytest.raises(pg.PowerGymDataError, match="does not exist"):
+        PowerGymEnv("13Bus", data_dir=tmp_path / "nowhere")
+
+
+def test_non_convergence_is_reported_not_raised(data_dir):
+    env = PowerGymEnv("123Bus", data_dir=data_dir)
+    env.reset(options={"load_profile": 0})
+    env.circuit.command("Set Maxiterations=1")
+    rng = np.random.default_rng(0)
+    obs, reward, terminated, truncated, info = env.step(rng.integers(0, env.nvec))
+    assert info["converged"] is False
+    assert np.isfinite(reward) and obs in env.observation_space and not terminated
+    for _ in range(23):  # the episode goes on to its time limit
+        obs, reward, terminated, truncated, info = env.step(rng.integers(0, env.nvec))
+        assert obs in env.observation_space and np.isfinite(reward)
+    assert truncated
+    # the next reset recompiles (restoring Maxiterations=50) and is exact again
+    obs, info = env.reset(options={"load_profile": 0})
+    ref = PowerGymEnv("123Bus", data_dir=data_dir).reset(options={"load_profile": 0})[0]
+    assert info["converged"]
+    np.testing.assert_array_equal(obs, ref)
+
+
+# ---------------------------------------------------------------------------------------------- variants
+def test_dss_control_baseline(data_dir):
+    env = PowerGymEnv("13Bus", data_dir=data_dir, dss_control=True)
+    agent = PowerGymEnv("13Bus", data_dir=data_dir)
+    env.reset(options={"load_profile": 0})
+    agent.reset(options={"load_profile": 0})
+    total, moved = 0.0, False
+    for k in range(24):
+        obs, reward, terminated, truncated, info = env.step(None)  # the action is ignored
+        total += reward
+        assert obs in env.observation_space and info["converged"]
+        assert info["av_dis_err"] == 0 and np.all(env.bat_cmd_kw == 0)
+        moved |= bool(np.any(env.reg_tap_number != 32))
+        assert info["av_reg_err"] == pytest.approx(np.abs(info["av_reg_err"]))
+    assert moved, "OpenDSS's regulator controls never moved a tap"
+    # all taps at 32 and caps closed is what the agent env does with a constant action
+    idle = sum(agent.step(np.array([1, 1, 32, 32, 32, 16]))[1] for _ in range(24))
+    assert total > idle, "utility control should beat leaving every tap at its maximum"
+
+
+def test_corrected_physics_is_opt_in(data_dir):
+    faithful = PowerGymEnv("123Bus", data_dir=data_dir)
+    corrected = PowerGymEnv("123Bus", data_dir=data_dir, physics="corrected")
+    with pytest.raises(ValueError, match="physics"):
+        PowerGymEnv("123Bus", data_dir=data_dir, physics="fixed")
+    action = np.array([1] * 4 + [16] * 7 + [32] * 4)
+    for env in (faithful, corrected):
+        env.reset(options={"load_profile": 0})
+        env.step(action)
+    # B6: upstream's mis-rated delta batteries (batt3, batt4) deliver about 2.5x the command
+    ratio_f = -faithful.bat_actual_kw / faithful.bat_cmd_kw
+    ratio_c = -corrected.bat_actual_kw / corrected.bat_cmd_kw
+    assert ratio_f[2] > 2.0 and ratio_f[3] > 2.0
+    assert np.all(ratio_c < 1.2) and np.all(ratio_c > 0.7)  # off-nominal voltage only (generator Model=1)
+    gens = corrected.circuit.dss.ActiveCircuit.Generators
+    gens.Name = "batt1"
+    assert gens.kvar / gens.kW == pytest.approx(np.tan(np.arccos(0.95)))  # B5 fixed
+    gens = faithful.circuit.dss.ActiveCircuit.Generators
+    gens.Name = "batt1"
+    assert gens.kvar / gens.kW == pytest.approx(1 / 0.95)
+    assert corrected.bat_kwh[0] != round(corrected.bat_kwh[0])  # B7: no kWh rounding
+
+
+def test_8500node_needs_its_load_shape_or_the_substitute(data_dir):
+    if (data_dir / "systems" / "8500-Node" / "loadshape" / "bic_loadshape.csv").exists():
+        pytest.skip("this data copy has bic_loadshape.csv")
+    with pytest.raises(pg.PowerGymDataError, match=r"bic_loadshape\.csv.*substitute_load_shape=True"):
+        PowerGymEnv("8500Node", data_dir=data_dir)
+    env = gym.make("PowerGym-8500Node-v0", data_dir=data_dir, substitute_load_shape=True)
+    u = env.unwrapped
+    assert u.num_profiles == 1 and len(u.load_names) == 1177 and u.obs_dim == 8573
+    assert (u.n_cap, u.n_reg, u.n_bat) == (10, 12, 10)
+    obs, info = env.reset(seed=0)
+    assert info["load_profile"] == 0 and obs in env.observation_space
+    assert obs[: u.circuit.num_nodes].max() == pytest.approx(1.39, abs=0.01)  # B3: the over-voltaged reset state
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(rng.integers(0, u.nvec))
+        assert obs in env.observation_space and info["converged"] and np.isfinite(reward)
+
+
+def test_render_rgb_array(data_dir):
+    env = gym.make("PowerGym-123Bus-v0", data_dir=data_dir, render_mode="rgb_array")
+    env.reset(options={"load_profile": 0})
+    first = env.render()
+    assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
+    env.step(np.array([0] * 4 + [0] * 7 + [32] * 4))
+    second = env.render()
+    assert second.shape == first.shape and np.any(first != second)
+    assert PowerGymEnv("13Bus", data_dir=data_dir).render() is None
+
+
+# ---------------------------------------------------------------------------------------------- training
+def test_ppo_trains_on_13bus(data_dir):
+    from stable_baselines3 import PPO
+
+    env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [32]}, seed=0)
+    model.learn(256)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert env.action_space.contains(action)
+
+
+def test_integer_sac_trains_on_13bus(data_dir):
+    try:
+        from sb3_intsac import IntegerSAC
+    except ImportError:
+        pytest.skip("sb3_intsac.IntegerSAC is not available")
+    env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
+    model = IntegerSAC(
+        "MlpPolicy", env, learning_starts=64, batch_size=32, buffer_size=1000,
+        policy_kwargs={"net_arch": [32]}, seed=0,
+    )
+    model.learn(200)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert env.action_space.contains(np.asarray(action))
