@@ -239,6 +239,11 @@ def test_independent_envs_and_unchanged_cwd(data_dir):
         np.testing.assert_array_equal(np.array(together[s]), alone[s], err_msg=str(s))
     assert os.getcwd() == cwd
     assert _snapshot(data_dir) == before, "the env wrote into the data folder"
+    for e in envs.values():
+        e.close()
+        e.close()  # idempotent
+        with pytest.raises(RuntimeError, match="closed"):
+            e.reset()
 
 
 def test_vec_envs_and_eval_callback(data_dir):
@@ -249,9 +254,10 @@ def test_vec_envs_and_eval_callback(data_dir):
 
     kwargs = {"data_dir": str(data_dir)}
     dummy = make_vec_env("PowerGym-13Bus-v0", n_envs=2, seed=0, vec_env_cls=DummyVecEnv, env_kwargs=kwargs)
+    # SB3's default start method (forkserver) starts fresh interpreters: the module-prefixed id imports
+    # the registration there
     sub = make_vec_env(
-        "PowerGym-13Bus-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv, env_kwargs=kwargs,
-        vec_env_kwargs={"start_method": "fork"},
+        "sb3_intsac.envs.powergym:PowerGym-13Bus-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv, env_kwargs=kwargs
     )
     a, b = dummy.reset(), sub.reset()
     np.testing.assert_array_equal(a, b)

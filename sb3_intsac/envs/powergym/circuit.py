@@ -259,9 +259,8 @@ class Circuit:
     def set_regulators(self, tap_numbers, ratios, write_num_taps: bool = True) -> None:
         """Set each tap ratio; ``write_num_taps`` keeps PowerGym's NumTaps=tap-number quirk (B11)."""
         xf = self.dss.ActiveCircuit.Transformers
-        for k, wdg, n, r in zip(self._reg_idx, self._reg_wdg, tap_numbers, ratios):
-            xf.idx = k
-            xf.Wdg = wdg
+        for k, n, r in zip(self._reg_idx, tap_numbers, ratios):
+            xf.idx = k  # the active winding stays the one reset_regulators() chose
             if write_num_taps:
                 xf.NumTaps = int(n)
             xf.Tap = float(r)
@@ -282,11 +281,11 @@ class Circuit:
     def generator_powers_kw(self) -> np.ndarray:
         """``TotalPowers[0]`` of each battery generator (kW, > 0 = power into the device = charging)."""
         c = self.dss.ActiveCircuit
-        out = np.empty(len(self._bat_elements))
-        for i, name in enumerate(self._bat_elements):
+        out = []
+        for name in self._bat_elements:
             c.SetActiveElement(name)
-            out[i] = c.ActiveCktElement.TotalPowers[0]
-        return out
+            out.append(c.ActiveCktElement.TotalPowers[0])
+        return np.array(out, dtype=np.float64)
 
     def node_voltages_pu(self) -> np.ndarray:
         """Per-unit node voltages in PowerGym's layout (buses in AllBusNames order, nodes sorted)."""
@@ -354,6 +353,13 @@ class Circuit:
 
     def command(self, text: str) -> None:
         self.dss.Text.Command = text
+
+    def close(self) -> None:
+        """Clear the context's circuit and free its memory."""
+        try:
+            self.dss.ClearAll()
+        except DSSException:  # pragma: no cover
+            pass
 
 
 def kvar_from_pf(kw: float, pf: float) -> float:

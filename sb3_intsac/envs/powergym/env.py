@@ -228,6 +228,13 @@ class PowerGymEnv(gym.Env):
         # avail_kw[i, b] = (i - 16) * max_kw / 16  (> 0 discharge)
         self.bat_avail_kw = (np.arange(BAT_ACT_NUM)[:, None] - BAT_MODE_NUM) * self.bat_delta_kw[None, :]
         self.bat_duration = c.dss.ActiveCircuit.Solution.StepSize / 3600.0
+        # plain-Python copies for the per-step arithmetic on a handful of devices
+        self._bat_max_kw_list = self.bat_max_kw.tolist()
+        self._bat_max_kwh_list = self.bat_max_kwh.tolist()
+        self._bat_delta_list = self.bat_delta_kw.tolist()
+        self._bat_avail_list = self.bat_avail_kw.T.tolist()
+        self._bat_pf_list = self.bat_pf.tolist()
+        self._bat_tan_phi = [math.tan(math.acos(pf)) for pf in self._bat_pf_list]
 
         # ---- spaces
         self.nvec = np.array([2] * self.n_cap + [REG_ACT_NUM] * self.n_reg + [BAT_ACT_NUM] * self.n_bat, dtype=np.int64)
@@ -326,6 +333,8 @@ class PowerGymEnv(gym.Env):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)
+        if self.circuit is None:
+            raise RuntimeError("the env is closed")
         options = dict(options or {})
         profile = options.pop("load_profile", None)
         if options:
@@ -367,74 +376,79 @@ class PowerGymEnv(gym.Env):
         self.bat_actual_kw = np.zeros(self.n_bat)
 
     def step(self, action):
-        if self.load_profile is None:
-            raise RuntimeError("call reset() before step()")
+        if self.load_profile is None or self.circuit is None:
+            raise RuntimeError("call reset() before step()" if self.circuit is not None else "the env is closed")
         c = self.circuit
+        n_bat = self.n_bat
         if self.dss_control:
             # baseline (upstream's dss_step): OpenDSS's controllers act, the action is ignored
             prev_caps, prev_taps = c.capacitor_states(), self._tap_numbers(c.regulator_taps())
-            self.bat_cmd_kw = np.zeros(self.n_bat)
-            self.bat_state = np.full(self.n_bat, BAT_MODE_NUM, dtype=np.int64)
-            dis_err = np.zeros(self.n_bat)
+            kw, dis_err = [0.0] * n_bat, [0.0] * n_bat
+            self.bat_state = np.full(n_bat, BAT_MODE_NUM, dtype=np.int64)
         else:
             caps, taps, bat = self._parse_action(action)
-            cap_diff = np.abs(self.cap_status - caps).astype(np.float64)
-            self.cap_status = caps
-            c.set_capacitors(caps)
-            ratios = taps * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP
-            reg_diff = np.abs((self.reg_tap - ratios) / REG_TAP_STEP)
-            self.reg_tap_number, self.reg_tap = taps, ratios
-            c.set_regulators(taps, ratios, write_num_taps=not self._corrected)
+            cap_list, tap_list = caps.tolist(), taps.tolist()
+            cap_diff = sum(abs(p - a) for p, a in zip(self.cap_status.tolist(), cap_list))
+            ratios = [n * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP for n in tap_list]
+            reg_diff = sum(abs((p - r) / REG_TAP_STEP) for p, r in zip(self.reg_tap.tolist(), ratios))
+            self.cap_status, self.reg_tap_number, self.reg_tap = caps, taps, np.array(ratios)
+            c.set_capacitors(cap_list)
+            c.set_regulators(tap_list, ratios, write_num_taps=not self._corrected)
             kw, dis_err = self._battery_command(bat)
-            kvar = kw * np.tan(np.arccos(self.bat_pf)) if self._corrected else kw / self.bat_pf
+            if self._corrected:
+                kvar = [p * q for p, q in zip(kw, self._bat_tan_phi)]
+            else:
+                kvar = [p / pf for p, pf in zip(kw, self._bat_pf_list)]  # B5
             c.set_generators(kw, kvar)
-            self.bat_cmd_kw = kw
+        self.bat_cmd_kw = np.array(kw)
         converged = c.solve()
-        if not converged:
-            self._needs_compile = True  # start the next episode from a fresh compile
         if self.dss_control:
             self.cap_status = c.capacitor_states()
             self.reg_tap = c.regulator_taps()
             self.reg_tap_number = self._tap_numbers(self.reg_tap)
-            cap_diff = np.abs(prev_caps - self.cap_status).astype(np.float64)
-            reg_diff = np.abs(prev_taps - self.reg_tap_number).astype(np.float64)
-        actual = c.generator_powers_kw() if self.n_bat else np.zeros(0)
-        if not np.all(np.isfinite(actual)):
-            actual = np.nan_to_num(actual)
-            converged = False
+            cap_diff = float(np.abs(prev_caps - self.cap_status).sum())
+            reg_diff = float(np.abs(prev_taps - self.reg_tap_number).sum())
+
+        # batteries: energy from the actual power, errors from the commanded one
+        actual = c.generator_powers_kw()
+        if n_bat and not np.isfinite(actual).all():
+            actual, converged = np.nan_to_num(actual), False
         self.bat_actual_kw = actual
-        kwh = np.clip(self.bat_kwh + actual * self.bat_duration, 0.0, self.bat_max_kwh)
+        kwh = np.minimum(np.maximum(self.bat_kwh + actual * self.bat_duration, 0.0), self.bat_max_kwh)
         self.bat_kwh = kwh if self._corrected else np.rint(kwh)  # B7: Python round(), ties to even
         self.bat_soc = self.bat_kwh / self.bat_max_kwh
-        soc_err = np.abs(self.bat_soc - self.bat_initial_soc)
+        soc_err = float(np.abs(self.bat_soc - self.bat_initial_soc).sum()) if n_bat else 0.0
+        dis_err = sum(dis_err)
         self.t += 1
         self._steps += 1
 
         voltages = c.node_voltages_pu()
-        if not np.all(np.isfinite(voltages)):
-            converged = False
         loss_ratio = -c.losses_kw() / c.total_power_kw()
-        if not math.isfinite(loss_ratio):
-            loss_ratio, converged = 1.0, False
+        if not (math.isfinite(loss_ratio) and np.isfinite(voltages).all()):
+            converged = False
+            voltages = np.nan_to_num(voltages, nan=0.0, posinf=0.0, neginf=0.0)
+            if not math.isfinite(loss_ratio):
+                loss_ratio = 1.0
+        if not converged:
+            self._needs_compile = True  # start the next episode from a fresh compile
         loss_ratio = min(max(loss_ratio, 0.0), 1.0)
-        vol_reward = self._voltage_reward(np.nan_to_num(voltages, nan=0.0))
-        soc_term = self.soc_w * soc_err.sum() if self.t == self.horizon else 0.0
-        ctrl_reward = -(self.cap_w * cap_diff.sum() + self.reg_w * reg_diff.sum() + soc_term + self.dis_w * dis_err.sum())
+        vol_reward = self._voltage_reward(voltages)
+        soc_term = self.soc_w * soc_err if self.t == self.horizon else 0.0
+        ctrl_reward = -(self.cap_w * cap_diff + self.reg_w * reg_diff + soc_term + self.dis_w * dis_err)
         reward = -self.power_w * loss_ratio + vol_reward + ctrl_reward
         info = {
             "power_loss_ratio": loss_ratio,
             "vol_reward": vol_reward,
             "ctrl_reward": ctrl_reward,
-            "av_cap_err": cap_diff.sum() / (self.n_cap + 1e-10),
-            "av_reg_err": reg_diff.sum() / (self.n_reg + 1e-10),
-            "av_dis_err": dis_err.sum() / (self.n_bat + 1e-10),
-            "av_soc_err": soc_err.sum() / (self.n_bat + 1e-10),
-            "av_soc": self.bat_soc.sum() / (self.n_bat + 1e-10),
+            "av_cap_err": cap_diff / (self.n_cap + 1e-10),
+            "av_reg_err": reg_diff / (self.n_reg + 1e-10),
+            "av_dis_err": dis_err / (n_bat + 1e-10),
+            "av_soc_err": soc_err / (n_bat + 1e-10),
+            "av_soc": float(self.bat_soc.sum()) / (n_bat + 1e-10),
             "converged": converged,
         }
         obs = self._observation(voltages)
-        truncated = self.t >= self.horizon
-        return obs, float(reward), False, truncated, info
+        return obs, float(reward), False, self.t >= self.horizon, info
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -444,7 +458,10 @@ class PowerGymEnv(gym.Env):
         return render_feeder(self)
 
     def close(self):
-        pass
+        """Free the OpenDSS circuit (the env cannot be used afterwards)."""
+        if self.circuit is not None:
+            self.circuit.close()
+            self.circuit = None
 
     # ------------------------------------------------------------------ pieces of a step
     def _parse_action(self, action):
@@ -504,28 +521,33 @@ class PowerGymEnv(gym.Env):
         return ", ".join(names) if len(names) <= 8 else f"{', '.join(names[:4])}, ..., {names[-1]}"
 
     def _battery_command(self, bat):
-        """Commanded kW per battery (> 0 discharge) and the discharge error, with upstream's energy limits."""
-        kwh_per_step = self.bat_kwh / self.bat_duration
-        room_per_step = (self.bat_kwh - self.bat_max_kwh) / self.bat_duration
+        """Commanded kW per battery (> 0 discharge) and discharge errors, with upstream's energy limits (SPEC 5.3)."""
+        kw, dis_err = [], []
+        duration = self.bat_duration
         if self.continuous_battery:
-            kw = np.clip(bat, -1.0, 1.0) * self.bat_max_kw
-            kw = np.where(kw > 0, np.minimum(kwh_per_step, kw), np.maximum(room_per_step, kw))
+            for x, kwh, max_kw, max_kwh in zip(bat.tolist(), self.bat_kwh.tolist(), self._bat_max_kw_list,
+                                               self._bat_max_kwh_list):
+                p = min(max(x, -1.0), 1.0) * max_kw
+                p = min(kwh / duration, p) if p > 0 else max((kwh - max_kwh) / duration, p)
+                kw.append(p)
+                dis_err.append(max(0.0, p) / max_kw)
             self.bat_state = np.full(self.n_bat, -1, dtype=np.int64)
-            return kw, np.maximum(0.0, kw) / self.bat_max_kw
-        state = np.clip(np.asarray(bat, dtype=np.int64), 0, BAT_ACT_NUM - 1)
-        kw = np.empty(self.n_bat)
-        for b in range(self.n_bat):
-            i = int(state[b])
-            avail = self.bat_avail_kw[:, b]
-            delta = self.bat_delta_kw[b]
-            if i > BAT_MODE_NUM and avail[i] > kwh_per_step[b]:
-                i -= math.ceil((avail[i] - kwh_per_step[b]) / delta - 1e-8)
-            elif i < BAT_MODE_NUM and avail[i] < room_per_step[b]:
-                i += math.ceil((room_per_step[b] - avail[i]) / delta - 1e-8)
-            state[b] = i
-            kw[b] = avail[i]
-        self.bat_state = state
-        return kw, np.maximum(0.0, kw) / self.bat_max_kw
+            return kw, dis_err
+        states = []
+        for i, kwh, max_kw, max_kwh, delta, avail in zip(
+            bat.tolist(), self.bat_kwh.tolist(), self._bat_max_kw_list, self._bat_max_kwh_list,
+            self._bat_delta_list, self._bat_avail_list,
+        ):
+            i = min(max(i, 0), BAT_ACT_NUM - 1)
+            if i > BAT_MODE_NUM and avail[i] > kwh / duration:
+                i -= math.ceil((avail[i] - kwh / duration) / delta - 1e-8)
+            elif i < BAT_MODE_NUM and avail[i] < (kwh - max_kwh) / duration:
+                i += math.ceil(((kwh - max_kwh) / duration - avail[i]) / delta - 1e-8)
+            states.append(i)
+            kw.append(avail[i])
+            dis_err.append(max(0.0, avail[i]) / max_kw)
+        self.bat_state = np.array(states, dtype=np.int64)
+        return kw, dis_err
 
     @staticmethod
     def _tap_numbers(ratios: np.ndarray) -> np.ndarray:
@@ -536,8 +558,8 @@ class PowerGymEnv(gym.Env):
         bat[0::2] = self.bat_soc
         bat[1::2] = -self.bat_actual_kw / self.bat_max_kw
         obs = np.concatenate([voltages, self.cap_status, self.reg_tap, bat]).astype(np.float32)
-        np.nan_to_num(obs, copy=False, nan=0.0)
-        return np.clip(obs, self._obs_low, self._obs_high, out=obs)
+        np.maximum(obs, self._obs_low, out=obs)
+        return np.minimum(obs, self._obs_high, out=obs)
 
     def _voltage_reward(self, voltages: np.ndarray) -> float:
         vmax = np.maximum.reduceat(voltages, self._bus_first_node)
