@@ -297,8 +297,10 @@ class IntegerExperimentManager(ExperimentManager):
             raise HyperparameterError(f"{self.config}: entry '{self._entry_name}': {error}") from error
 
     def _apply_n_bins(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any]) -> None:
-        n_bins = self.n_bins_argument or hyperparams.pop("n_bins", None) or DEFAULT_N_BINS
+        # n_bins is the launcher's key, never a constructor argument
+        entry_n_bins = hyperparams.pop("n_bins", None)
         saved_hyperparams.pop("n_bins", None)
+        n_bins = self.n_bins_argument or entry_n_bins or DEFAULT_N_BINS
         if self.algo not in DISCRETIZING_ALGOS or not isinstance(self._probe_action_space(hyperparams), spaces.Box):
             if self.n_bins_argument is not None:
                 print(f"--n-bins ignored: {self.algo} on {self.env_name.gym_id} has no Box action space to discretize")

@@ -1,5 +1,6 @@
 """The RL Zoo launchers (``python -m sb3_intsac.train`` / ``sb3_intsac.enjoy``), run as subprocesses like rl_zoo3's tests."""
 
+import argparse
 import os
 import shutil
 import signal
@@ -308,3 +309,29 @@ def test_bullet_entry_trains(tmp_path: Path):
     assert model.policy.nvec.tolist() == [17, 17, 17]
     assert model.ent_coef == 0.05
     assert model.policy.net_arch == [400, 300]
+
+
+@pytest.mark.parametrize(
+    "algo, entry_n_bins, n_bins_argument, expected",
+    [("intsac", None, None, 17), ("intsac", 5, None, 5), ("intsac", 5, 9, 9), ("ppo", 5, 9, 9), ("sac", 5, 9, None)],
+)
+def test_n_bins_precedence(tmp_path: Path, algo: str, entry_n_bins, n_bins_argument, expected):
+    # --n-bins, else the entry's n_bins, else 17; never left for the constructor
+    zoo.register_algorithm()
+    entry = {"n_timesteps": 100, "policy": "MlpPolicy", "policy_kwargs": "dict(net_arch=[32])"}
+    if entry_n_bins is not None:
+        entry["n_bins"] = entry_n_bins
+    config = tmp_path / "entry.yml"
+    config.write_text(yaml.safe_dump({"Pendulum-v1": entry}))
+    manager = zoo.IntegerExperimentManager(
+        argparse.Namespace(n_bins=n_bins_argument), algo, "Pendulum-v1", str(tmp_path / "logs"), config=str(config)
+    )
+    hyperparams, saved_hyperparams = manager.read_hyperparameters()
+    assert "n_bins" not in hyperparams
+    assert saved_hyperparams.get("n_bins") == expected
+    if algo == "intsac":
+        assert hyperparams["policy_kwargs"] == {"net_arch": [32], "n_bins": expected}
+    elif algo == "ppo":
+        assert hyperparams["env_wrapper"] == [{zoo.DISCRETIZE_WRAPPER: {"n_bins": expected}}]
+    else:
+        assert hyperparams["policy_kwargs"] == "dict(net_arch=[32])"
