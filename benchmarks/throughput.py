@@ -1,0 +1,91 @@
+"""Cost of integer SAC against continuous SAC: env steps/s and gradient steps/s, in one process, run alternately.
+
+Same env, same network sizes (SB3's default [256, 256]), same batch size, one gradient step per env step.
+Each round times, for every model in turn, ``--steps`` env steps of ``learn()`` (collection + updates) and then
+``--gradient-steps`` bare ``train()`` updates; alternating rounds spread the machine's noise over all models.
+Ratios are against continuous SAC (> 1 means slower).
+
+    python -m benchmarks.throughput --env Pendulum-v1 --out docs/benchmarks/throughput_pendulum.json
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+
+from sb3_intsac import IntegerSAC
+
+
+def n_params(module: th.nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="Pendulum-v1")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=500, help="env steps per model per round")
+    parser.add_argument("--gradient-steps", type=int, default=500, help="bare updates per model per round")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None, help="JSON file for the table")
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    if "Bullet" in args.env:
+        import pybullet_envs_gymnasium  # noqa: F401
+
+    common = dict(batch_size=args.batch_size, learning_starts=args.batch_size, seed=0)
+    models = {
+        "continuous SAC": SAC("MlpPolicy", args.env, **common),
+        "integer SAC d9": IntegerSAC("MlpPolicy", args.env, policy_kwargs=dict(n_bins=9), **common),
+        "integer SAC d17": IntegerSAC("MlpPolicy", args.env, policy_kwargs=dict(n_bins=17), **common),
+    }
+    env_time = dict.fromkeys(models, 0.0)
+    grad_time = dict.fromkeys(models, 0.0)
+    for model in models.values():
+        model.learn(args.batch_size + 100)  # fill the buffer past learning_starts, warm up
+    for round_ in range(args.rounds):
+        for name, model in models.items():
+            start = time.perf_counter()
+            model.learn(args.steps, reset_num_timesteps=False)
+            env_time[name] += time.perf_counter() - start
+            start = time.perf_counter()
+            model.train(gradient_steps=args.gradient_steps, batch_size=args.batch_size)
+            grad_time[name] += time.perf_counter() - start
+        print(f"round {round_ + 1}/{args.rounds} done", flush=True)
+
+    base = "continuous SAC"
+    rows = []
+    for name, model in models.items():
+        rows.append(
+            dict(
+                model=name,
+                env_steps_per_s=args.rounds * args.steps / env_time[name],
+                gradient_steps_per_s=args.rounds * args.gradient_steps / grad_time[name],
+                time_ratio_per_env_step=env_time[name] / env_time[base],
+                time_ratio_per_gradient_step=grad_time[name] / grad_time[base],
+                actor_params=n_params(model.actor),
+                critic_params=n_params(model.critic),
+            )
+        )
+    header = "| model | env steps/s | gradient steps/s | time/env step vs SAC | time/gradient step vs SAC | actor params | critic params |"
+    lines = [f"{args.env}, batch {args.batch_size}, {args.rounds} rounds x ({args.steps} env steps + "
+             f"{args.gradient_steps} updates), {args.threads} torch thread(s)", "", header, "|---" * 7 + "|"]
+    for r in rows:
+        lines.append(f"| {r['model']} | {r['env_steps_per_s']:.1f} | {r['gradient_steps_per_s']:.1f} | "
+                     f"{r['time_ratio_per_env_step']:.3f} | {r['time_ratio_per_gradient_step']:.3f} | "
+                     f"{r['actor_params']} | {r['critic_params']} |")
+    print("\n".join(lines))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(dict(config=vars(args) | {"out": str(args.out)}, rows=rows), indent=1))
+        args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    main()
