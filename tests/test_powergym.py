@@ -445,7 +445,7 @@ def test_integer_sac_trains_on_13bus(data_dir):
         pytest.skip("sb3_intsac.IntegerSAC is not available")
     env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
     model = IntegerSAC(
-        "MlpPolicy", env, learning_starts=64, batch_size=32, buffer_size=1000,
+        "MlpPolicy", env, learning_starts=100, batch_size=32, buffer_size=1000, train_freq=2,
         policy_kwargs={"net_arch": [32]}, seed=0,
     )
     model.learn(200)

@@ -196,6 +196,7 @@ class PowerGymEnv(gym.Env):
         self.horizon = HOURS
 
         # ---- data
+        self._download = download
         self.data_dir = data.find_data_dir(data_dir, self.info.folder, download=download)
         self.system_dir = self.data_dir / "systems" / self.info.folder
         master = self.system_dir / self.info.master
@@ -283,7 +284,12 @@ class PowerGymEnv(gym.Env):
                 "(it is not in every copy of upstream's data). Put it there, or pass substitute_load_shape=True to use "
                 "the substitute profile built from the 13Bus and 123Bus load shapes (one profile; see docs/powergym.md)."
             )
-        data.verify(self.data_dir, SUBSTITUTE_LOADSHAPE_FILES)
+        try:
+            data.verify(self.data_dir, SUBSTITUTE_LOADSHAPE_FILES)
+        except data.PowerGymDataError:
+            if not (self._download and self.data_dir == data.default_cache_dir()):
+                raise
+            data.fetch(self.data_dir, SUBSTITUTE_LOADSHAPE_FILES)
         return [self.data_dir / p for p in SUBSTITUTE_LOADSHAPE_FILES]
 
     def _profile_pool(self, load_profiles) -> np.ndarray:
