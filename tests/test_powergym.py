@@ -28,8 +28,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 def _data_dir() -> Path:
     if os.environ.get(pg.DATA_ENV_VAR):
         path = Path(os.environ[pg.DATA_ENV_VAR])
+        if not path.is_absolute() and not path.exists():
+            path = REPO_ROOT / path  # CI gives it relative to the repository root
         assert (path / "systems").is_dir(), f"{pg.DATA_ENV_VAR}={path} holds no systems/ folder"
-        return path
+        return path.resolve()
     path = REPO_ROOT.parent / "shared" / "powergym"
     if not (path / "systems").is_dir():
         pytest.skip(f"no PowerGym data: set {pg.DATA_ENV_VAR} to a folder holding upstream's systems/")
@@ -322,12 +324,15 @@ def test_missing_and_corrupt_data_files(data_dir, tmp_path):
     import shutil
 
     copy = tmp_path / "pg"
-    shutil.copytree(data_dir / "systems" / "13Bus", copy / "systems" / "13Bus")
+    # copyfile: the copies must be writable even where the data folder is read-only
+    shutil.copytree(data_dir / "systems" / "13Bus", copy / "systems" / "13Bus", copy_function=shutil.copyfile)
+    for p in [copy, *copy.rglob("*")]:
+        p.chmod(0o755 if p.is_dir() else 0o644)
     PowerGymEnv("13Bus", data_dir=copy)  # a faithful copy works
     (copy / "systems" / "13Bus" / "IEEELineCodes.dss").unlink()
     with pytest.raises(pg.PowerGymDataError, match=r"missing: .*IEEELineCodes\.dss.*python -m sb3_intsac\.envs\.powergym download"):
         PowerGymEnv("13Bus", data_dir=copy)
-    shutil.copy(data_dir / "systems" / "13Bus" / "IEEELineCodes.dss", copy / "systems" / "13Bus")
+    shutil.copyfile(data_dir / "systems" / "13Bus" / "IEEELineCodes.dss", copy / "systems" / "13Bus" / "IEEELineCodes.dss")
     battery = copy / "systems" / "13Bus" / "Battery.csv"
     battery.write_text(battery.read_text().replace("200", "300"))
     with pytest.raises(pg.PowerGymDataError, match=r"corrupt: .*Battery\.csv.*SB3_INTSAC_POWERGYM_DATA"):

@@ -25,8 +25,10 @@ FILES_13BUS = [e.path for e in data.system_files("13Bus")]
 def _data_dir() -> Path:
     if os.environ.get(data.DATA_ENV_VAR):
         path = Path(os.environ[data.DATA_ENV_VAR])
+        if not path.is_absolute() and not path.exists():
+            path = REPO_ROOT / path  # CI gives it relative to the repository root
         assert (path / "systems").is_dir(), f"{data.DATA_ENV_VAR}={path} holds no systems/ folder"
-        return path
+        return path.resolve()
     path = REPO_ROOT.parent / "shared" / "powergym"
     if not (path / "systems").is_dir():
         pytest.skip(f"no PowerGym data: set {data.DATA_ENV_VAR} to a folder holding upstream's systems/")
