@@ -300,22 +300,40 @@ class IntegerExperimentManager(ExperimentManager):
         # n_bins is the launcher's key, never a constructor argument
         entry_n_bins = hyperparams.pop("n_bins", None)
         saved_hyperparams.pop("n_bins", None)
-        n_bins = self.n_bins_argument or entry_n_bins or DEFAULT_N_BINS
-        if self.algo not in DISCRETIZING_ALGOS or not isinstance(self._probe_action_space(hyperparams), spaces.Box):
-            if self.n_bins_argument is not None:
-                print(f"--n-bins ignored: {self.algo} on {self.env_name.gym_id} has no Box action space to discretize")
+        if self.algo not in DISCRETIZING_ALGOS:
+            self._n_bins_ignored("it has no discrete policy")
             return
+        if self.algo == "ppo":
+            # The launcher owns the Discretize wrapper (a reused config.yml lists it): probe the env without it
+            env_wrapper = _without_discretize(hyperparams.get("env_wrapper"))
+            if "env_wrapper" in hyperparams:
+                hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper or None
+        else:
+            policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
+            if "nvec" in policy_kwargs:
+                if self.n_bins_argument is not None:
+                    raise HyperparameterError(f"{self.config}: policy_kwargs sets nvec; drop it or --n-bins")
+                return
+            entry_n_bins = entry_n_bins or policy_kwargs.get("n_bins")
+        if not isinstance(self._probe_action_space(hyperparams), spaces.Box):
+            self._n_bins_ignored("its action space is not a Box")
+            return
+
+        n_bins = self.n_bins_argument or entry_n_bins or DEFAULT_N_BINS
         saved_hyperparams["n_bins"] = n_bins
         if self.algo == "intsac":
-            policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
             hyperparams["policy_kwargs"] = {**policy_kwargs, "n_bins": n_bins}
         else:
-            env_wrapper = _with_discretize(hyperparams.get("env_wrapper"), n_bins)
+            env_wrapper = [*env_wrapper, {DISCRETIZE_WRAPPER: {"n_bins": n_bins}}]
             hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper
         print(f"Discretizing the Box action space into {n_bins} bins per dimension")
 
+    def _n_bins_ignored(self, reason: str) -> None:
+        if self.n_bins_argument is not None:
+            print(f"--n-bins ignored for {self.algo} on {self.env_name.gym_id}: {reason}")
+
     def _probe_action_space(self, hyperparams: dict[str, Any]) -> spaces.Space:
-        """The action space the agent will see: one env, made with the entry's env kwargs and wrappers."""
+        """The action space the agent would see without discretization: one env, with the entry's kwargs and wrappers."""
         env_kwargs = hyperparams.get("env_kwargs", self.env_kwargs) or {}
         wrapper = get_wrapper_class(hyperparams)
         env = gym.spec(self.env_name.gym_id).make(**env_kwargs)
@@ -341,11 +359,10 @@ class IntegerExperimentManager(ExperimentManager):
             return super().hyperparameters_optimization()
 
 
-def _with_discretize(env_wrapper: Any, n_bins: int) -> list[Any]:
-    """``env_wrapper`` as a list ending with ``Discretize(n_bins)`` (an existing one gets the new ``n_bins``)."""
+def _without_discretize(env_wrapper: Any) -> list[Any]:
+    """``env_wrapper`` as a list, without ``Discretize``."""
     wrappers = [] if env_wrapper is None else list(env_wrapper) if isinstance(env_wrapper, list) else [env_wrapper]
-    wrappers = [wrapper for wrapper in wrappers if _wrapper_names(wrapper) != [DISCRETIZE_WRAPPER]]
-    return [*wrappers, {DISCRETIZE_WRAPPER: {"n_bins": n_bins}}]
+    return [wrapper for wrapper in wrappers if _wrapper_names(wrapper) != [DISCRETIZE_WRAPPER]]
 
 
 # ---------------------------------------------------------------------------------------------------------------

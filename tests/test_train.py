@@ -4,8 +4,10 @@ import argparse
 import os
 import shutil
 import signal
+import site
 import subprocess
 import sys
+import sysconfig
 import threading
 import venv
 from pathlib import Path
@@ -220,11 +222,18 @@ def test_unknown_algo_or_env_lists_the_choices(tmp_path: Path, args: list[str], 
 @pytest.mark.parametrize(
     "content, expected",
     [
-        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_rat: 0.001\n", ["'learning_rat'", "'Pendulum-v1'", "learning_rate"]),
-        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  policy_kwargs: 'dict(net_arch=[32]'\n", ["'policy_kwargs'"]),
+        (
+            "Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_rat: 0.001\n",
+            ["'learning_rat'", "'Pendulum-v1'", "learning_rate"],
+        ),
+        (
+            "Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  policy_kwargs: 'dict(net_arch=[32]'\n",
+            ["'policy_kwargs'"],
+        ),
         ("default:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_rate: fast\n", ["'learning_rate'", "'default'"]),
         ("Pendulum-v1:\n  n_timesteps: 100\n   policy: MlpPolicy\n", ["line 3"]),
     ],
+    ids=["unknown key", "bad policy_kwargs", "bad schedule", "syntax error"],
 )  # fmt: skip
 def test_malformed_yaml_names_file_and_key(tmp_path: Path, content: str, expected: list[str]):
     config = tmp_path / "broken.yml"
@@ -279,11 +288,10 @@ def test_installed_wheel_trains_from_outside_the_repo(tmp_path: Path):
     site_packages = subprocess.run(
         [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], check=True, capture_output=True, text=True
     ).stdout.strip()
-    outer = subprocess.run(
-        [sys.executable, "-c", "import site, sysconfig; print('\\n'.join(site.getsitepackages() + [sysconfig.get_paths()['purelib']]))"],
-        check=True, capture_output=True, text=True,
-    ).stdout  # fmt: skip
-    Path(site_packages, "outer.pth").write_text(outer)
+    # This interpreter's packages, as plain path lines (a .pth line is not processed for further .pth files,
+    # so an editable install of sb3_intsac here does not leak into the venv)
+    outer = [*site.getsitepackages(), sysconfig.get_paths()["purelib"]]
+    Path(site_packages, "outer.pth").write_text("\n".join(outer) + "\n")
     subprocess.run(
         [sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index", str(wheel)],
         check=True, capture_output=True, timeout=TIMEOUT,
@@ -312,15 +320,23 @@ def test_bullet_entry_trains(tmp_path: Path):
 
 
 @pytest.mark.parametrize(
-    "algo, entry_n_bins, n_bins_argument, expected",
-    [("intsac", None, None, 17), ("intsac", 5, None, 5), ("intsac", 5, 9, 9), ("ppo", 5, 9, 9), ("sac", 5, 9, None)],
+    "algo, entry, n_bins_argument, expected",
+    [
+        ("intsac", {}, None, 17),
+        ("intsac", {"n_bins": 5}, None, 5),
+        ("intsac", {"n_bins": 5}, 9, 9),
+        ("intsac", {"policy_kwargs": "dict(net_arch=[32], n_bins=7)"}, None, 7),
+        ("sac", {"n_bins": 5}, 9, None),
+        ("ppo", {"n_bins": 5}, 9, 9),
+        # A reused config.yml lists the wrapper: it is replaced, not stacked
+        ("ppo", {"n_bins": 5, "env_wrapper": [{zoo.DISCRETIZE_WRAPPER: {"n_bins": 5}}]}, None, 5),
+        ("ppo", {"n_bins": 5, "env_wrapper": [{zoo.DISCRETIZE_WRAPPER: {"n_bins": 5}}]}, 9, 9),
+    ],
 )
-def test_n_bins_precedence(tmp_path: Path, algo: str, entry_n_bins, n_bins_argument, expected):
+def test_n_bins_precedence(tmp_path: Path, algo: str, entry: dict, n_bins_argument, expected):
     # --n-bins, else the entry's n_bins, else 17; never left for the constructor
     zoo.register_algorithm()
-    entry = {"n_timesteps": 100, "policy": "MlpPolicy", "policy_kwargs": "dict(net_arch=[32])"}
-    if entry_n_bins is not None:
-        entry["n_bins"] = entry_n_bins
+    entry = {"n_timesteps": 100, "policy": "MlpPolicy", "policy_kwargs": "dict(net_arch=[32])", **entry}
     config = tmp_path / "entry.yml"
     config.write_text(yaml.safe_dump({"Pendulum-v1": entry}))
     manager = zoo.IntegerExperimentManager(
@@ -335,3 +351,20 @@ def test_n_bins_precedence(tmp_path: Path, algo: str, entry_n_bins, n_bins_argum
         assert hyperparams["env_wrapper"] == [{zoo.DISCRETIZE_WRAPPER: {"n_bins": expected}}]
     else:
         assert hyperparams["policy_kwargs"] == "dict(net_arch=[32])"
+
+
+def test_nvec_in_policy_kwargs_is_kept(tmp_path: Path):
+    zoo.register_algorithm()
+    config = tmp_path / "entry.yml"
+    entry = {"n_timesteps": 100, "policy": "MlpPolicy", "policy_kwargs": {"nvec": [5]}}
+    config.write_text(yaml.safe_dump({"Pendulum-v1": entry}))
+    for n_bins_argument in (None, 9):
+        args = argparse.Namespace(n_bins=n_bins_argument)
+        manager = zoo.IntegerExperimentManager(args, "intsac", "Pendulum-v1", str(tmp_path / "logs"), config=str(config))
+        if n_bins_argument is None:
+            hyperparams, saved_hyperparams = manager.read_hyperparameters()
+            assert hyperparams["policy_kwargs"] == {"nvec": [5]}
+            assert "n_bins" not in saved_hyperparams
+        else:
+            with pytest.raises(zoo.HyperparameterError, match="nvec"):
+                manager.read_hyperparameters()
