@@ -18,7 +18,6 @@ from typing import TypeVar
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 from stable_baselines3.common.distributions import Distribution
 from torch import nn
 
@@ -55,7 +54,7 @@ class IntegerDistribution(Distribution):
         self.flat_index = (th.cumsum(self.valid.flatten(), 0).reshape(self.valid.shape) - 1).clamp(min=0)
         self.padded = not bool(self.valid.all())
         self.logits: th.Tensor
-        self.log_softmax: th.Tensor
+        self.log_normalizer: th.Tensor
         self.sampled_index: th.Tensor | None = None
 
     @property
@@ -84,15 +83,15 @@ class IntegerDistribution(Distribution):
         :param logits: flat logits, shape ``(batch, sum(n_k))``, dimension after dimension
         :raises ValueError: some logit is NaN or infinite
         """
-        if not bool(th.isfinite(logits).all()):
-            raise ValueError("the actor produced non-finite logits (NaN or inf): training has diverged")
         self._to(logits.device)
         if self.padded:
             logits = th.where(self.valid, logits[..., self.flat_index], PAD_LOGIT)
         else:
             logits = logits.reshape(*logits.shape[:-1], *self.valid.shape)
         self.logits = logits  # (batch, K, n_max)
-        self.log_softmax = th.log_softmax(logits, dim=-1)
+        self.log_normalizer = th.logsumexp(logits, dim=-1)  # (batch, K): log sum_j exp(logits_kj)
+        if not bool(th.isfinite(self.log_normalizer).all()):  # NaN or +inf in some logit (cheaper than checking all)
+            raise ValueError("the actor produced non-finite logits (NaN or inf): training has diverged")
         self.sampled_index = None
         return self
 
@@ -102,13 +101,15 @@ class IntegerDistribution(Distribution):
 
         :return: grid actions, shape ``(batch, K)``, exactly on the grid
         """
-        uniform = th.rand_like(self.logits).clamp(min=th.finfo(self.logits.dtype).tiny)
+        uniform = th.rand_like(self.logits).clamp_(min=th.finfo(self.logits.dtype).tiny)
         gumbel = -th.log(-th.log(uniform))
         perturbed = self.logits + gumbel
-        soft = th.softmax(perturbed / self.gumbel_temperature, dim=-1)
         index = perturbed.argmax(dim=-1)  # Gumbel-max: an exact sample of softmax(logits)
-        one_hot = F.one_hot(index, soft.shape[-1]).to(soft.dtype) + (soft - soft.detach())  # forward: exactly 0/1
-        a_int = (one_hot * self.integers).sum(dim=-1)  # <[0..n-1], D>: exactly the sampled integer
+        one_hot = th.zeros_like(perturbed).scatter_(-1, index.unsqueeze(-1), 1.0)
+        if perturbed.requires_grad:  # straight-through: the forward value of (soft - soft.detach()) is exactly 0
+            soft = th.softmax(perturbed / self.gumbel_temperature, dim=-1)
+            one_hot = one_hot + (soft - soft.detach())
+        a_int = one_hot @ self.integers  # <[0, 1, ..., n_k - 1], D>: exactly the sampled integer
         self.sampled_index = index
         return grid_value(a_int, self.n)
 
@@ -127,7 +128,7 @@ class IntegerDistribution(Distribution):
         :param index: integers ``a_k``, shape ``(batch, K)``, ``int64``
         :return: shape ``(batch,)``
         """
-        return self.log_softmax.gather(-1, index.unsqueeze(-1)).squeeze(-1).sum(dim=-1)
+        return (self.logits.gather(-1, index.unsqueeze(-1)).squeeze(-1) - self.log_normalizer).sum(dim=-1)
 
     def log_prob(self, actions: th.Tensor) -> th.Tensor:
         """
@@ -146,7 +147,8 @@ class IntegerDistribution(Distribution):
 
     def entropy(self) -> th.Tensor:
         """Analytic entropy ``-sum_k sum_j p_kj log p_kj``, shape ``(batch,)``."""
-        return -(self.log_softmax.exp() * self.log_softmax).sum(dim=(-2, -1))
+        log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
+        return -(log_softmax.exp() * log_softmax).sum(dim=(-2, -1))
 
     def actions_from_params(self, logits: th.Tensor, deterministic: bool = False) -> th.Tensor:
         """Set the logits and return the mode or an STGS sample, shape ``(batch, K)``."""
