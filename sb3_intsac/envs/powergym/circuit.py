@@ -138,6 +138,7 @@ class Circuit:
         self.dss_control = dss_control
         self._commands = master_commands(self.master_path, self.load_names)
         self.dss = new_context()
+        self._lib = self.dss._lib
         self.compile()
 
         c = self.dss.ActiveCircuit
@@ -156,6 +157,10 @@ class Circuit:
         self._reg_idx = [self._index(c.Transformers, n) for n in self.reg_names]
         self._bat_idx = [self._index(c.Generators, n) for n in self.bat_names]
         self._bat_elements = [f"Generator.{n}" for n in self.bat_names]
+        for k, name in zip(self._bat_idx, self._bat_elements):
+            c.Generators.idx = k
+            if c.ActiveCktElement.Name.lower() != name.lower():  # pragma: no cover - engine contract
+                raise RuntimeError(f"OpenDSS did not activate {name} through Generators.idx")
         self._reg_wdg = []
         for k in self._reg_idx:
             c.Transformers.idx = k
@@ -256,21 +261,31 @@ class Circuit:
             caps.idx = k
             caps.States = [int(s)]
 
-    def set_regulators(self, tap_numbers, ratios, write_num_taps: bool = True) -> None:
-        """Set each tap ratio; ``write_num_taps`` keeps PowerGym's NumTaps=tap-number quirk (B11)."""
-        xf = self.dss.ActiveCircuit.Transformers
+    def set_regulators(self, tap_numbers, ratios, write_num_taps: bool = False) -> None:
+        """Set each regulator's tap ratio on its active winding (chosen by :meth:`reset_regulators`).
+
+        ``write_num_taps`` also writes the tap number into ``NumTaps`` first, as PowerGym does (B11); that
+        changes no number with OpenDSS's controls off (tested bit for bit), so it is off by default.
+        """
+        lib = self._lib  # the context-bound C functions: one error check for the whole batch
         for k, n, r in zip(self._reg_idx, tap_numbers, ratios):
-            xf.idx = k  # the active winding stays the one reset_regulators() chose
+            lib.Transformers_Set_idx(k)
             if write_num_taps:
-                xf.NumTaps = int(n)
-            xf.Tap = float(r)
+                lib.Transformers_Set_NumTaps(int(n))
+            lib.Transformers_Set_Tap(float(r))
+        self._check_error()
 
     def set_generators(self, kw, kvar) -> None:
-        gens = self.dss.ActiveCircuit.Generators
+        """Battery generators' kW then kvar (PowerGym's order)."""
+        lib = self._lib
         for k, p, q in zip(self._bat_idx, kw, kvar):
-            gens.idx = k
-            gens.kW = float(p)
-            gens.kvar = float(q)
+            lib.Generators_Set_idx(k)
+            lib.Generators_Set_kW(float(p))
+            lib.Generators_Set_kvar(float(q))
+        self._check_error()
+
+    def _check_error(self) -> None:
+        self.dss.ActiveCircuit.Transformers._check_for_error()
 
     def set_generator_kv(self, name: str, kv: float) -> None:
         gens = self.dss.ActiveCircuit.Generators
@@ -280,11 +295,11 @@ class Circuit:
     # ------------------------------------------------------------------ read-back
     def generator_powers_kw(self) -> np.ndarray:
         """``TotalPowers[0]`` of each battery generator (kW, > 0 = power into the device = charging)."""
-        c = self.dss.ActiveCircuit
+        lib, element = self._lib, self.dss.ActiveCircuit.ActiveCktElement
         out = []
-        for name in self._bat_elements:
-            c.SetActiveElement(name)
-            out.append(c.ActiveCktElement.TotalPowers[0])
+        for k in self._bat_idx:
+            lib.Generators_Set_idx(k)  # also makes it the active circuit element
+            out.append(element.TotalPowers[0])
         return np.array(out, dtype=np.float64)
 
     def node_voltages_pu(self) -> np.ndarray:

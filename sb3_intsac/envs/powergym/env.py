@@ -399,7 +399,7 @@ class PowerGymEnv(gym.Env):
             reg_diff = sum(abs((p - r) / REG_TAP_STEP) for p, r in zip(self.reg_tap.tolist(), ratios))
             self.cap_status, self.reg_tap_number, self.reg_tap = caps, taps, np.array(ratios)
             c.set_capacitors(cap_list)
-            c.set_regulators(tap_list, ratios, write_num_taps=not self._corrected)
+            c.set_regulators(tap_list, ratios)
             kw, dis_err = self._battery_command(bat)
             if self._corrected:
                 kvar = [p * q for p, q in zip(kw, self._bat_tan_phi)]
