@@ -101,6 +101,25 @@ def test_matches_reference_trace(data_dir, trace):
         assert sum(ref["reward"]) == pytest.approx(float(np.sum(ref["reward_check"])), abs=1e-9)
 
 
+@pytest.mark.parametrize("system, n_loads, n_profiles", [("13Bus", 15, 73), ("34Bus", 68, 16), ("123Bus", 91, 16)])
+def test_profiles_follow_upstreams_block_rule(data_dir, system, n_loads, n_profiles):
+    """Load j's profile e is rows j*24*E + 24*e ... +23 of the sorted, concatenated loadshape CSVs."""
+    env = PowerGymEnv(system, data_dir=data_dir)
+    assert (len(env.load_names), env.num_profiles) == (n_loads, n_profiles)
+    folder = data_dir / "systems" / system / "loadshape"
+    files = sorted(p for p in os.listdir(folder) if "loadshape" in p.lower() and p.lower().endswith(".csv"))
+    assert [p.name for p in env.loadshape_files] == files
+    series = np.concatenate([np.loadtxt(folder / f) for f in files])
+    rng = np.random.default_rng(0)
+    for e, j in zip(rng.integers(0, n_profiles, 5), rng.integers(0, n_loads, 5)):
+        start = j * 24 * n_profiles + e * 24
+        np.testing.assert_array_equal(env.profiles[e, j], series[start : start + 24])
+    env.reset(options={"load_profile": int(e)})
+    shapes = env.circuit.dss.ActiveCircuit.LoadShapes
+    shapes.Name = f"loadshape_{env.load_names[j]}"
+    np.testing.assert_array_equal(shapes.Pmult, series[start : start + 24])
+
+
 def test_soft_reset_is_bit_identical_to_recompile(data_dir):
     """The default soft reset gives the very numbers of upstream's recompile-every-reset."""
     soft = PowerGymEnv("34Bus", data_dir=data_dir)
