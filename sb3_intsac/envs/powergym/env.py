@@ -180,7 +180,7 @@ class PowerGymEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
         if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be a positive number, not {scale!r}")
-        self.info = SYSTEMS[system]
+        self.system_info = SYSTEMS[system]
         self.system = system
         self.soc_penalty = bool(soc_penalty)
         self.continuous_battery = bool(continuous_battery)
@@ -197,9 +197,9 @@ class PowerGymEnv(gym.Env):
 
         # ---- data
         self._download = download
-        self.data_dir = data.find_data_dir(data_dir, self.info.folder, download=download)
-        self.system_dir = self.data_dir / "systems" / self.info.folder
-        master = self.system_dir / self.info.master
+        self.data_dir = data.find_data_dir(data_dir, self.system_info.folder, download=download)
+        self.system_dir = self.data_dir / "systems" / self.system_info.folder
+        master = self.system_dir / self.system_info.master
         self.load_names = find_load_names(master)
         self.loadshape_files = self._loadshape_files(substitute_load_shape)
         self.profiles = build_profiles(self.loadshape_files, len(self.load_names), self.scale)
@@ -265,7 +265,6 @@ class PowerGymEnv(gym.Env):
         self.obs_dim = len(low)
 
         self._bus_first_node = c.bus_first_node
-        self._steps = 0
         self._needs_compile = False  # the constructor just compiled
         self.t = 0
         self.load_profile: Optional[int] = None
@@ -351,10 +350,9 @@ class PowerGymEnv(gym.Env):
 
         c = self.circuit
         if self.reset_mode == "compile" or self._needs_compile:
-            if self._needs_compile or self._steps > 0 or self.reset_mode == "compile":
-                c.compile()
-                if self._corrected:
-                    self._apply_kv_fixes()
+            c.compile()
+            if self._corrected:
+                self._apply_kv_fixes()
             c.set_load_profile(self.profiles[self.load_profile])
             c.reset_regulators()
         else:
@@ -362,7 +360,6 @@ class PowerGymEnv(gym.Env):
             c.reset_devices()
             c.command("Set mode=Daily number=1 hour=0 stepsize=3600 sec=0")  # re-initializes the solution
         self._needs_compile = False
-        self._steps = 0
         self._reset_state()
         converged = c.solve_no_control()
         self._needs_compile = not converged
@@ -426,7 +423,6 @@ class PowerGymEnv(gym.Env):
         soc_err = float(np.abs(self.bat_soc - self.bat_initial_soc).sum()) if n_bat else 0.0
         dis_err = sum(dis_err)
         self.t += 1
-        self._steps += 1
 
         voltages = c.node_voltages_pu()
         loss_ratio = -c.losses_kw() / c.total_power_kw()
