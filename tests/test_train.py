@@ -1,6 +1,7 @@
 """The RL Zoo launchers (``python -m sb3_intsac.train`` / ``sb3_intsac.enjoy``), run as subprocesses like rl_zoo3's tests."""
 
 import argparse
+import importlib.util
 import os
 import shutil
 import signal
@@ -276,9 +277,11 @@ def test_shipped_hyperparams(algo: str):
 
 def test_installed_wheel_trains_from_outside_the_repo(tmp_path: Path):
     # Build the wheel, install it without its dependencies into a fresh venv that sees this interpreter's
-    # packages (no download), and train from a directory that is not the repository
+    # packages (no download), and train from a directory that is not the repository.
+    # Build with the installed setuptools when there is one (no download), else in pip's isolated env.
+    isolation = ["--no-build-isolation"] if importlib.util.find_spec("setuptools") else []
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist"), str(REPO)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", *isolation, "-w", str(tmp_path / "dist"), str(REPO)],
         check=True, capture_output=True, timeout=TIMEOUT,
     )  # fmt: skip
     (wheel,) = (tmp_path / "dist").glob("sb3_intsac-*.whl")
