@@ -16,11 +16,11 @@ import pytest
 
 pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (dss-python)")
 
-import gymnasium as gym  # noqa: E402
+import gymnasium as gym
 
-import sb3_intsac.envs.powergym as pg  # noqa: E402
-from sb3_intsac.envs.powergym import PowerGymEnv  # noqa: E402
-from sb3_intsac.envs.powergym.env import parse_upstream_name, reward_weights, upstream_scale  # noqa: E402
+import sb3_intsac.envs.powergym as pg
+from sb3_intsac.envs.powergym import PowerGymEnv
+from sb3_intsac.envs.powergym.env import parse_upstream_name, reward_weights, upstream_scale
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -387,7 +387,7 @@ def test_dss_control_baseline(data_dir):
     agent.reset(options={"load_profile": 0})
     total, moved = 0.0, False
     for k in range(24):
-        obs, reward, terminated, truncated, info = env.step(None)  # the action is ignored
+        obs, reward, _, _, info = env.step(None)  # the action is ignored
         total += reward
         assert obs in env.observation_space and info["converged"]
         assert info["av_dis_err"] == 0 and np.all(env.bat_cmd_kw == 0)
@@ -436,7 +436,7 @@ def test_8500node_needs_its_load_shape_or_the_substitute(data_dir):
     assert obs[: u.circuit.num_nodes].max() == pytest.approx(1.39, abs=0.01)  # B3: the over-voltaged reset state
     rng = np.random.default_rng(0)
     for _ in range(3):
-        obs, reward, terminated, truncated, info = env.step(rng.integers(0, u.nvec))
+        obs, reward, _, _, info = env.step(rng.integers(0, u.nvec))
         assert obs in env.observation_space and info["converged"] and np.isfinite(reward)
 
 

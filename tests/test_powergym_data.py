@@ -68,7 +68,7 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
 
 @pytest.fixture()
 def server(data_dir):
-    handler = lambda *a, **kw: _Handler(*a, directory=str(data_dir), **kw)  # noqa: E731
+    handler = lambda *a, **kw: _Handler(*a, directory=str(data_dir), **kw)
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     httpd.requests, httpd.corrupt, httpd.truncate = [], set(), set()
     httpd.url = f"http://127.0.0.1:{httpd.server_address[1]}/"
@@ -182,7 +182,7 @@ def test_cli_downloads_everything(server, tmp_path):
     dest = tmp_path / "all"
     out = subprocess.run(
         [sys.executable, "-m", "sb3_intsac.envs.powergym", "download", "--dest", str(dest), "--url", server.url],
-        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+        capture_output=True, text=True, timeout=300, cwd=tmp_path, check=False,
     )
     assert out.returncode == 0, out.stderr
     assert "PowerGym data ready" in out.stdout

@@ -22,10 +22,10 @@ from .env import SYSTEMS, PowerGymEnv, make_upstream, parse_upstream_name, rewar
 __all__ = [
     "DATA_ENV_VAR",
     "ENV_IDS",
+    "SYSTEMS",
     "PowerGymDataError",
     "PowerGymDownloadError",
     "PowerGymEnv",
-    "SYSTEMS",
     "env_id",
     "fetch",
     "find_data_dir",

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -359,7 +359,7 @@ class Circuit:
                 i = coll.Next
         return out
 
-    def element_bus(self, element: str, terminal: int = 0) -> Optional[int]:
+    def element_bus(self, element: str, terminal: int = 0) -> int | None:
         """Index in ``bus_names`` of the bus at an element's terminal (0-based)."""
         c = self.dss.ActiveCircuit
         c.SetActiveElement(element)

@@ -23,10 +23,10 @@ import tempfile
 import urllib.error
 import urllib.request
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Iterable, Optional, Union
 
 UPSTREAM_REPO = "siemens/powergym"
 UPSTREAM_COMMIT = "c9fc6d8357308a1f2bd2389474b56089c2a6bd78"
@@ -60,7 +60,7 @@ class PowerGymDownloadError(OSError):
 class ManifestEntry:
     path: str  # relative to the data folder, with forward slashes
     sha1: str  # git blob SHA-1
-    size: Optional[int]  # bytes; None where upstream's manifest does not know it
+    size: int | None  # bytes; None where upstream's manifest does not know it
 
 
 def load_manifest() -> dict[str, ManifestEntry]:
@@ -83,7 +83,7 @@ def git_blob_sha1(data: bytes) -> str:
     return h.hexdigest()
 
 
-def system_files(system_folder: str, manifest: Optional[dict] = None) -> list[ManifestEntry]:
+def system_files(system_folder: str, manifest: dict | None = None) -> list[ManifestEntry]:
     manifest = manifest or load_manifest()
     prefix = f"systems/{system_folder}/"
     return [e for p, e in manifest.items() if p.startswith(prefix)]
@@ -115,7 +115,7 @@ def verify_file(root: Path, entry: ManifestEntry) -> None:
     _verified[key] = True
 
 
-def verify(root: Union[str, Path], paths: Iterable[str]) -> None:
+def verify(root: str | Path, paths: Iterable[str]) -> None:
     """Verify the named manifest paths under ``root`` (each must exist and match)."""
     manifest = load_manifest()
     root = Path(root)
@@ -123,7 +123,7 @@ def verify(root: Union[str, Path], paths: Iterable[str]) -> None:
         verify_file(root, manifest[p])
 
 
-def verify_system(root: Union[str, Path], system_folder: str) -> list[str]:
+def verify_system(root: str | Path, system_folder: str) -> list[str]:
     """Verify all of a system's files; return the optional files that are absent."""
     root = Path(root)
     absent = []
@@ -135,7 +135,7 @@ def verify_system(root: Union[str, Path], system_folder: str) -> list[str]:
     return absent
 
 
-def verify_all(root: Union[str, Path]) -> list[str]:
+def verify_all(root: str | Path) -> list[str]:
     """Verify every manifest file under ``root``; return the optional files that are absent."""
     root = Path(root)
     absent = []
@@ -168,8 +168,8 @@ def _as_data_root(folder: Path) -> Path:
 
 
 def find_data_dir(
-    data_dir: Union[None, str, Path] = None,
-    system_folder: Optional[str] = None,
+    data_dir: None | str | Path = None,
+    system_folder: str | None = None,
     download: bool = True,
 ) -> Path:
     """The data folder to use (holding ``systems/``), verified for ``system_folder`` if given.
@@ -231,9 +231,9 @@ def _download_one(url: str, dest: Path, entry: ManifestEntry, timeout: float) ->
 
 
 def fetch(
-    dest: Union[str, Path, None] = None,
-    paths: Optional[Iterable[str]] = None,
-    base_url: Optional[str] = None,
+    dest: str | Path | None = None,
+    paths: Iterable[str] | None = None,
+    base_url: str | None = None,
     timeout: float = 30.0,
 ) -> Path:
     """Download (the named, else all) manifest files into ``dest`` that are not already there and valid.

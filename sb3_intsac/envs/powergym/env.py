@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional, Sequence, Union
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -108,7 +109,7 @@ def parse_upstream_name(name: str) -> dict[str, Any]:
     return kwargs
 
 
-def upstream_scale(name: str) -> Optional[float]:
+def upstream_scale(name: str) -> float | None:
     """The scale upstream's ``env_register.py`` reads from a name (its regex and slicing, bug B9)."""
     m = re.match(r".*(_s)([0-9]*[.])?[0-9]+?", name)
     if m is None or not m.group(0).endswith(tuple("0123456789")):
@@ -151,7 +152,7 @@ class PowerGymEnv(gym.Env):
     :param render_mode: ``None`` or ``"rgb_array"``
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(
         self,
@@ -160,14 +161,14 @@ class PowerGymEnv(gym.Env):
         soc_penalty: bool = False,
         continuous_battery: bool = False,
         scale: float = 1.0,
-        data_dir: Union[None, str, Path] = None,
-        load_profiles: Union[str, Sequence[int]] = "train",
+        data_dir: None | str | Path = None,
+        load_profiles: str | Sequence[int] = "train",
         substitute_load_shape: bool = False,
         dss_control: bool = False,
         physics: str = "upstream",
         reset_mode: str = "soft",
         download: bool = True,
-        render_mode: Optional[str] = None,
+        render_mode: str | None = None,
     ):
         super().__init__()
         if system not in SYSTEMS:
@@ -267,7 +268,7 @@ class PowerGymEnv(gym.Env):
         self._bus_first_node = c.bus_first_node
         self._needs_compile = False  # the constructor just compiled
         self.t = 0
-        self.load_profile: Optional[int] = None
+        self.load_profile: int | None = None
         self._reset_state()
 
     # ------------------------------------------------------------------ construction helpers
@@ -310,7 +311,7 @@ class PowerGymEnv(gym.Env):
 
     def _check_profile(self, idx) -> int:
         if isinstance(idx, (bool, np.bool_)) or not isinstance(idx, (int, np.integer)):
-            raise ValueError(f"load_profile must be an integer, not {idx!r}")
+            raise ValueError(f"load_profile must be an integer, not {idx!r}")  # noqa: TRY004 (bad input is a ValueError)
         if not 0 <= idx < self.num_profiles:
             raise ValueError(
                 f"load_profile {idx} does not exist: {self.system} has {self.num_profiles} profiles (0..{self.num_profiles - 1})"
@@ -336,7 +337,7 @@ class PowerGymEnv(gym.Env):
             self.circuit.set_generator_kv(name, kv)
 
     # ------------------------------------------------------------------ gymnasium API
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if self.circuit is None:
             raise RuntimeError("the env is closed")
@@ -500,9 +501,7 @@ class PowerGymEnv(gym.Env):
         a = np.asarray(action)
         if a.shape != (size,):
             raise ValueError(f"{self.system} action must have shape ({size},) (one entry per device: {self._device_list(size)}), got shape {a.shape}")
-        if a.dtype.kind in "iu":
-            ints = a.astype(np.int64)
-        elif a.dtype.kind == "b":
+        if a.dtype.kind in "iu" or a.dtype.kind == "b":
             ints = a.astype(np.int64)
         elif a.dtype.kind == "f":
             bad = ~np.isfinite(a) | (a != np.round(a))

@@ -34,7 +34,7 @@ def voltage_colour(v: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(x, xs, cs[:, k]) for k in range(3)], axis=-1).astype(np.uint8)
 
 
-def _layout(env: "PowerGymEnv") -> np.ndarray:
+def _layout(env: PowerGymEnv) -> np.ndarray:
     """(n_buses, 2) plot coordinates, cached on the env."""
     cached = getattr(env, "_render_layout", None)
     if cached is not None:
@@ -95,7 +95,7 @@ def _layout(env: "PowerGymEnv") -> np.ndarray:
     return layout
 
 
-def render_feeder(env: "PowerGymEnv") -> np.ndarray:
+def render_feeder(env: PowerGymEnv) -> np.ndarray:
     """The current state of ``env`` as an (HEIGHT, WIDTH, 3) uint8 image."""
     from PIL import Image, ImageDraw
 
