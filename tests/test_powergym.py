@@ -19,33 +19,15 @@ pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (ds
 import gymnasium as gym
 
 import sb3_intsac.envs.powergym as pg
+from conftest import powergym_data_dir
 from sb3_intsac.envs.powergym import PowerGymEnv
 from sb3_intsac.envs.powergym.env import parse_upstream_name, reward_weights, upstream_scale
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-def _data_dir() -> Path:
-    if os.environ.get(pg.DATA_ENV_VAR):
-        path = Path(os.environ[pg.DATA_ENV_VAR])
-        if not path.is_absolute() and not path.exists():
-            path = REPO_ROOT / path  # CI gives it relative to the repository root
-        assert (path / "systems").is_dir(), f"{pg.DATA_ENV_VAR}={path} holds no systems/ folder"
-        return path.resolve()
-    path = REPO_ROOT.parent / "shared" / "powergym"
-    if not (path / "systems").is_dir():
-        pytest.skip(f"no PowerGym data: set {pg.DATA_ENV_VAR} to a folder holding upstream's systems/")
-    return path
-
-
-@pytest.fixture(scope="module")
-def data_dir() -> Path:
-    return _data_dir()
 
 
 def _traces() -> list[str]:
     try:
-        folder = _data_dir() / "traces"
+        folder = powergym_data_dir() / "traces"
     except pytest.skip.Exception:
         return []
     return sorted(p.stem for p in folder.glob("*.npz"))

@@ -7,7 +7,6 @@ and can corrupt, cut short or withhold chosen files.
 from __future__ import annotations
 
 import http.server
-import os
 import socket
 import subprocess
 import sys
@@ -18,26 +17,7 @@ import pytest
 
 from sb3_intsac.envs.powergym import data
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 FILES_13BUS = [e.path for e in data.system_files("13Bus")]
-
-
-def _data_dir() -> Path:
-    if os.environ.get(data.DATA_ENV_VAR):
-        path = Path(os.environ[data.DATA_ENV_VAR])
-        if not path.is_absolute() and not path.exists():
-            path = REPO_ROOT / path  # CI gives it relative to the repository root
-        assert (path / "systems").is_dir(), f"{data.DATA_ENV_VAR}={path} holds no systems/ folder"
-        return path.resolve()
-    path = REPO_ROOT.parent / "shared" / "powergym"
-    if not (path / "systems").is_dir():
-        pytest.skip(f"no PowerGym data: set {data.DATA_ENV_VAR} to a folder holding upstream's systems/")
-    return path
-
-
-@pytest.fixture(scope="module")
-def data_dir() -> Path:
-    return _data_dir()
 
 
 class _Handler(http.server.SimpleHTTPRequestHandler):
