@@ -444,16 +444,24 @@ def test_ppo_trains_on_13bus(data_dir):
     assert env.action_space.contains(action)
 
 
-def test_integer_sac_trains_on_13bus(data_dir):
-    try:
-        from sb3_intsac import IntegerSAC
-    except ImportError:
-        pytest.skip("sb3_intsac.IntegerSAC is not available")
+@pytest.mark.parametrize("kind", ["IntegerSAC", "SAC(IntegerSACPolicy)"])
+def test_integer_sac_trains_on_13bus(data_dir, kind):
+    from stable_baselines3 import SAC
+
+    from sb3_intsac import IntegerSAC, IntegerSACPolicy, MultiDiscreteToBox
+
     env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
-    model = IntegerSAC(
-        "MlpPolicy", env, learning_starts=100, batch_size=32, buffer_size=1000, train_freq=2,
-        policy_kwargs={"net_arch": [32]}, seed=0,
-    )
+    params = dict(learning_starts=100, batch_size=32, buffer_size=1000, train_freq=2, policy_kwargs={"net_arch": [32]},
+                  seed=0)
+    if kind == "IntegerSAC":
+        model = IntegerSAC("MlpPolicy", env, **params)
+    else:
+        model = SAC(IntegerSACPolicy, MultiDiscreteToBox(env), **params)
     model.learn(200)
+    nvec = env.action_space.nvec
+    buffer = model.replay_buffer.actions[:200, 0]
+    assert np.array_equal((buffer + 1) / 2 * (nvec - 1), np.round((buffer + 1) / 2 * (nvec - 1)))  # on the grid
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    if kind != "IntegerSAC":
+        action = MultiDiscreteToBox(env).action(action)
     assert env.action_space.contains(np.asarray(action))
