@@ -76,6 +76,18 @@ class IntegerDistribution(Distribution):
                 t.to(device) for t in (self.n, self.integers, self.valid, self.flat_index)
             )
 
+    def block_logits(self, logits: th.Tensor) -> th.Tensor:
+        """
+        Arrange the flat logits in one block per dimension, padded to ``max(n_k)`` with :data:`PAD_LOGIT`.
+
+        :param logits: flat logits, shape ``(batch, sum(n_k))``, dimension after dimension
+        :return: shape ``(batch, K, max(n_k))``
+        """
+        self._to(logits.device)
+        if self.padded:
+            return th.where(self.valid, logits[..., self.flat_index], PAD_LOGIT)
+        return logits.reshape(*logits.shape[:-1], *self.valid.shape)
+
     def proba_distribution(self: SelfIntegerDistribution, logits: th.Tensor) -> SelfIntegerDistribution:
         """
         Set the logits.
@@ -83,11 +95,7 @@ class IntegerDistribution(Distribution):
         :param logits: flat logits, shape ``(batch, sum(n_k))``, dimension after dimension
         :raises ValueError: some logit is NaN or infinite
         """
-        self._to(logits.device)
-        if self.padded:
-            logits = th.where(self.valid, logits[..., self.flat_index], PAD_LOGIT)
-        else:
-            logits = logits.reshape(*logits.shape[:-1], *self.valid.shape)
+        logits = self.block_logits(logits)
         self.logits = logits  # (batch, K, n_max)
         self.log_normalizer = th.logsumexp(logits, dim=-1)  # (batch, K): log sum_j exp(logits_kj)
         if not bool(th.isfinite(self.log_normalizer).all()):  # NaN or +inf in some logit (cheaper than checking all)

@@ -1,0 +1,367 @@
+"""Export the deterministic integer policy as an ONNX graph, checked against PyTorch with onnxruntime.
+
+::
+
+    python -m sb3_intsac.export logs/intsac/Pendulum-v1_1 --onnx policy.onnx      # a run folder of the launcher
+    python -m sb3_intsac.export model.zip --onnx policy.onnx                      # a saved model
+
+The graph maps a batch of raw observations to the actions of ``model.predict(obs, deterministic=True)``:
+
+    observation  (batch, *obs_shape) float32, the env's raw observation
+    -> (obs - mean) / sqrt(var + epsilon), clipped to +-clip_obs      (only when the run used VecNormalize,
+                                                                        in float64 like SB3)
+    -> features -> MLP -> logits -> argmax per dimension              (the mode of the categorical policy)
+    index        (batch, K) int64, the integers a_k in 0..n_k - 1
+    action       the env's own units: integers with the space's ``start`` for a Discrete ((batch,)) or
+                 MultiDiscrete env (int64), the endpoint-grid value low + a (high - low) / (n - 1) for a Box env
+                 with ``n_bins`` (float32)
+
+For a mixed integer and continuous policy (:mod:`sb3_intsac.mixed`) the graph has three outputs instead:
+``index`` (the integer part, as above), ``integer_action`` (the integer part in the env's units) and
+``continuous_action`` (the squashed Gaussian's mode ``tanh(mean)`` rescaled to the Box's bounds).
+
+After writing the file, :func:`check_onnx` runs it with onnxruntime on observations drawn from the observation
+space and compares it with the PyTorch policy (identical integers required).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import pickle
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.vec_env import VecNormalize
+from torch import nn
+
+from sb3_intsac.distributions import IntegerDistribution
+from sb3_intsac.intsac import IntegerSAC
+from sb3_intsac.spaces import as_integers
+from sb3_intsac.wrappers import integer_space_nvec
+
+DEFAULT_OPSET = 17
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+
+
+@dataclass
+class ObservationNormalization:
+    """
+    The observation statistics of a ``VecNormalize`` (what the policy saw during training).
+
+    :param mean: running mean of the observations
+    :param var: running variance of the observations
+    :param epsilon: added to the variance before the square root
+    :param clip_obs: normalized observations are clipped to ``[-clip_obs, clip_obs]``
+    """
+
+    mean: np.ndarray
+    var: np.ndarray
+    epsilon: float
+    clip_obs: float
+
+    @classmethod
+    def from_vec_normalize(cls, vec_normalize: VecNormalize) -> ObservationNormalization | None:
+        """
+        :return: the statistics, or ``None`` when the ``VecNormalize`` leaves observations alone (``norm_obs=False``)
+        :raises ValueError: Dict observations (only flat Box observations can be exported)
+        """
+        if not vec_normalize.norm_obs:
+            return None
+        if isinstance(vec_normalize.obs_rms, dict):
+            raise ValueError("export supports Box observations only; this VecNormalize normalizes Dict observations")
+        rms = vec_normalize.obs_rms
+        return cls(np.asarray(rms.mean, np.float64), np.asarray(rms.var, np.float64),
+                   float(vec_normalize.epsilon), float(vec_normalize.clip_obs))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """SB3's ``VecNormalize.normalize_obs``: float64 arithmetic, float32 result."""
+        normalized = np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip_obs, self.clip_obs)
+        return normalized.astype(np.float32)
+
+
+def load_vec_normalize(path: str | Path) -> ObservationNormalization | None:
+    """
+    Read the observation statistics from a ``vecnormalize.pkl`` (saved by ``VecNormalize.save`` or rl_zoo3).
+
+    :param path: the pickle file
+    :return: the statistics, or ``None`` when that ``VecNormalize`` does not normalize observations
+    """
+    with open(path, "rb") as file:
+        vec_normalize = pickle.load(file)
+    if not isinstance(vec_normalize, VecNormalize):
+        raise ValueError(f"{path} holds a {type(vec_normalize).__name__}, not a VecNormalize")
+    return ObservationNormalization.from_vec_normalize(vec_normalize)
+
+
+def find_run_files(path: str | Path, best: bool = False) -> tuple[Path, Path | None]:
+    """
+    The model file and the ``vecnormalize.pkl`` (if any) of a run folder or a model file.
+
+    A run folder of ``python -m sb3_intsac.train`` (``logs/<algo>/<env>_<N>/``) holds ``<env>.zip`` (the final
+    model), ``best_model.zip`` (with evaluations) and ``<env>/vecnormalize.pkl`` (when the entry normalizes).
+    For a model file, a ``vecnormalize.pkl`` next to it, or in the ``<env>/`` folder of its run, is used.
+
+    :param path: a run folder or a ``.zip`` model
+    :param best: take the run's ``best_model.zip`` instead of the final model
+    :return: the model file and the statistics file (``None`` when there is none)
+    :raises FileNotFoundError: no model where one should be
+    """
+    path = Path(path)
+    if path.is_dir():
+        config_dirs = sorted(p.parent for p in path.glob("*/config.yml"))
+        if len(config_dirs) != 1:
+            raise FileNotFoundError(f"{path} is not a run folder of sb3_intsac.train (expected one <env>/config.yml)")
+        stats_dir = config_dirs[0]
+        model_path = path / ("best_model.zip" if best else f"{stats_dir.name}.zip")
+        if not model_path.is_file():
+            raise FileNotFoundError(f"the run folder {path} holds no {model_path.name}")
+        stats = stats_dir / VECNORMALIZE_FILE
+        return model_path, stats if stats.is_file() else None
+    if not path.is_file() and path.with_suffix(".zip").is_file():
+        path = path.with_suffix(".zip")
+    if not path.is_file():
+        raise FileNotFoundError(f"no run folder or model file at {path}")
+    candidates = [path.parent / VECNORMALIZE_FILE] + [d / VECNORMALIZE_FILE for d in sorted(path.parent.glob("*/"))
+                                                      if (d / "config.yml").is_file()]
+    stats = next((c for c in candidates if c.is_file()), None)
+    return path, stats
+
+
+def load_model(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
+    """
+    Load a model saved by :class:`~sb3_intsac.IntegerSAC` or by stock SAC with an integer policy.
+
+    :raises TypeError: the model's actor is not an integer actor
+    """
+    model = IntegerSAC.load(path, device=device)
+    actor = getattr(model.policy, "actor", None)
+    if not isinstance(getattr(actor, "action_dist", None), IntegerDistribution):
+        raise TypeError(f"{path} is not an integer SAC model (its actor is {type(actor).__name__})")
+    return model
+
+
+def _env_action_space(model: BaseAlgorithm) -> spaces.Space:
+    """The action space whose units ``model.predict`` answers in."""
+    return getattr(model, "env_action_space", None) or model.action_space
+
+
+class DeterministicPolicy(nn.Module):
+    """
+    The exported computation: raw observation -> (index, action) of the deterministic policy.
+
+    :param model: an integer SAC model (IntegerSAC, or SAC with an integer policy, or a mixed policy)
+    :param normalization: observation statistics of the run's ``VecNormalize``, or ``None``
+    """
+
+    def __init__(self, model: BaseAlgorithm, normalization: ObservationNormalization | None = None):
+        super().__init__()
+        policy = model.policy
+        if not isinstance(policy.observation_space, spaces.Box):
+            raise ValueError(f"export supports Box observation spaces only, got {policy.observation_space}")
+        self.observation_space = policy.observation_space
+        self.normalize_images = policy.normalize_images
+        self.actor = policy.actor
+        self.mixed = hasattr(self.actor, "continuous_dist")
+        self.normalization = normalization
+        if normalization is not None:
+            self.register_buffer("obs_mean", th.as_tensor(normalization.mean, dtype=th.float64))
+            self.register_buffer("obs_std", th.as_tensor(np.sqrt(normalization.var + normalization.epsilon), dtype=th.float64))
+        dist: IntegerDistribution = self.actor.action_dist
+        self.register_buffer("n", th.as_tensor(dist.nvec, dtype=th.float32))
+        env_space = _env_action_space(model)
+        box = model.action_space
+        assert isinstance(box, spaces.Box)
+        n_int = len(dist.nvec)
+        # Where the integers go: the env's integer space (start offset), else the grid of the Box (low..high).
+        self.integer_output = "start"
+        start = np.zeros(n_int, np.int64)
+        if self.mixed:
+            start = getattr(box, "start", start)
+        elif isinstance(env_space, (spaces.Discrete, spaces.MultiDiscrete)):
+            _, start = integer_space_nvec(env_space)
+        elif hasattr(box, "nvec"):  # an IntegerBox: the integers are the env's actions
+            pass
+        else:
+            self.integer_output = "grid"
+        self.discrete = isinstance(env_space, spaces.Discrete)
+        self.register_buffer("start", th.as_tensor(start, dtype=th.int64))
+        self.register_buffer("low", th.as_tensor(box.low, dtype=th.float32))
+        self.register_buffer("high", th.as_tensor(box.high, dtype=th.float32))
+        self.n_int = n_int
+
+    def forward(self, observation: th.Tensor) -> tuple[th.Tensor, ...]:
+        obs = observation
+        if self.normalization is not None:  # VecNormalize.normalize_obs, in float64 as SB3 does it
+            clip = self.normalization.clip_obs
+            obs = th.clamp((obs.double() - self.obs_mean) / self.obs_std, -clip, clip).float()
+        obs = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
+        latent = self.actor.latent_pi(self.actor.features_extractor(obs))
+        dist: IntegerDistribution = self.actor.action_dist
+        index = dist.block_logits(self.actor.logits(latent)).argmax(dim=-1)  # (batch, K): the mode
+        if self.mixed:  # the squashed Gaussian's mode tanh(mean), rescaled like SB3's unscale_action
+            x = th.tanh(self.actor.mu(latent))
+            low, high = self.low[self.n_int :], self.high[self.n_int :]
+            continuous = low + (0.5 * (x + 1.0) * (high - low))
+            return index, index + self.start, continuous
+        if self.integer_output == "start":
+            action = index + self.start
+            return index, action[:, 0] if self.discrete else action
+        x = 2 * (index.float() / (self.n - 1)) - 1  # grid_value, as IntegerDistribution.mode computes it
+        return index, self.low + (0.5 * (x + 1.0) * (self.high - self.low))  # SB3's unscale_action
+
+    def output_names(self) -> list[str]:
+        """Names of the graph's outputs, in order."""
+        return ["index", "integer_action", "continuous_action"] if self.mixed else ["index", "action"]
+
+
+def export_onnx(
+    model: BaseAlgorithm,
+    onnx_path: str | Path,
+    normalization: ObservationNormalization | None = None,
+    opset: int = DEFAULT_OPSET,
+) -> Path:
+    """
+    Write the deterministic policy of ``model`` as an ONNX graph (input ``observation``, dynamic batch size).
+
+    :param model: an integer SAC model on the CPU
+    :param onnx_path: the file to write
+    :param normalization: observation statistics to build into the graph (from the run's ``VecNormalize``)
+    :param opset: ONNX opset version
+    :return: ``onnx_path``
+    """
+    graph = DeterministicPolicy(model, normalization).cpu().eval()
+    example = th.as_tensor(np.stack([model.observation_space.sample()]), dtype=th.float32)
+    names = graph.output_names()
+    buffer = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the TorchScript exporter announces its deprecation; it is exact here
+        th.onnx.export(
+            graph,
+            (example,),
+            buffer,
+            input_names=["observation"],
+            output_names=names,
+            dynamic_axes={"observation": {0: "batch"}, **{name: {0: "batch"} for name in names}},
+            opset_version=opset,
+            dynamo=False,
+        )
+    onnx_path = Path(onnx_path)
+    onnx_path.parent.mkdir(parents=True, exist_ok=True)
+    onnx_path.write_bytes(buffer.getvalue())
+    return onnx_path
+
+
+def reference_actions(
+    model: BaseAlgorithm, observations: np.ndarray, normalization: ObservationNormalization | None = None
+) -> dict[str, np.ndarray]:
+    """
+    What the PyTorch policy does, named like the graph's outputs.
+
+    :param observations: raw observations, shape ``(batch, *obs_shape)``
+    :return: ``index`` and ``action`` (or ``integer_action`` and ``continuous_action`` for a mixed policy)
+    """
+    obs = normalization(observations) if normalization is not None else observations.astype(np.float32)
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        index = model.policy.actor.action_dist.block_logits(model.policy.actor.get_logits(obs_tensor)).argmax(-1)
+    actions, _ = model.predict(obs, deterministic=True)
+    dist: IntegerDistribution = model.policy.actor.action_dist
+    if hasattr(model.policy.actor, "continuous_dist"):
+        integer_action, continuous_action = actions
+        return {"index": index.numpy(), "integer_action": np.asarray(integer_action),
+                "continuous_action": np.asarray(continuous_action)}
+    actions = np.asarray(actions)
+    if hasattr(model.action_space, "nvec") and not np.issubdtype(actions.dtype, np.integer):
+        actions = as_integers(actions, dist.nvec)  # stock SAC on an IntegerBox: the integers its wrapper hands on
+    return {"index": index.numpy(), "action": actions}
+
+
+def check_onnx(
+    onnx_path: str | Path,
+    model: BaseAlgorithm,
+    normalization: ObservationNormalization | None = None,
+    n_observations: int = 1000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """
+    Run the graph with onnxruntime and compare it with the PyTorch policy.
+
+    Observations are drawn from the observation space (a Box with infinite bounds is sampled as SB3 does,
+    from a normal law), then fed raw to the graph and, normalized, to ``model.predict``.
+
+    :param onnx_path: the exported graph
+    :param model: the model it was exported from
+    :param normalization: the statistics it was exported with
+    :param n_observations: how many observations to compare
+    :param seed: seed of the observation space's sampler
+    :return: ``n_observations``, ``integer_mismatches`` (observations with some integer output different: must
+        be 0) and ``max_float_error`` (largest difference of a float output: a Box env's grid value, the
+        continuous part of a mixed policy)
+    :raises AssertionError: some integer differs
+    """
+    import onnxruntime
+
+    space = model.observation_space
+    space.seed(seed)
+    observations = np.stack([space.sample() for _ in range(n_observations)]).astype(np.float32)
+    session = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    names = [output.name for output in session.get_outputs()]
+    outputs = dict(zip(names, session.run(None, {"observation": observations})))
+    expected = reference_actions(model, observations, normalization)
+    mismatches = np.zeros(n_observations, dtype=bool)  # some integer differs for this observation
+    error = 0.0  # largest difference of a float output
+    for name in names:
+        got, want = outputs[name], expected[name].reshape(outputs[name].shape)
+        if np.issubdtype(want.dtype, np.integer):
+            mismatches |= (got != want).reshape(n_observations, -1).any(axis=1)
+        else:
+            error = max(error, float(np.abs(got.astype(np.float64) - want).max()))
+    mismatches = int(mismatches.sum())
+    report = {"n_observations": n_observations, "integer_mismatches": mismatches, "max_float_error": error}
+    if mismatches:
+        raise AssertionError(f"onnxruntime and PyTorch disagree on {mismatches} of {n_observations} observations: {report}")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_intsac.export",
+        description="Export the deterministic integer policy of a run or a model to ONNX, checked with onnxruntime.",
+    )
+    parser.add_argument("run_or_model", help="a run folder of sb3_intsac.train (logs/<algo>/<env>_<N>) or a .zip model")
+    parser.add_argument("--onnx", required=True, help="the .onnx file to write")
+    parser.add_argument("--best", action="store_true", help="export the run's best_model.zip instead of the final model")
+    parser.add_argument("--vecnormalize", help="a vecnormalize.pkl to use instead of the run's own")
+    parser.add_argument("--no-vecnormalize", action="store_true", help="ignore the run's observation statistics")
+    parser.add_argument("--opset", type=int, default=DEFAULT_OPSET, help=f"ONNX opset (default {DEFAULT_OPSET})")
+    parser.add_argument("--n-check", type=int, default=1000, help="observations compared with onnxruntime (0: skip)")
+    args = parser.parse_args(argv)
+
+    model_path, stats_path = find_run_files(args.run_or_model, best=args.best)
+    if args.vecnormalize:
+        stats_path = Path(args.vecnormalize)
+    if args.no_vecnormalize:
+        stats_path = None
+    model = load_model(model_path)
+    normalization = load_vec_normalize(stats_path) if stats_path is not None else None
+    onnx_path = export_onnx(model, args.onnx, normalization, opset=args.opset)
+    print(f"wrote {onnx_path} from {model_path}" + (f" with the observation statistics of {stats_path}" if normalization else ""))
+    if args.n_check > 0:
+        report = check_onnx(onnx_path, model, normalization, n_observations=args.n_check)
+        print(f"onnxruntime matches PyTorch on {report['n_observations']} observations "
+              f"(integer mismatches: {report['integer_mismatches']}, "
+              f"largest float difference: {report['max_float_error']:.3g})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
