@@ -11,6 +11,15 @@ For each action dimension ``k`` the actor outputs logits over ``n_k`` integers. 
 
 Dimensions may have different sizes (a feeder mixes n=2 capacitors with n=33 regulators): logits are padded to
 ``max(n_k)`` with a very negative constant so that all dimensions are sampled in one batched op.
+
+Gumbel-Rao (Paulus, Maddison and Krause, ICLR 2021), ``gumbel_rao_samples = R > 1``: the same forward sample, and
+the straight-through gradient averaged over R Gumbel draws that all give the sampled integer (the one drawn
+above and R - 1 drawn from the law of G given argmax(logits + G) = a)::
+
+    soft     (1/R) sum_r softmax((logits + G_r) / gumbel_temperature),   G_1 = G,  G_r ~ G | argmax = a
+
+a Rao-Blackwellization of STGS: the same expected gradient, a lower variance, no extra network evaluation.
+``R = 1`` is plain STGS, bit for bit (the same random numbers are drawn).
 """
 
 from collections.abc import Sequence
@@ -38,14 +47,21 @@ class IntegerDistribution(Distribution):
     :param nvec: ``[n_1, ..., n_K]``, the number of integers of each dimension (each >= 2)
     :param gumbel_temperature: temperature of the softmax whose gradient the straight-through estimator uses
         (not SAC's Polyak ``tau``); lower is less biased and more variable
+    :param gumbel_rao_samples: number R of Gumbel draws the straight-through gradient is averaged over
+        (Gumbel-Rao); 1 is plain STGS
     """
 
-    def __init__(self, nvec: Sequence[int] | np.ndarray, gumbel_temperature: float = 1.0):
+    def __init__(
+        self, nvec: Sequence[int] | np.ndarray, gumbel_temperature: float = 1.0, gumbel_rao_samples: int = 1
+    ):
         super().__init__()
         if not (np.isfinite(gumbel_temperature) and gumbel_temperature > 0):
             raise ValueError(f"gumbel_temperature must be a positive number, got {gumbel_temperature!r}")
+        if not isinstance(gumbel_rao_samples, (int, np.integer)) or isinstance(gumbel_rao_samples, bool) or gumbel_rao_samples < 1:
+            raise ValueError(f"gumbel_rao_samples must be a whole number >= 1 (1 is plain STGS), got {gumbel_rao_samples!r}")
         self.nvec = check_nvec(nvec)
         self.gumbel_temperature = float(gumbel_temperature)
+        self.gumbel_rao_samples = int(gumbel_rao_samples)
         n_max = int(self.nvec.max())
         self.n = th.as_tensor(self.nvec, dtype=th.float32)  # (K,)
         self.integers = th.arange(n_max, dtype=th.float32)  # [0, 1, ..., n_max - 1]
@@ -56,6 +72,7 @@ class IntegerDistribution(Distribution):
         self.logits: th.Tensor
         self.log_normalizer: th.Tensor
         self.sampled_index: th.Tensor | None = None
+        self.sampled_one_hot: th.Tensor | None = None
 
     @property
     def max_entropy(self) -> float:
@@ -100,12 +117,14 @@ class IntegerDistribution(Distribution):
         self.log_normalizer = th.logsumexp(logits, dim=-1)  # (batch, K): log sum_j exp(logits_kj)
         if not bool(th.isfinite(self.log_normalizer).all()):  # NaN or +inf in some logit (cheaper than checking all)
             raise ValueError("the actor produced non-finite logits (NaN or inf): training has diverged")
-        self.sampled_index = None
+        self.sampled_index = self.sampled_one_hot = None
         return self
 
     def rsample(self) -> th.Tensor:
         """
         Draw integers with STGS and map them onto the grid; gradients reach the logits.
+
+        With ``gumbel_rao_samples = R > 1`` the gradient is the Gumbel-Rao average over R draws given the integers.
 
         :return: grid actions, shape ``(batch, K)``, exactly on the grid
         """
@@ -116,10 +135,43 @@ class IntegerDistribution(Distribution):
         one_hot = th.zeros_like(perturbed).scatter_(-1, index.unsqueeze(-1), 1.0)
         if perturbed.requires_grad:  # straight-through: the forward value of (soft - soft.detach()) is exactly 0
             soft = th.softmax(perturbed / self.gumbel_temperature, dim=-1)
+            if self.gumbel_rao_samples > 1:  # Gumbel-Rao: average with R - 1 more draws that give the same integers
+                gumbel_given_index = self.conditional_gumbel(index, self.gumbel_rao_samples - 1)
+                soft_given_index = th.softmax((self.logits + gumbel_given_index) / self.gumbel_temperature, dim=-1)
+                soft = (soft + soft_given_index.sum(dim=0)) / self.gumbel_rao_samples
             one_hot = one_hot + (soft - soft.detach())
         a_int = one_hot @ self.integers  # <[0, 1, ..., n_k - 1], D>: exactly the sampled integer
         self.sampled_index = index
+        self.sampled_one_hot = one_hot
         return grid_value(a_int, self.n)
+
+    def conditional_gumbel(self, index: th.Tensor, n_samples: int) -> th.Tensor:
+        """
+        Draw Gumbel noise ``G ~ Gumbel(0, 1)`` given ``argmax(logits + G) = index`` (Paulus et al. 2021, appendix).
+
+        The maximum of ``logits + G`` is ``Gumbel(logsumexp(logits))`` whatever the argmax; every other entry is a
+        Gumbel with location ``logits_j`` truncated below that maximum. With ``E ~ Exponential(1)``, one per logit::
+
+            maximum      M   = logsumexp(logits) - log(E_a)             (the entry of the sampled integer a)
+            others       X_j = -log(exp(-M) + E_j exp(-logits_j))       (j != a; X_j < M)
+            gumbel       G   = X - logits
+
+        No gradient flows through the noise (as for the unconditional ``G``).
+
+        :param index: the sampled integers ``a_k``, shape ``(batch, K)``, ``int64``
+        :param n_samples: number of draws
+        :return: noise, shape ``(n_samples, batch, K, max(n_k))`` (0 at padding entries)
+        """
+        with th.no_grad():
+            logits = self.logits
+            uniform = th.rand((n_samples, *logits.shape), dtype=logits.dtype, device=logits.device)
+            log_exponential = th.log(-th.log(uniform.clamp_(min=th.finfo(logits.dtype).tiny)))  # log E, E ~ Exp(1)
+            chosen = th.zeros_like(logits, dtype=th.bool).scatter_(-1, index.unsqueeze(-1), True)
+            log_exponential_chosen = log_exponential.gather(-1, index.expand(n_samples, *index.shape).unsqueeze(-1))
+            maximum = self.log_normalizer.unsqueeze(-1) - log_exponential_chosen  # (n_samples, batch, K, 1)
+            others = -th.logaddexp(-maximum, log_exponential - logits)
+            perturbed = th.where(chosen, maximum, others)
+            return th.where(self.valid, perturbed - logits, 0.0)
 
     def sample(self) -> th.Tensor:
         """Same as :meth:`rsample` (SAC's actor needs the reparametrized sample)."""
@@ -165,10 +217,16 @@ class IntegerDistribution(Distribution):
 
     def log_prob_from_params(self, logits: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
-        Sample with STGS and return the log-probability of the sampled integers (from the indices, no float round trip).
+        Sample with STGS and return the log-probability of the sample, ``<D, log_softmax(logits)>`` summed over k.
+
+        Its value is exactly ``sum_k log_softmax(logits_k)[a_k]`` (D is exactly one-hot), taken from the sampled
+        one-hot, never from the float action. Its gradient has two parts: the one for the fixed integers (zero in
+        expectation) and the straight-through part through D, which is what lets SAC's entropy term act on the
+        actor (with the first part alone, the policy's entropy collapses whatever the temperature).
 
         :return: grid actions ``(batch, K)`` and their log-probability ``(batch,)``
         """
         actions = self.actions_from_params(logits)
-        assert self.sampled_index is not None
-        return actions, self.index_log_prob(self.sampled_index)
+        assert self.sampled_one_hot is not None
+        log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
+        return actions, (self.sampled_one_hot * log_softmax).sum(dim=(-2, -1))

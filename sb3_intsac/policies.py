@@ -81,6 +81,7 @@ class IntegerActor(BasePolicy):
     :param nvec: number of integers of each action dimension
     :param activation_fn: Activation function
     :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient
+    :param gumbel_rao_samples: Gumbel draws the straight-through gradient is averaged over (Gumbel-Rao; 1 is STGS)
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     """
 
@@ -96,6 +97,7 @@ class IntegerActor(BasePolicy):
         nvec: Sequence[int],
         activation_fn: type[nn.Module] = nn.ReLU,
         gumbel_temperature: float = 1.0,
+        gumbel_rao_samples: int = 1,
         normalize_images: bool = True,
     ):
         super().__init__(
@@ -110,10 +112,11 @@ class IntegerActor(BasePolicy):
         self.activation_fn = activation_fn
         self.nvec = check_nvec(nvec)
         self.gumbel_temperature = gumbel_temperature
+        self.gumbel_rao_samples = gumbel_rao_samples
 
         self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
         last_layer_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
-        self.action_dist = IntegerDistribution(self.nvec, gumbel_temperature)
+        self.action_dist = IntegerDistribution(self.nvec, gumbel_temperature, gumbel_rao_samples)
         self.logits = self.action_dist.proba_distribution_net(last_layer_dim)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -126,6 +129,7 @@ class IntegerActor(BasePolicy):
                 features_extractor=self.features_extractor,
                 nvec=self.nvec.tolist(),
                 gumbel_temperature=self.gumbel_temperature,
+                gumbel_rao_samples=self.gumbel_rao_samples,
             )
         )
         return data
@@ -168,6 +172,8 @@ class IntegerSACPolicy(SACPolicy):
     :param n_bins: number of integers of every dimension of a Box action space
     :param nvec: number of integers of each dimension
     :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient (default 1.0)
+    :param gumbel_rao_samples: number of Gumbel draws, given the sampled integers, that the straight-through
+        gradient is averaged over (Gumbel-Rao, Paulus et al. 2021); 1 (default) is plain STGS
     :param features_extractor_class: Features extractor to use.
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
@@ -190,6 +196,7 @@ class IntegerSACPolicy(SACPolicy):
         n_bins: int | None = None,
         nvec: Sequence[int] | None = None,
         gumbel_temperature: float = 1.0,
+        gumbel_rao_samples: int = 1,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -206,6 +213,7 @@ class IntegerSACPolicy(SACPolicy):
         # Set before SACPolicy.__init__, which builds the actor through make_actor().
         self.nvec = resolve_nvec(action_space, n_bins, nvec)
         self.gumbel_temperature = gumbel_temperature
+        self.gumbel_rao_samples = gumbel_rao_samples
         super().__init__(
             observation_space,
             action_space,
@@ -226,14 +234,23 @@ class IntegerSACPolicy(SACPolicy):
         data = super()._get_constructor_parameters()
         for key in _GAUSSIAN_ACTOR_KEYS[1:]:
             data.pop(key)
-        data.update(nvec=self.nvec.tolist(), gumbel_temperature=self.gumbel_temperature)
+        data.update(
+            nvec=self.nvec.tolist(),
+            gumbel_temperature=self.gumbel_temperature,
+            gumbel_rao_samples=self.gumbel_rao_samples,
+        )
         return data
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:  # type: ignore[override]
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         for key in _GAUSSIAN_ACTOR_KEYS:
             actor_kwargs.pop(key)
-        return IntegerActor(**actor_kwargs, nvec=self.nvec, gumbel_temperature=self.gumbel_temperature).to(self.device)
+        return IntegerActor(
+            **actor_kwargs,
+            nvec=self.nvec,
+            gumbel_temperature=self.gumbel_temperature,
+            gumbel_rao_samples=self.gumbel_rao_samples,
+        ).to(self.device)
 
 
 class IntegerCnnPolicy(IntegerSACPolicy):
