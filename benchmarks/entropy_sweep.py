@@ -1,6 +1,7 @@
 """Sweep the entropy setting of IntegerSAC on Pendulum-v1: fixed temperatures against auto targets.
 
-Each run trains IntegerSAC with Pendulum's rl-zoo SAC settings (learning_rate 1e-3, the rest SB3 defaults) and
+Each run trains IntegerSAC with Pendulum's rl-zoo SAC settings (learning_rate 1e-3, the rest SB3 defaults, but
+hidden layers [64, 64] instead of [256, 256] by default, to fit a 2-core machine) and
 evaluates the deterministic policy every ``--eval-freq`` steps on a separate env. One JSON file per run under
 ``--out`` (written atomically; finished runs are skipped on a re-run), then a markdown table of the final returns.
 
@@ -27,7 +28,9 @@ SETTINGS = {
 }
 
 
-def run_one(setting: str, n_bins: int, seed: int, timesteps: int, eval_freq: int, eval_episodes: int) -> dict:
+def run_one(
+    setting: str, n_bins: int, seed: int, timesteps: int, eval_freq: int, eval_episodes: int, net_arch: list[int]
+) -> dict:
     """Train one configuration and return its learning curve."""
     import gymnasium as gym
     import torch
@@ -40,7 +43,7 @@ def run_one(setting: str, n_bins: int, seed: int, timesteps: int, eval_freq: int
         "MlpPolicy",
         "Pendulum-v1",
         learning_rate=1e-3,
-        policy_kwargs=dict(n_bins=n_bins),
+        policy_kwargs=dict(n_bins=n_bins, net_arch=net_arch),
         seed=seed,
         **SETTINGS[setting],  # type: ignore[arg-type]
     )
@@ -51,7 +54,7 @@ def run_one(setting: str, n_bins: int, seed: int, timesteps: int, eval_freq: int
         model.learn(eval_freq, reset_num_timesteps=False)
         mean, std = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
         curve.append(dict(timesteps=model.num_timesteps, mean=float(mean), std=float(std), wall=time.time() - start))
-    return dict(setting=setting, n_bins=n_bins, seed=seed, curve=curve, ent_coef_final=float(model.ent_coef_tensor)
+    return dict(setting=setting, n_bins=n_bins, seed=seed, net_arch=net_arch, curve=curve, ent_coef_final=float(model.ent_coef_tensor)
                 if model.ent_coef_optimizer is None else float(model.log_ent_coef.exp().item()))
 
 
@@ -91,7 +94,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--timesteps", type=int, default=6000)
     parser.add_argument("--eval-freq", type=int, default=2000)
-    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--net-arch", type=int, nargs="+", default=[64, 64], help="actor and critic hidden layers")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -100,7 +104,7 @@ def main() -> None:
     for setting, n_bins, seed in itertools.product(args.settings, args.n_bins, range(args.seeds)):
         path = args.out / f"{setting.replace(' ', '_')}_d{n_bins}_s{seed}.json"
         if not path.exists():
-            todo.append((path, (setting, n_bins, seed, args.timesteps, args.eval_freq, args.eval_episodes)))
+            todo.append((path, (setting, n_bins, seed, args.timesteps, args.eval_freq, args.eval_episodes, args.net_arch)))
     print(f"{len(todo)} runs to do", flush=True)
     start = time.time()
     with ProcessPoolExecutor(args.workers) as pool:

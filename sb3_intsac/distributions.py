@@ -7,7 +7,7 @@ For each action dimension ``k`` the actor outputs logits over ``n_k`` integers. 
                  with the gradient of softmax((logits + G) / gumbel_temperature)   (straight-through)
     a_int    a = <[0, 1, ..., n_k - 1], D>                      (one number per dimension, still differentiable)
     action   x = 2 * a / (n_k - 1) - 1                          (the endpoint grid of [-1, 1])
-    log_prob log pi(a|s) = sum_k log_softmax(logits_k)[a_k]
+    log_prob log pi(a|s) = sum_k log_softmax(logits_k)[a_k] = sum_k <D_k, log_softmax(logits_k)>
 
 Dimensions may have different sizes (a feeder mixes n=2 capacitors with n=33 regulators): logits are padded to
 ``max(n_k)`` with a very negative constant so that all dimensions are sampled in one batched op.

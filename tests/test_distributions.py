@@ -133,3 +133,21 @@ def test_non_finite_logits(value):
     logits[1, 2] = value
     with pytest.raises(ValueError, match="non-finite logits"):
         IntegerDistribution([5]).proba_distribution(logits)
+
+
+@pytest.mark.parametrize("nvec", NVECS)
+@pytest.mark.parametrize("temperature", [0.5, 1.0])
+def test_log_prob_gradient_follows_the_entropy(nvec, temperature):
+    """The mean gradient of log pi(sample) points along grad(-H): SAC's entropy term reaches the actor.
+
+    (Differentiating log_softmax at fixed integers alone gives a zero-mean gradient and the entropy collapses.)
+    """
+    th.manual_seed(0)
+    base = th.randn(1, int(np.sum(nvec))) * 1.5
+    logits = base.repeat(20_000, 1).requires_grad_(True)
+    _, log_prob = IntegerDistribution(nvec, temperature).log_prob_from_params(logits)
+    log_prob.mean().backward()
+    reference = base.clone().requires_grad_(True)
+    (-IntegerDistribution(nvec).proba_distribution(reference).entropy().sum()).backward()
+    cosine = th.nn.functional.cosine_similarity(logits.grad.sum(0), reference.grad[0], dim=0)
+    assert cosine > 0.9
