@@ -1,0 +1,111 @@
+"""
+Result files of ``benchmarks.compare``: one JSON file per run, written atomically, checked when read.
+
+A run's file is ``<results>/<env id>/<algorithm>/seed_<k>.json``. It holds ``"format"`` (:data:`FORMAT`),
+``"status": "done"``, the run's specification (``"run"``), the hyperparameters rl_zoo3 used, the learning curve
+(``"curve"``: one entry per evaluation with ``timesteps``, ``mean``, ``std``, ``wall`` and the episode
+``returns``), the wall-clock and CPU time, the versions, the machine and the command. A file that cannot be
+parsed, lacks a key or is not finished is *invalid*: the runner redoes that run, the report leaves it out.
+"""
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+FORMAT = "sb3-intsac-benchmark/1"
+CURVE_KEYS = ("timesteps", "mean", "std", "wall")
+RUN_KEYS = ("env", "algo", "seed", "timesteps", "eval_freq", "eval_episodes")
+
+
+class InvalidResult(ValueError):
+    """A result file that is corrupt, half-written or not of this format."""
+
+
+def result_path(results_dir: Path, env_id: str, algo: str, seed: int) -> Path:
+    """
+    Where the result of one run lives.
+
+    :param results_dir: the sweep's folder
+    :param env_id: gymnasium id (a ``/`` in a namespaced id becomes ``__``)
+    :param algo: the benchmark's algorithm name, e.g. ``intsac-d9``
+    :param seed: the run's seed
+    :return: ``results_dir / env_id / algo / f"seed_{seed}.json"``
+    """
+    return Path(results_dir) / env_id.replace("/", "__") / algo / f"seed_{seed}.json"
+
+
+def write_atomic(path: Path, data: dict[str, Any]) -> None:
+    """
+    Write ``data`` as JSON to ``path`` so that a reader sees either the old file or the whole new one.
+
+    The text goes to a temporary file in the same folder, is flushed to disk, then renamed over ``path``.
+
+    :param path: the destination
+    :param data: a JSON-serializable dict (other objects are written as their ``str()``)
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(data, indent=1, default=str, allow_nan=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as file:
+            file.write(text + "\n")
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_result(path: Path) -> dict[str, Any]:
+    """
+    Read and check one result file.
+
+    :param path: the file
+    :return: its contents
+    :raise InvalidResult: naming what is wrong (not JSON, another format, unfinished, a missing key, an empty
+        or malformed curve)
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InvalidResult(f"{path}: not a readable JSON file ({error})") from error
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise InvalidResult(f"{path}: not a result file of format {FORMAT}")
+    if data.get("status") != "done":
+        raise InvalidResult(f"{path}: run not finished (status {data.get('status')!r})")
+    run = data.get("run")
+    if not isinstance(run, dict) or any(key not in run for key in RUN_KEYS):
+        raise InvalidResult(f"{path}: 'run' must hold {', '.join(RUN_KEYS)}")
+    curve = data.get("curve")
+    if not isinstance(curve, list) or not curve:
+        raise InvalidResult(f"{path}: empty or missing learning curve")
+    for point in curve:
+        if not isinstance(point, dict) or any(not _is_number(point.get(key)) for key in CURVE_KEYS):
+            raise InvalidResult(f"{path}: curve entry {point!r} lacks one of {', '.join(CURVE_KEYS)}")
+    if not _is_number(data.get("wall_time")):
+        raise InvalidResult(f"{path}: missing wall_time")
+    return data
+
+
+def read_results(results_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """
+    Every valid result file under ``results_dir``.
+
+    :param results_dir: the sweep's folder (searched recursively for ``seed_*.json``)
+    :return: the results (sorted by path) and one message per invalid file
+    """
+    results, problems = [], []
+    for path in sorted(Path(results_dir).rglob("seed_*.json")):
+        try:
+            results.append(read_result(path))
+        except InvalidResult as error:
+            problems.append(str(error))
+    return results, problems
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)

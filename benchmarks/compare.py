@@ -1,0 +1,586 @@
+"""
+Compare integer SAC with continuous SAC (PyBullet) and with PPO and the standard baselines (PowerGym).
+
+Every run is built by the project's RL Zoo launcher code (:class:`sb3_intsac.zoo.IntegerExperimentManager`:
+the same hyperparameter files, ``--n-bins`` logic, wrappers, normalization and seeding as
+``python -m sb3_intsac.train``), trains for ``--timesteps`` env steps and evaluates the deterministic policy on
+a separate eval env every ``--eval-freq`` steps (SB3's ``EvalCallback``) and once more at the end. Each run's
+curve (timesteps, mean return, std, wall time), its full configuration, the versions and the seed go to its own
+JSON file, written atomically. Re-running the same command skips finished runs and redoes unfinished, corrupt
+or half-written ones, so an interrupted sweep loses at most the runs in flight. At the end the report
+(``benchmarks.report``: figure, table, CSV) is written into the results folder and the table printed.
+
+    python -m benchmarks.compare --preset quick --seeds 5 --out results/quick
+    python -m benchmarks.compare --preset powergym --envs PowerGym-13Bus-v0 --seeds 3 --timesteps 20000
+    python -m benchmarks.compare --preset bullet --ray-address auto      # the runs as tasks of a Ray cluster
+
+Algorithms: ``sac`` (continuous SAC), ``intsac`` (integer SAC; on a Box env the grid of the YAML entry, else
+17), ``intsac-d<N>`` (integer SAC on an N-point grid), ``ppo`` / ``ppo-d<N>`` (PPO; on a Box env through
+``Discretize``), ``random`` (uniform random actions) and ``dss`` (PowerGym only: OpenDSS's own controllers,
+``dss_control=True``). ``random`` and ``dss`` do not learn: they are evaluated once, at step 0.
+
+Runs in parallel: a local process pool of ``--workers`` processes (default: the number of cores), one torch
+thread each; with ``--ray-address ADDR`` (``auto`` for the cluster this machine belongs to, ``local`` for a
+fresh local instance) the runs are Ray tasks of one CPU each and the results come back to ``--out``
+(``pip install "sb3-intsac[ray]"``; the cluster's nodes need ``sb3-intsac`` with the env extras installed).
+"""
+
+import argparse
+import contextlib
+import dataclasses
+import datetime
+import importlib.metadata
+import io
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+from benchmarks import _results
+from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
+
+# ---------------------------------------------------------------------------------------------------------------
+# Algorithms, envs and presets
+
+BASELINES = ("random", "dss")
+SAC_ALGOS = ("sac", "intsac")  # the SAC variants whose update-to-data ratio --update-to-data sets
+_ALGO_PATTERN = re.compile(r"^(?P<zoo>sac|intsac|ppo)(?:-d(?P<n_bins>\d+))?$")
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """Some envs, the algorithms run on each, and the default budget of one run."""
+
+    envs: tuple[str, ...]
+    algos: tuple[str, ...]
+    timesteps: int
+    eval_freq: int
+    eval_episodes: int
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """A named grid of runs."""
+
+    description: str
+    groups: tuple[Group, ...]
+    seeds: int
+
+
+BULLET_ENVS = ("ReacherBulletEnv-v0", "HopperBulletEnv-v0", "HalfCheetahBulletEnv-v0", "Walker2DBulletEnv-v0")
+POWERGYM_ENVS = ("PowerGym-13Bus-v0", "PowerGym-34Bus-v0", "PowerGym-123Bus-v0", "PowerGym-8500Node-v0")
+PRESETS = {
+    "bullet": Preset(
+        "PyBullet locomotion: continuous SAC against integer SAC on 9- and 17-point grids (reference budget 1e6 steps)",
+        (Group(BULLET_ENVS, ("sac", "intsac-d9", "intsac-d17"), 1_000_000, 10_000, 10),),
+        seeds=3,
+    ),
+    "powergym": Preset(
+        "PowerGym Volt-Var control: integer SAC against PPO, uniform random actions and OpenDSS's own controllers",
+        (Group(POWERGYM_ENVS, ("intsac", "ppo", "random", "dss"), 100_000, 5_000, 20),),
+        seeds=3,
+    ),
+    "quick": Preset(
+        "A small grid that runs in minutes: Pendulum-v1 (SAC, integer SAC d9/d17) and PowerGym 13Bus",
+        (
+            Group(("Pendulum-v1",), ("sac", "intsac-d9", "intsac-d17", "random"), 5_000, 1_000, 5),
+            Group(("PowerGym-13Bus-v0",), ("intsac", "ppo", "random", "dss"), 5_000, 1_000, 10),
+        ),
+        seeds=5,
+    ),
+}
+
+
+def env_settings(env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    The env keyword arguments of training and evaluation for an env id.
+
+    PowerGym envs are trained on the training split of their load profiles and evaluated on the test split
+    (``load_profiles="test"``); 8500Node uses the substitute load shape (its daily shape is not in every data
+    copy, see docs/powergym.md).
+
+    :param env_id: gymnasium id
+    :return: ``(env_kwargs, eval_env_kwargs)``
+    """
+    if not env_id.startswith("PowerGym-"):
+        return {}, {}
+    env_kwargs = {"substitute_load_shape": True} if env_id == "PowerGym-8500Node-v0" else {}
+    return env_kwargs, {**env_kwargs, "load_profiles": "test"}
+
+
+def parse_algo(name: str) -> tuple[str | None, int | None]:
+    """
+    Split a benchmark algorithm name into the launcher's ``--algo`` and ``--n-bins``.
+
+    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``ppo``, ``ppo-d<N>``, ``random`` or ``dss``
+    :return: ``(zoo algo, n_bins)``; ``(None, None)`` for the baselines that do not learn
+    :raise ValueError: for any other name, or ``sac-d<N>``, or ``N < 2``
+    """
+    if name in BASELINES:
+        return None, None
+    match = _ALGO_PATTERN.match(name)
+    if match is None or (match["zoo"] == "sac" and match["n_bins"]):
+        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, ppo, ppo-d<N>, random or dss")
+    n_bins = None if match["n_bins"] is None else int(match["n_bins"])
+    if n_bins is not None and n_bins < 2:
+        raise ValueError(f"algorithm {name!r}: a grid needs at least 2 points")
+    return match["zoo"], n_bins
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# One run (executed in a worker process or a Ray task)
+
+
+def run_one(run: dict[str, Any]) -> dict[str, Any]:
+    """
+    Train and evaluate one run (or evaluate a baseline) and return its result.
+
+    :param run: the run's specification (see :func:`make_runs`)
+    :return: ``curve``, ``hyperparams``, ``wall_time``, ``cpu_time``, ``versions`` and ``machine``; the runner adds
+        the rest of the result file
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    from sb3_intsac import zoo
+
+    zoo.register_algorithm()
+    zoo.import_env_packages()
+    start, cpu_start = time.time(), time.process_time()
+    label = f"{run['env']} {run['algo']} seed {run['seed']}"
+    if run["algo"] in BASELINES:
+        curve, hyperparams = _evaluate_baseline(run, start, label), {}
+    else:
+        curve, hyperparams = _train(run, start, label)
+    return dict(
+        curve=curve,
+        hyperparams=hyperparams,
+        wall_time=time.time() - start,
+        cpu_time=time.process_time() - cpu_start,
+        versions=versions(),
+        machine=dict(platform=platform.platform(), python=platform.python_version(), cpu_count=os.cpu_count()),
+    )
+
+
+def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    from benchmarks._zoo import BenchmarkExperimentManager
+
+    zoo_algo, n_bins = parse_algo(run["algo"])
+    curve: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
+        args = argparse.Namespace(algo=zoo_algo, env=run["env"], seed=run["seed"], n_bins=n_bins)
+        manager = BenchmarkExperimentManager(
+            args,
+            zoo_algo,
+            run["env"],
+            log_folder,
+            n_timesteps=run["timesteps"],
+            eval_freq=-1,  # our own EvalCallback below, on the env rl_zoo3 builds for evaluation
+            seed=run["seed"],
+            env_kwargs=dict(run["env_kwargs"]),
+            eval_env_kwargs=dict(run["eval_env_kwargs"]),
+            verbose=0,
+            update_to_data=run["update_to_data"],
+        )
+        with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
+            model, saved_hyperparams = manager.setup_experiment()  # type: ignore[misc]
+        hyperparams = {**saved_hyperparams, **manager.update_to_data_record}
+
+        class Record(BaseCallback):
+            """After each evaluation: append it to the curve and print a progress line."""
+
+            def _on_step(self) -> bool:
+                evaluation = self.parent
+                curve.append(_point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start))
+                _print_point(label, curve[-1], run["timesteps"])
+                return True
+
+        evaluation = EvalCallback(
+            manager.create_envs(manager.n_eval_envs, eval_env=True),
+            n_eval_episodes=run["eval_episodes"],
+            eval_freq=max(run["eval_freq"] // manager.n_envs, 1),
+            log_path=os.path.join(log_folder, "evaluations"),
+            deterministic=manager.deterministic_eval,
+            callback_after_eval=Record(),
+            verbose=0,
+        )
+        model.learn(run["timesteps"], callback=[*manager.callbacks, evaluation])
+        if not curve or curve[-1]["timesteps"] != model.num_timesteps:
+            evaluation.eval_freq, evaluation.n_calls = 1, 0  # one more evaluation, of the final policy
+            evaluation.num_timesteps = model.num_timesteps
+            evaluation.on_step()
+        model.get_env().close()
+        evaluation.eval_env.close()
+    return curve, hyperparams
+
+
+def _evaluate_baseline(run: dict[str, Any], start: float, label: str) -> list[dict[str, Any]]:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env_kwargs = dict(run["eval_env_kwargs"])
+    if run["algo"] == "dss":
+        env_kwargs["dss_control"] = True
+    eval_env = make_vec_env(run["env"], n_envs=1, seed=run["seed"], env_kwargs=env_kwargs)
+    policy = RandomPolicy(eval_env.action_space, run["seed"])  # with dss_control the env ignores the action
+    returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run["eval_episodes"], return_episode_rewards=True)
+    eval_env.close()
+    point = _point(0, returns, start)
+    _print_point(label, point, 0)
+    return [point]
+
+
+class RandomPolicy:
+    """
+    Uniform random actions, with the ``predict()`` of an SB3 model (for ``evaluate_policy``).
+
+    :param action_space: the (vectorized env's) action space
+    :param seed: seed of the action space's sampler
+    """
+
+    def __init__(self, action_space, seed: int) -> None:
+        self.action_space = action_space
+        self.action_space.seed(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        """One uniform action per env of the batch ``observation``; the state is passed through."""
+        import numpy as np
+
+        return np.stack([self.action_space.sample() for _ in range(len(observation))]), state
+
+
+def _point(timesteps: int, returns: Iterable[float], start: float) -> dict[str, Any]:
+    import numpy as np
+
+    returns = [float(value) for value in returns]
+    return dict(timesteps=int(timesteps), mean=float(np.mean(returns)), std=float(np.std(returns)),
+                wall=time.time() - start, returns=returns)
+
+
+def _print_point(label: str, point: dict[str, Any], timesteps: int) -> None:
+    budget = f"{point['timesteps']}/{timesteps} steps" if timesteps else "evaluation"
+    print(f"  {label}: {budget}, return {point['mean']:.2f} +- {point['std']:.2f} ({point['wall']:.0f} s)", flush=True)
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and of the packages a run depends on (those installed)."""
+    found = {"python": platform.python_version()}
+    for package in ("sb3-intsac", "stable-baselines3", "rl_zoo3", "torch", "gymnasium", "numpy", "dss-python",
+                    "pybullet", "pybullet_envs_gymnasium", "ray"):
+        try:
+            found[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return found
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The sweep
+
+
+def make_runs(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """
+    The specification of every run of the command line, preset and overrides applied.
+
+    :param args: the parsed command line
+    :return: one dict per run (env, algo, seed, budget, env kwargs, update-to-data ratio), in a stable order
+    :raise ValueError: an unknown env or algorithm, an algorithm that does not fit the env, a bad budget
+    """
+    preset = PRESETS[args.preset]
+    seeds = preset.seeds if args.seeds is None else args.seeds
+    if seeds < 1:
+        raise ValueError("--seeds must be at least 1")
+    envs = args.envs or [env for group in preset.groups for env in group.envs]
+    runs = []
+    for env_id in envs:
+        group = next((group for group in preset.groups if env_id in group.envs), None)
+        algos = args.algos or (group.algos if group else None)
+        if algos is None:
+            raise ValueError(f"{env_id} is not in preset {args.preset!r}: give --algos for it")
+        defaults = group or preset.groups[0]
+        timesteps = args.timesteps or defaults.timesteps
+        eval_freq = args.eval_freq or min(defaults.eval_freq, timesteps)
+        eval_episodes = args.eval_episodes or defaults.eval_episodes
+        if min(timesteps, eval_freq, eval_episodes) < 1:
+            raise ValueError("--timesteps, --eval-freq and --eval-episodes must be positive")
+        env_kwargs, eval_env_kwargs = env_settings(env_id)
+        for algo in algos:
+            zoo_algo, _ = parse_algo(algo)
+            for seed in range(seeds):
+                runs.append(dict(
+                    preset=args.preset, env=env_id, algo=algo, seed=seed, timesteps=timesteps, eval_freq=eval_freq,
+                    eval_episodes=eval_episodes, env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs,
+                    update_to_data=args.update_to_data if zoo_algo in SAC_ALGOS else None,
+                ))
+    _check_runs(runs)
+    return runs
+
+
+def _check_runs(runs: list[dict[str, Any]]) -> None:
+    """Every env is registered and every algorithm fits its env's action space, before anything starts."""
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    from sb3_intsac import zoo
+
+    zoo.import_env_packages()
+    action_spaces: dict[str, spaces.Space] = {}
+    for run in runs:
+        env_id, algo = run["env"], run["algo"]
+        if env_id not in action_spaces:
+            if env_id not in gym.registry:
+                raise ValueError(f"unknown environment {env_id!r} (is its package installed?)")
+            env = gym.make(env_id, **run["env_kwargs"])
+            action_spaces[env_id] = env.action_space
+            env.close()
+        is_box = isinstance(action_spaces[env_id], spaces.Box)
+        if algo == "dss" and not env_id.startswith("PowerGym-"):
+            raise ValueError(f"algorithm 'dss' (OpenDSS's own controllers) is for PowerGym envs, not {env_id}")
+        if algo == "sac" and not is_box:
+            raise ValueError(f"algorithm 'sac' needs a Box action space; {env_id} has {action_spaces[env_id]}")
+        if parse_algo(algo)[1] is not None and not is_box:
+            raise ValueError(f"algorithm {algo!r} discretizes a Box action space; {env_id} has none (use "
+                             f"{algo.split('-')[0]!r})")
+
+
+def spec_key(run: dict[str, Any]) -> dict[str, Any]:
+    """The part of a run's specification that must match for a finished result to count (not the preset name)."""
+    return {key: value for key, value in run.items() if key != "preset"}
+
+
+def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, Any]], int]:
+    """
+    Which runs are left to do.
+
+    :param runs: every run of the sweep
+    :param results_dir: the sweep's folder
+    :return: the runs to do and the number already finished
+    :raise ValueError: a finished result was made with another specification (another budget, say)
+    """
+    todo, done, mismatched = [], 0, []
+    for run in runs:
+        path = result_path(results_dir, run["env"], run["algo"], run["seed"])
+        if not path.exists():
+            todo.append(run)
+            continue
+        try:
+            result = read_result(path)
+        except InvalidResult as error:
+            print(f"invalid result, redoing the run: {error}", flush=True)
+            todo.append(run)
+            continue
+        if spec_key(result["run"]) != json.loads(json.dumps(spec_key(run))):
+            mismatched.append(f"  {path}: {_difference(result['run'], run)}")
+        else:
+            done += 1
+    if mismatched:
+        raise ValueError("finished runs were made with other settings; use another --out, or delete them to redo "
+                         "them:\n" + "\n".join(mismatched))
+    return todo, done
+
+
+def _difference(old: dict[str, Any], new: dict[str, Any]) -> str:
+    keys = sorted(set(spec_key(old)) | set(spec_key(new)))
+    return ", ".join(f"{key} {old.get(key)!r} (asked {new.get(key)!r})" for key in keys if old.get(key) != new.get(key))
+
+
+def finish(run: dict[str, Any], output: dict[str, Any], results_dir: Path, command: list[str]) -> Path:
+    """
+    Write one finished run's result file (atomically).
+
+    :param run: the run's specification
+    :param output: what :func:`run_one` returned
+    :param results_dir: the sweep's folder
+    :param command: the command line of the sweep
+    :return: the file's path
+    """
+    path = result_path(results_dir, run["env"], run["algo"], run["seed"])
+    write_atomic(path, dict(
+        format=_results.FORMAT,
+        status="done",
+        preset=run["preset"],
+        run=run,
+        **output,
+        command=command,
+        git_commit=_git_commit(),
+        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    ))
+    return path
+
+
+def _git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+Outcome = tuple[dict[str, Any], dict[str, Any] | None, BaseException | None]
+
+
+def execute_local(todo: list[dict[str, Any]], workers: int) -> Iterator[Outcome]:
+    """
+    Run ``todo`` on a local pool of ``workers`` fresh processes (one torch thread each).
+
+    :param todo: the runs
+    :param workers: the pool's size
+    :return: ``(run, output, None)``, or ``(run, None, error)`` for a run that raised, as the runs finish
+    """
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from benchmarks.compare import run_one as task  # by module name, also when this file runs as __main__
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        pending = {pool.submit(task, run): run for run in todo}
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                run, error = pending.pop(future), future.exception()
+                yield run, None if error else future.result(), error
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def execute_ray(todo: list[dict[str, Any]], address: str, workers: int) -> Iterator[Outcome]:
+    """
+    Run ``todo`` as Ray tasks of one CPU each; the results come back to this process.
+
+    :param todo: the runs
+    :param address: a Ray cluster's address, ``auto``, or ``local`` (a fresh local instance of ``workers`` CPUs)
+    :param workers: CPUs of the local instance (ignored for a cluster)
+    :return: ``(run, output, None)``, or ``(run, None, error)`` for a run that raised, as the runs finish
+    """
+    try:
+        import ray
+    except ImportError as error:
+        raise SystemExit('error: --ray-address needs Ray: pip install "sb3-intsac[ray]"') from error
+    import benchmarks
+    from benchmarks.compare import run_one
+
+    env_vars = {"OMP_NUM_THREADS": "1"}
+    if "SB3_INTSAC_POWERGYM_DATA" in os.environ:
+        env_vars["SB3_INTSAC_POWERGYM_DATA"] = os.environ["SB3_INTSAC_POWERGYM_DATA"]
+    # Ship the benchmark code with the tasks: the nodes need sb3-intsac installed, not this checkout
+    ray.cloudpickle.register_pickle_by_value(benchmarks)
+    init = dict(num_cpus=workers, include_dashboard=False) if address == "local" else dict(address=address)
+    ray.init(**init, runtime_env={"env_vars": env_vars}, log_to_driver=True)
+    try:
+        task = ray.remote(num_cpus=1)(run_one)
+        pending = {task.remote(run): run for run in todo}
+        while pending:
+            finished, _ = ray.wait(list(pending), num_returns=1)
+            for ref in finished:
+                run = pending.pop(ref)
+                try:
+                    yield run, ray.get(ref), None
+                except ray.exceptions.RayError as error:
+                    yield run, None, error
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        ray.shutdown()
+
+
+def sweep(args: argparse.Namespace, command: list[str]) -> int:
+    """
+    Run every unfinished run of the command line, write its result, show progress; then the report.
+
+    :param args: the parsed command line
+    :param command: the command line, recorded in every result file
+    :return: the number of runs that failed
+    """
+    runs = make_runs(args)
+    todo, done = plan(runs, args.out)
+    print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
+          f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
+    failed = 0
+    if todo:
+        execute: Callable[..., Iterator] = (
+            (lambda: execute_ray(todo, args.ray_address, args.workers)) if args.ray_address
+            else (lambda: execute_local(todo, args.workers)))
+        start = time.time()
+        for count, (run, output, error) in enumerate(execute(), 1):
+            if error is not None:  # report it, keep the others going
+                failed += 1
+                print(f"[{count}/{len(todo)}] {run['env']} {run['algo']} seed {run['seed']} FAILED: "
+                      f"{type(error).__name__}: {error}", flush=True)
+                continue
+            path = finish(run, output, args.out, command)
+            elapsed = time.time() - start
+            eta = elapsed / count * (len(todo) - count)
+            print(f"[{done + count}/{len(runs)}] {run['env']} {run['algo']} seed {run['seed']}: final return "
+                  f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
+                  f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}", flush=True)
+    from benchmarks import report
+
+    table = report.write_report(args.out)
+    print(table)
+    return failed
+
+
+def _duration(seconds: float) -> str:
+    minutes, seconds = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{seconds:02d}s"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.compare", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="the grid of runs (default quick)")
+    parser.add_argument("--envs", nargs="+", help="env ids (default: the preset's)")
+    parser.add_argument("--algos", nargs="+", help="algorithms (default: the preset's for each env)")
+    parser.add_argument("--seeds", type=int, help="seeds 0..N-1 (default: the preset's)")
+    parser.add_argument("--timesteps", type=int, help="env steps per run (default: the preset's)")
+    parser.add_argument("--eval-freq", type=int, help="env steps between evaluations (default: the preset's)")
+    parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (default: the preset's)")
+    parser.add_argument("--update-to-data", type=float, metavar="RATIO",
+                        help="gradient steps per env step of every SAC variant (default: the YAML entry's, 1 for "
+                             "the reference settings); e.g. 0.25 when compute-bound")
+    parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: cores)")
+    parser.add_argument("--ray-address", help="run on Ray: a cluster address, 'auto', or 'local'")
+    args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = Path("logs") / "benchmarks" / args.preset
+    if args.workers < 1:
+        parser.error("--workers must be at least 1")
+    if args.update_to_data is not None and args.update_to_data <= 0:
+        parser.error("--update-to-data must be positive")
+    try:
+        for algo in args.algos or ():
+            parse_algo(algo)
+    except ValueError as error:
+        parser.error(f"argument --algos: {error}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m benchmarks.compare``."""
+    args = parse_args(argv)
+    try:
+        failed = sweep(args, ["python", "-m", "benchmarks.compare", *(sys.argv[1:] if argv is None else argv)])
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    if failed:
+        print(f"{failed} runs failed; re-run the same command to redo them", file=sys.stderr)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

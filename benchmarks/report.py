@@ -1,0 +1,337 @@
+"""
+Figures, table and CSV of a ``benchmarks.compare`` results folder.
+
+    python -m benchmarks.report RESULTS_DIR
+
+writes into ``RESULTS_DIR`` (or ``--dest``):
+
+* ``<preset>.png``, one per preset found: one panel per env, x = env steps, y = evaluation return, solid line =
+  mean over seeds, shaded = one standard deviation over seeds; the baselines that do not learn (uniform random
+  actions, OpenDSS's controllers) as horizontal lines;
+* ``table.md``: per env and algorithm the final return (mean ± std over seeds, and the interquartile mean),
+  integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
+  else the difference; against PPO the difference integer SAC - PPO) with a 95% bootstrap confidence interval
+  over seeds, the budget, the update-to-data ratio, and the wall-clock time per run;
+* ``curves.csv``: every learning curve, one row per (run, evaluation).
+
+Invalid result files (unfinished, corrupt) are left out and named on stderr.
+"""
+
+import argparse
+import csv
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks._results import read_results
+
+STYLE = {  # algorithm: (colour, line style)
+    "sac": ("tab:blue", "-"),
+    "intsac-d9": ("tab:orange", "-"),
+    "intsac-d17": ("tab:green", "-"),
+    "intsac": ("tab:green", "-"),
+    "ppo": ("tab:red", "-"),
+    "random": ("tab:gray", "--"),
+    "dss": ("black", ":"),
+}
+LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers", "ppo": "PPO",
+          "intsac": "integer SAC"}
+COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
+           "wall-clock per run")
+BOOTSTRAP_SAMPLES = 10_000
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Statistics
+
+
+def final_returns(group: list[dict[str, Any]]) -> np.ndarray:
+    """The return of the last evaluation of each run of ``group``."""
+    return np.array([result["curve"][-1]["mean"] for result in group], dtype=float)
+
+
+def interquartile_mean(values: np.ndarray) -> float:
+    """
+    Mean of the middle half: ``floor(n / 4)`` values cut from each end (``scipy.stats.trim_mean(values, 0.25)``).
+
+    With fewer than 4 values nothing is cut: it is the mean.
+    """
+    values = np.sort(np.asarray(values, dtype=float))
+    cut = len(values) // 4
+    return float(values[cut:len(values) - cut].mean())
+
+
+def bootstrap_ci(
+    a: np.ndarray, b: np.ndarray, statistic: str, n_samples: int = BOOTSTRAP_SAMPLES, seed: int = 0
+) -> tuple[float, float, float]:
+    """
+    ``mean(a) / mean(b)`` or ``mean(a) - mean(b)`` with a 95% percentile bootstrap interval.
+
+    The seeds of ``a`` and of ``b`` are resampled with replacement, independently.
+
+    :param a: final returns of integer SAC, one per seed
+    :param b: final returns of the baseline, one per seed
+    :param statistic: ``"ratio"`` or ``"difference"``
+    :param n_samples: bootstrap resamples
+    :param seed: seed of the resampling (the report is reproducible)
+    :return: ``(estimate, low, high)``
+    """
+    rng = np.random.default_rng(seed)
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    a_means = rng.choice(a, size=(n_samples, len(a))).mean(axis=1)
+    b_means = rng.choice(b, size=(n_samples, len(b))).mean(axis=1)
+    if statistic == "ratio":
+        estimate, samples = a.mean() / b.mean(), a_means / b_means
+    elif statistic == "difference":
+        estimate, samples = a.mean() - b.mean(), a_means - b_means
+    else:
+        raise ValueError(f"statistic must be 'ratio' or 'difference', got {statistic!r}")
+    low, high = np.percentile(samples, [2.5, 97.5])
+    return float(estimate), float(low), float(high)
+
+
+def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str, str] | None:
+    """
+    The baseline integer SAC ``algo`` is compared with, and how.
+
+    :param algo: an algorithm of the env
+    :param groups: the env's results by algorithm
+    :return: ``(baseline, "ratio" | "difference")``, or None when ``algo`` is not integer SAC or has no baseline:
+        continuous SAC (a ratio where its mean final return is positive, else a difference), else PPO (a difference)
+    """
+    if not algo.startswith("intsac"):
+        return None
+    if "sac" in groups:
+        return "sac", "ratio" if final_returns(groups["sac"]).mean() > 0 else "difference"
+    if "ppo" in groups:
+        return "ppo", "difference"
+    return None
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Grouping
+
+
+def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, list[dict[str, Any]]]]]:
+    """``{preset: {env: {algo: [results sorted by seed]}}}``, envs and algorithms in order of appearance."""
+    grouped: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for result in sorted(results, key=lambda r: r["run"]["seed"]):
+        run = result["run"]
+        grouped[result.get("preset", "results")][run["env"]][run["algo"]].append(result)
+    order = list(STYLE)
+    return {preset: {env: dict(sorted(algos.items(), key=lambda item: (order.index(item[0]) if item[0] in order
+                                                                         else len(order), item[0])))
+                     for env, algos in envs.items()} for preset, envs in grouped.items()}
+
+
+def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """
+    Mean and standard deviation over seeds of the evaluation return.
+
+    Runs evaluated at the same steps are averaged point by point; otherwise each curve is interpolated onto the
+    steps of the first run, up to the shortest run's last step.
+
+    :return: ``(timesteps, mean, std)``
+    """
+    curves = [(np.array([p["timesteps"] for p in r["curve"]], float), np.array([p["mean"] for p in r["curve"]]))
+              for r in group]
+    steps = curves[0][0]
+    if not all(len(x) == len(steps) and np.array_equal(x, steps) for x, _ in curves):
+        steps = steps[steps <= min(x[-1] for x, _ in curves)]
+        values = np.array([np.interp(steps, x, y) for x, y in curves])
+    else:
+        values = np.array([y for _, y in curves])
+    return steps, values.mean(axis=0), values.std(axis=0)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Outputs
+
+
+def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: str) -> None:
+    """
+    One figure, one panel per env (see the module docstring), saved as PNG.
+
+    :param envs: ``{env: {algo: results}}`` of one preset
+    :param path: the PNG file
+    :param title: the figure's title
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n_columns = min(len(envs), 4)
+    n_rows = -(-len(envs) // n_columns)
+    figure, axes = plt.subplots(n_rows, n_columns, figsize=(4.2 * n_columns, 3.4 * n_rows), squeeze=False)
+    for axis, (env, algos) in zip(axes.flat, envs.items()):
+        learned_steps = [p["timesteps"] for g in algos.values() for r in g for p in r["curve"] if len(r["curve"]) > 1]
+        for algo, group in algos.items():
+            colour, style = STYLE.get(algo, (None, "-"))
+            label = f"{LABELS.get(algo, algo.replace('intsac-d', 'integer SAC d'))} ({len(group)})"
+            steps, mean, std = mean_curve(group)
+            if len(steps) == 1 and steps[0] == 0:  # a baseline that does not learn: a horizontal line
+                axis.axhline(mean[0], color=colour, linestyle=style, label=label)
+                continue
+            axis.plot(steps, mean, color=colour, linestyle=style, label=label)
+            axis.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
+        if learned_steps:
+            axis.set_xlim(0, max(learned_steps))
+        axis.set_title(env)
+        axis.set_xlabel("env steps")
+        axis.set_ylabel("evaluation return")
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=7, title="(seeds)", title_fontsize=7)
+    for axis in list(axes.flat)[len(envs):]:
+        axis.set_visible(False)
+    figure.suptitle(title)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    figure.savefig(tmp, dpi=110)
+    plt.close(figure)
+    tmp.replace(path)
+
+
+def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
+    """The rows of one preset's table (see :data:`COLUMNS`), as strings."""
+    rows = []
+    for env, algos in envs.items():
+        for algo, group in algos.items():
+            returns = final_returns(group)
+            steps = sorted({r["curve"][-1]["timesteps"] for r in group})
+            utd = {(r["hyperparams"].get("update_to_data"), r["hyperparams"].get("entry_update_to_data"))
+                   for r in group}
+            versus, compared = "", ""
+            found = comparison(algo, algos)
+            if found is not None:
+                baseline, statistic = found
+                estimate, low, high = bootstrap_ci(returns, final_returns(algos[baseline]), statistic)
+                versus = baseline
+                compared = (f"ratio {estimate:.3f} [{low:.3f}, {high:.3f}]" if statistic == "ratio"
+                            else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]")
+            wall = np.array([r["wall_time"] for r in group]) / 60
+            rows.append({
+                "env": env,
+                "algorithm": algo,
+                "steps": "-" if steps == [0] else "/".join(str(s) for s in steps),
+                "UTD": _format_utd(utd),
+                "seeds": str(len(group)),
+                "final return": f"{returns.mean():.4g} ± {returns.std():.3g}",
+                "IQM": f"{interquartile_mean(returns):.4g}",
+                "vs": versus,
+                "ratio or difference [95% CI]": compared,
+                "wall-clock per run": f"{wall.mean():.1f} min",
+            })
+    return rows
+
+
+def _format_utd(values: set[tuple[Any, Any]]) -> str:
+    if values == {(None, None)}:
+        return "-"
+    texts = set()
+    for used, entry in values:
+        text = f"{used:g}"
+        if entry is not None and used is not None and used != entry:
+            text += f" (entry {entry:g})"
+        texts.add(text)
+    return ", ".join(sorted(texts))
+
+
+def markdown_table(rows: list[dict[str, str]]) -> str:
+    """``rows`` as a markdown table with the :data:`COLUMNS` header."""
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(row[column] for column in COLUMNS) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def parse_table(text: str) -> list[dict[str, str]]:
+    """
+    Read back the rows of every markdown table in ``text`` (the inverse of :func:`markdown_table`).
+
+    :param text: markdown holding tables whose first row is the header
+    :return: one dict per row, header cell -> cell text
+    """
+    rows, header = [], None
+    for line in text.splitlines():
+        if not line.startswith("|"):
+            header = None
+            continue
+        cells = [cell.strip() for cell in line.strip().strip("|").split("|")]
+        if header is None:
+            header = cells
+        elif not all(set(cell) <= set("-:") for cell in cells):
+            rows.append(dict(zip(header, cells)))
+    return rows
+
+
+def write_csv(results: list[dict[str, Any]], path: Path) -> None:
+    """Every learning curve, one row per (run, evaluation); written to a temporary file, then renamed."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["preset", "env", "algo", "seed", "timesteps", "mean_return", "std_return", "wall_time_s"])
+        for result in sorted(results, key=lambda r: (r.get("preset", ""), r["run"]["env"], r["run"]["algo"],
+                                                     r["run"]["seed"])):
+            run = result["run"]
+            for point in result["curve"]:
+                writer.writerow([result.get("preset", ""), run["env"], run["algo"], run["seed"], point["timesteps"],
+                                 repr(point["mean"]), repr(point["std"]), f"{point['wall']:.2f}"])
+    tmp.replace(path)
+
+
+def write_report(results_dir: Path, dest: Path | None = None) -> str:
+    """
+    Write the figures, ``table.md`` and ``curves.csv`` of a results folder.
+
+    :param results_dir: the folder ``benchmarks.compare`` wrote
+    :param dest: where to write (default: ``results_dir``)
+    :return: the markdown of ``table.md``
+    :raise ValueError: when the folder holds no valid result
+    """
+    results_dir = Path(results_dir)
+    dest = results_dir if dest is None else Path(dest)
+    results, problems = read_results(results_dir)
+    for problem in problems:
+        print(f"left out: {problem}", file=sys.stderr)
+    if not results:
+        raise ValueError(f"no finished result file under {results_dir}")
+    dest.mkdir(parents=True, exist_ok=True)
+    sections = []
+    for preset, envs in group_results(results).items():
+        plot(envs, dest / f"{preset}.png", f"{preset}: evaluation return (mean ± std over seeds)")
+        episodes = sorted({r["run"]["eval_episodes"] for algos in envs.values() for g in algos.values() for r in g})
+        sections.append(
+            f"### {preset}\n\nFinal return: the last evaluation of each run (deterministic policy, "
+            f"{'/'.join(map(str, episodes))} episodes on a separate env), mean ± std over seeds; IQM: interquartile "
+            "mean over seeds. Steps: env steps of the run (the reference experiments ran about 1e6). UTD: gradient "
+            "steps per env step of the SAC variants. 95% CI: percentile bootstrap over seeds "
+            f"({BOOTSTRAP_SAMPLES} resamples).\n\n" + markdown_table(table_rows(envs)) + "\n"
+        )
+    text = "\n".join(sections)
+    tmp = dest / ".table.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(dest / "table.md")
+    write_csv(results, dest / "curves.csv")
+    return text
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m benchmarks.report``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("results_dir", type=Path, help="a folder written by benchmarks.compare")
+    parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR)")
+    args = parser.parse_args(argv)
+    try:
+        print(write_report(args.results_dir, args.dest))
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,280 @@
+"""The benchmark runner and report (``benchmarks.compare``, ``benchmarks.report``), with tiny budgets.
+
+The sweeps run as subprocesses, as a user runs them: the quick preset end to end (runs, skips finished runs,
+report, table read back), a runner killed mid-sweep and resumed, corrupt and half-written result files redone,
+and the Ray path on a local Ray instance.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks import compare, report
+from benchmarks._results import FORMAT, InvalidResult, read_result, result_path, write_atomic
+from benchmarks._zoo import scaled_update_schedule
+
+REPO = Path(__file__).resolve().parent.parent
+TINY = ["--timesteps", "200", "--eval-freq", "100", "--eval-episodes", "2"]
+TIMEOUT = 300
+
+
+def compare_command(out: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "benchmarks.compare", "--out", str(out), *args]
+
+
+def run_compare(out: Path, data_dir: Path, *args: str) -> subprocess.CompletedProcess:
+    result = subprocess.run(compare_command(out, *args), cwd=REPO, env=environment(data_dir), capture_output=True,
+                            text=True, timeout=TIMEOUT)
+    return result
+
+
+def environment(data_dir: Path) -> dict[str, str]:
+    return {**os.environ, "PYTHONUNBUFFERED": "1", "SB3_INTSAC_POWERGYM_DATA": str(data_dir)}
+
+
+def assert_ok(result: subprocess.CompletedProcess) -> None:
+    assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout[-4000:]}\n{result.stderr[-4000:]}"
+
+
+def expected_files(out: Path, envs_algos: dict[str, list[str]], seeds: int) -> list[Path]:
+    return [result_path(out, env, algo, seed) for env, algos in envs_algos.items() for algo in algos
+            for seed in range(seeds)]
+
+
+QUICK = {
+    "Pendulum-v1": ["sac", "intsac-d9", "intsac-d17", "random"],
+    "PowerGym-13Bus-v0": ["intsac", "ppo", "random", "dss"],
+}
+
+
+@pytest.fixture(scope="module")
+def quick_sweep(tmp_path_factory, data_dir) -> tuple[Path, subprocess.CompletedProcess]:
+    """The quick preset, 2 seeds, tiny budgets; shared by the tests below."""
+    out = tmp_path_factory.mktemp("quick")
+    result = run_compare(out, data_dir, "--preset", "quick", "--seeds", "2", "--workers", "2", *TINY)
+    assert_ok(result)
+    return out, result
+
+
+def test_quick_preset_runs_every_run_and_reports(quick_sweep):
+    out, result = quick_sweep
+    assert "16 runs" in result.stdout and "[16/16]" in result.stdout and "ETA" in result.stdout
+    for path in expected_files(out, QUICK, 2):
+        data = read_result(path)
+        run = data["run"]
+        assert data["format"] == FORMAT and data["preset"] == "quick" and path.parent.name == run["algo"]
+        assert data["versions"]["stable-baselines3"] and data["command"][:3] == ["python", "-m", "benchmarks.compare"]
+        steps = [point["timesteps"] for point in data["curve"]]
+        if run["algo"] in ("random", "dss"):
+            assert steps == [0]
+        else:
+            assert steps == sorted(steps) and steps[0] >= 100 and steps[-1] >= 200
+            assert all(len(point["returns"]) == 2 for point in data["curve"])
+    # the grid reached the constructor; PPO has no update-to-data ratio
+    assert read_result(result_path(out, "Pendulum-v1", "intsac-d9", 0))["hyperparams"]["n_bins"] == 9
+    assert read_result(result_path(out, "Pendulum-v1", "intsac-d17", 1))["hyperparams"]["n_bins"] == 17
+    assert read_result(result_path(out, "PowerGym-13Bus-v0", "ppo", 0))["hyperparams"].get("update_to_data") is None
+    # OpenDSS's controllers beat uniform random actions on every seed (a real baseline, not a placeholder)
+    for seed in range(2):
+        dss = read_result(result_path(out, "PowerGym-13Bus-v0", "dss", seed))["curve"][0]["mean"]
+        random = read_result(result_path(out, "PowerGym-13Bus-v0", "random", seed))["curve"][0]["mean"]
+        assert dss > random
+    assert (out / "quick.png").stat().st_size > 10_000
+
+
+def test_table_reads_back_to_the_result_files(quick_sweep):
+    out, result = quick_sweep
+    text = (out / "table.md").read_text()
+    assert text in result.stdout  # the summary printed at the end is the table
+    rows = report.parse_table(text)
+    assert [(row["env"], row["algorithm"]) for row in rows] == [(e, a) for e, algos in QUICK.items() for a in algos]
+    by_name = {(row["env"], row["algorithm"]): row for row in rows}
+    for (env, algo), row in by_name.items():
+        finals = np.array([read_result(result_path(out, env, algo, s))["curve"][-1]["mean"] for s in range(2)])
+        mean, std = row["final return"].split(" ± ")
+        assert row["seeds"] == "2"
+        assert float(mean) == pytest.approx(finals.mean(), rel=1e-3, abs=1e-3)
+        assert float(std) == pytest.approx(finals.std(), rel=1e-2, abs=1e-3)
+        assert float(row["IQM"]) == pytest.approx(finals.mean(), rel=1e-3, abs=1e-3)  # 2 seeds: nothing cut
+    assert by_name[("Pendulum-v1", "intsac-d9")]["vs"] == "sac"
+    assert by_name[("PowerGym-13Bus-v0", "intsac")]["vs"] == "ppo"
+    kind, numbers = by_name[("PowerGym-13Bus-v0", "intsac")]["ratio or difference [95% CI]"].split(" ", 1)
+    estimate, low, high = (float(x) for x in numbers.replace("[", "").replace("]", "").replace(",", "").split())
+    assert kind == "difference" and low <= estimate <= high
+    intsac, ppo = (float(by_name[("PowerGym-13Bus-v0", a)]["final return"].split(" ± ")[0]) for a in ("intsac", "ppo"))
+    assert estimate == pytest.approx(intsac - ppo, rel=1e-3, abs=1e-2)
+    assert by_name[("Pendulum-v1", "sac")]["UTD"] == "1" and by_name[("PowerGym-13Bus-v0", "dss")]["UTD"] == "-"
+    # the CSV holds every evaluation of every run
+    lines = (out / "curves.csv").read_text().splitlines()
+    n_points = sum(len(read_result(path)["curve"]) for path in expected_files(out, QUICK, 2))
+    assert lines[0].startswith("preset,env,algo,seed,timesteps") and len(lines) == 1 + n_points
+
+
+def test_second_call_skips_finished_runs_and_redoes_broken_files(quick_sweep, data_dir):
+    out, _ = quick_sweep
+    files = expected_files(out, QUICK, 2)
+    before = {path: path.stat().st_mtime_ns for path in files}
+    result = run_compare(out, data_dir, "--preset", "quick", "--seeds", "2", *TINY)
+    assert_ok(result)
+    assert "16 finished, 0 to do" in result.stdout
+    assert {path: path.stat().st_mtime_ns for path in files} == before
+
+    # a corrupt file, a half-written one and an unfinished one are detected and redone; the rest is kept
+    corrupt = result_path(out, "Pendulum-v1", "random", 1)
+    half = result_path(out, "PowerGym-13Bus-v0", "dss", 0)
+    unfinished = result_path(out, "Pendulum-v1", "random", 0)
+    corrupt.write_bytes(b"\x00\xff garbage")
+    half.write_text(half.read_text()[: len(half.read_text()) // 2])
+    unfinished.write_text(json.dumps({**json.loads(unfinished.read_text()), "status": "running"}))
+    result = run_compare(out, data_dir, "--preset", "quick", "--seeds", "2", *TINY)
+    assert_ok(result)
+    assert "13 finished, 3 to do" in result.stdout
+    assert result.stdout.count("invalid result, redoing the run") == 3
+    for path in (corrupt, half, unfinished):
+        assert read_result(path)["status"] == "done"
+    assert all(path.stat().st_mtime_ns == before[path] for path in files if path not in (corrupt, half, unfinished))
+
+
+def test_other_settings_are_refused_not_mixed(quick_sweep, data_dir):
+    out, _ = quick_sweep
+    result = run_compare(out, data_dir, "--preset", "quick", "--seeds", "2", "--timesteps", "300",
+                         "--eval-freq", "100", "--eval-episodes", "2")
+    assert result.returncode == 2
+    assert "other settings" in result.stderr and "timesteps 200 (asked 300)" in result.stderr
+
+
+def test_resume_after_killing_the_runner(tmp_path, data_dir):
+    out = tmp_path / "killed"
+    args = ("--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "4", "--workers", "1", *TINY)
+    runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    files = expected_files(out, {"Pendulum-v1": ["intsac-d9"]}, 4)
+    deadline = time.time() + TIMEOUT
+    try:
+        while not any(path.exists() for path in files) and time.time() < deadline and runner.poll() is None:
+            time.sleep(0.05)
+    finally:
+        os.killpg(runner.pid, signal.SIGKILL)  # the runner and its worker, mid-sweep
+        runner.wait()
+    finished = [path for path in files if path.exists()]
+    assert 1 <= len(finished) < len(files), "the runner must be killed after its first run, before its last"
+    kept = {path: path.read_bytes() for path in finished}
+    result = run_compare(out, data_dir, *args)
+    assert_ok(result)
+    assert f"{len(finished)} finished, {len(files) - len(finished)} to do" in result.stdout
+    assert all(path.read_bytes() == content for path, content in kept.items())
+    assert all(read_result(path)["status"] == "done" for path in files)
+    assert not list(out.rglob("*.tmp"))
+
+
+@pytest.mark.slow
+def test_ray_local_instance(tmp_path, data_dir):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    result = run_compare(out, data_dir, "--envs", "Pendulum-v1", "--algos", "intsac-d9", "random", "--seeds", "1",
+                         "--update-to-data", "0.5", "--ray-address", "local", "--workers", "2", *TINY)
+    assert_ok(result)
+    assert "on Ray (local)" in result.stdout and "[2/2]" in result.stdout
+    trained = read_result(result_path(out, "Pendulum-v1", "intsac-d9", 0))
+    # the ratio reached the model: train every 2 steps, one gradient step
+    assert trained["hyperparams"]["train_freq"] == 2 and trained["hyperparams"]["gradient_steps"] == 1
+    assert trained["hyperparams"]["update_to_data"] == 0.5 and trained["hyperparams"]["entry_update_to_data"] == 1
+    assert read_result(result_path(out, "Pendulum-v1", "random", 0))["curve"][0]["timesteps"] == 0
+    rows = {row["algorithm"]: row for row in report.parse_table((out / "table.md").read_text())}
+    assert rows["intsac-d9"]["UTD"] == "0.5 (entry 1)"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Pieces, without training
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--envs", "PowerGym-13Bus-v0", "--algos", "sac"], "needs a Box action space"),
+        (["--envs", "Pendulum-v1", "--algos", "dss"], "for PowerGym envs"),
+        (["--envs", "PowerGym-13Bus-v0", "--algos", "intsac-d9"], "discretizes a Box action space"),
+        (["--envs", "CartPole-v1"], "give --algos"),
+        (["--envs", "NoSuchEnv-v0", "--algos", "intsac"], "unknown environment"),
+    ],
+)
+def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message):
+    with pytest.raises(ValueError, match=message):
+        compare.make_runs(compare.parse_args(["--out", str(tmp_path), *args]))
+
+
+@pytest.mark.parametrize("algo", ["sac-d9", "intsac-d1", "td3", "intsac-9"])
+def test_unknown_algorithms_are_refused(algo, capsys):
+    with pytest.raises(SystemExit):
+        compare.parse_args(["--algos", algo])
+    assert "--algos" in capsys.readouterr().err
+
+
+def test_presets_and_overrides(tmp_path):
+    runs = compare.make_runs(compare.parse_args(["--preset", "powergym", "--envs", "PowerGym-8500Node-v0",
+                                                 "--seeds", "2", "--update-to-data", "0.25"]))
+    assert [(r["algo"], r["seed"]) for r in runs] == [(a, s) for a in ("intsac", "ppo", "random", "dss") for s in (0, 1)]
+    assert all(r["env_kwargs"] == {"substitute_load_shape": True} for r in runs)
+    assert all(r["eval_env_kwargs"]["load_profiles"] == "test" for r in runs)
+    assert [r["update_to_data"] for r in runs if r["seed"] == 0] == [0.25, None, None, None]
+    bullet = compare.make_runs(compare.parse_args(["--preset", "bullet", "--envs", "ReacherBulletEnv-v0"]))
+    assert {r["algo"] for r in bullet} == {"sac", "intsac-d9", "intsac-d17"} and len(bullet) == 9
+    assert {(r["timesteps"], r["eval_freq"]) for r in bullet} == {(1_000_000, 10_000)}
+
+
+@pytest.mark.parametrize(
+    "train_freq, ratio, expected",
+    [(8, 0.25, (8, 2)), (8, 1, (8, 8)), (1, 1, (1, 1)), (1, 0.25, (4, 1)), (1, 2, (1, 2)), (3, 0.5, (2, 1))],
+)
+def test_update_to_data_schedule(train_freq, ratio, expected):
+    assert scaled_update_schedule(train_freq, 1, ratio) == expected
+    new_train_freq, gradient_steps = expected
+    assert gradient_steps / new_train_freq == pytest.approx(ratio)
+
+
+def test_update_to_data_needs_steps():
+    with pytest.raises(ValueError, match="in steps"):
+        scaled_update_schedule([1, "episode"], 1, 0.5)
+
+
+def test_statistics():
+    assert report.interquartile_mean(np.array([100.0, 1.0, 2.0, 3.0, 4.0, -100.0, 5.0, 6.0])) == pytest.approx(3.5)
+    assert report.interquartile_mean(np.array([1.0, 2.0, 9.0])) == pytest.approx(4.0)
+    estimate, low, high = report.bootstrap_ci(np.array([2.0, 2.2, 1.8]), np.array([1.0, 1.1, 0.9]), "ratio")
+    assert estimate == pytest.approx(2.0) and low < 2.0 < high and 1.5 < low and high < 2.6
+    estimate, low, high = report.bootstrap_ci(np.array([5.0, 5.0]), np.array([1.0, 3.0]), "difference")
+    assert (estimate, low, high) == pytest.approx((3.0, 2.0, 4.0))
+
+
+def test_result_files_are_checked(tmp_path):
+    path = tmp_path / "seed_0.json"
+    good = dict(format=FORMAT, status="done", run=dict(env="E", algo="a", seed=0, timesteps=1, eval_freq=1,
+                                                       eval_episodes=1),
+                curve=[dict(timesteps=1, mean=1.0, std=0.0, wall=0.1)], wall_time=0.1)
+    write_atomic(path, good)
+    assert read_result(path) == good and not list(tmp_path.glob("*.tmp"))
+    for broken, message in [
+        ({**good, "status": "running"}, "not finished"),
+        ({**good, "curve": []}, "empty"),
+        ({**good, "curve": [dict(timesteps=1, mean=float("nan"), std=0.0, wall=0.1)]}, "lacks"),
+        ({**good, "format": "other"}, "format"),
+    ]:
+        write_atomic(path, broken)
+        with pytest.raises(InvalidResult, match=message):
+            read_result(path)
+    path.write_text('{"format": "sb3-intsac-benchmark/1", "status": "do')
+    with pytest.raises(InvalidResult, match="not a readable JSON"):
+        read_result(path)
+
+
+def test_report_command_on_an_empty_folder(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "benchmarks.report", str(tmp_path)], cwd=REPO,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "no finished result file" in result.stderr
