@@ -21,12 +21,14 @@ import argparse
 import csv
 import sys
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks._results import read_results
+from benchmarks.compare import PRESETS
 
 STYLE = {  # algorithm: (colour, line style)
     "sac": ("tab:blue", "-"),
@@ -116,15 +118,23 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
 
 
 def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, list[dict[str, Any]]]]]:
-    """``{preset: {env: {algo: [results sorted by seed]}}}``, envs and algorithms in order of appearance."""
+    """``{preset: {env: {algo: [results sorted by seed]}}}``; envs in the preset's order, algorithms in :data:`STYLE`'s."""
     grouped: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     for result in sorted(results, key=lambda r: r["run"]["seed"]):
         run = result["run"]
         grouped[result.get("preset", "results")][run["env"]][run["algo"]].append(result)
     order = list(STYLE)
-    return {preset: {env: dict(sorted(algos.items(), key=lambda item: (order.index(item[0]) if item[0] in order
-                                                                         else len(order), item[0])))
-                     for env, algos in envs.items()} for preset, envs in grouped.items()}
+
+    def algo_key(item: tuple[str, Any]) -> tuple[int, str]:
+        return (order.index(item[0]) if item[0] in order else len(order), item[0])
+
+    def env_key(preset: str) -> Callable[[tuple[str, Any]], tuple[int, str]]:
+        known = [env for group in PRESETS[preset].groups for env in group.envs] if preset in PRESETS else []
+        return lambda item: (known.index(item[0]) if item[0] in known else len(known), item[0])
+
+    return {preset: {env: dict(sorted(algos.items(), key=algo_key))
+                     for env, algos in sorted(envs.items(), key=env_key(preset))}
+            for preset, envs in grouped.items()}
 
 
 def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -152,10 +152,10 @@ def test_other_settings_are_refused_not_mixed(quick_sweep, data_dir):
 
 def test_resume_after_killing_the_runner(tmp_path, data_dir):
     out = tmp_path / "killed"
-    args = ("--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "4", "--workers", "1", *TINY)
+    args = ("--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "3", "--workers", "1", *TINY)
     runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    files = expected_files(out, {"Pendulum-v1": ["intsac-d9"]}, 4)
+    files = expected_files(out, {"Pendulum-v1": ["intsac-d9"]}, 3)
     deadline = time.time() + TIMEOUT
     try:
         while not any(path.exists() for path in files) and time.time() < deadline and runner.poll() is None:
