@@ -2,10 +2,11 @@
 
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.intsac import IntegerSAC
+from sb3_intsac.mixed import MixedBox, MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
 from sb3_intsac.spaces import IntegerBox
 from sb3_intsac.version import __version__
-from sb3_intsac.wrappers import Discretize, MultiDiscreteToBox, VecMultiDiscreteToBox
+from sb3_intsac.wrappers import Discretize, MixedToBox, MultiDiscreteToBox, VecMixedToBox, VecMultiDiscreteToBox
 
 __all__ = [
     "Discretize",
@@ -15,7 +16,13 @@ __all__ = [
     "IntegerMultiInputPolicy",
     "IntegerSAC",
     "IntegerSACPolicy",
+    "MixedBox",
+    "MixedCnnPolicy",
+    "MixedMultiInputPolicy",
+    "MixedSACPolicy",
+    "MixedToBox",
     "MultiDiscreteToBox",
+    "VecMixedToBox",
     "VecMultiDiscreteToBox",
     "__version__",
 ]

@@ -46,7 +46,7 @@ from torch import nn
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.intsac import IntegerSAC
 from sb3_intsac.spaces import as_integers
-from sb3_intsac.wrappers import integer_space_nvec
+from sb3_intsac.wrappers import MixedLayout, integer_space_nvec
 
 DEFAULT_OPSET = 17
 VECNORMALIZE_FILE = "vecnormalize.pkl"
@@ -185,7 +185,8 @@ class DeterministicPolicy(nn.Module):
         self.integer_output = "start"
         start = np.zeros(n_int, np.int64)
         if self.mixed:
-            start = getattr(box, "start", start)
+            if isinstance(env_space, (spaces.Tuple, spaces.Dict)):
+                start = MixedLayout(env_space).start
         elif isinstance(env_space, (spaces.Discrete, spaces.MultiDiscrete)):
             _, start = integer_space_nvec(env_space)
         elif hasattr(box, "nvec"):  # an IntegerBox: the integers are the env's actions
@@ -273,12 +274,15 @@ def reference_actions(
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
     with th.no_grad():
         index = model.policy.actor.action_dist.block_logits(model.policy.actor.get_logits(obs_tensor)).argmax(-1)
-    actions, _ = model.predict(obs, deterministic=True)
     dist: IntegerDistribution = model.policy.actor.action_dist
-    if hasattr(model.policy.actor, "continuous_dist"):
-        integer_action, continuous_action = actions
-        return {"index": index.numpy(), "integer_action": np.asarray(integer_action),
-                "continuous_action": np.asarray(continuous_action)}
+    if hasattr(model.policy.actor, "continuous_dist"):  # the flat box action, split (predict gives tuples or dicts)
+        box_actions, _ = model.policy.predict(obs, deterministic=True)
+        env_space = _env_action_space(model)
+        start = MixedLayout(env_space).start if isinstance(env_space, (spaces.Tuple, spaces.Dict)) else 0
+        n_int = len(dist.nvec)
+        return {"index": index.numpy(), "integer_action": as_integers(box_actions[:, :n_int], dist.nvec) + start,
+                "continuous_action": box_actions[:, n_int:]}
+    actions, _ = model.predict(obs, deterministic=True)
     actions = np.asarray(actions)
     if hasattr(model.action_space, "nvec") and not np.issubdtype(actions.dtype, np.integer):
         actions = as_integers(actions, dist.nvec)  # stock SAC on an IntegerBox: the integers its wrapper hands on

@@ -12,12 +12,27 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_intsac.mixed import MixedBox, MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
 from sb3_intsac.spaces import check_finite_box, grid_index, grid_value
-from sb3_intsac.wrappers import MultiDiscreteToBox, VecMultiDiscreteToBox, box_to_integer_action
+from sb3_intsac.wrappers import (
+    MixedLayout,
+    MixedToBox,
+    MultiDiscreteToBox,
+    VecMixedToBox,
+    VecMultiDiscreteToBox,
+    box_to_integer_action,
+)
 
 SelfIntegerSAC = TypeVar("SelfIntegerSAC", bound="IntegerSAC")
 _INTEGER_SPACES = (spaces.Discrete, spaces.MultiDiscrete)
+_MIXED_SPACES = (spaces.Tuple, spaces.Dict)
+# What the policy aliases mean for a mixed integer and continuous action space
+MIXED_POLICY_ALIASES: dict[str, type[MixedSACPolicy]] = {
+    "MlpPolicy": MixedSACPolicy,
+    "CnnPolicy": MixedCnnPolicy,
+    "MultiInputPolicy": MixedMultiInputPolicy,
+}
 
 # Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
 # Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
@@ -34,10 +49,14 @@ class IntegerSAC(SAC):
     - ``Discrete`` and ``MultiDiscrete`` envs are wrapped with :class:`~sb3_intsac.wrappers.MultiDiscreteToBox`
       for you, and :meth:`predict` returns actions of the env's own space; a ``Box`` env needs
       ``policy_kwargs=dict(n_bins=N)`` (N points per dimension on its endpoint grid);
+    - ``Tuple`` and ``Dict`` envs of integer and continuous entries are wrapped with
+      :class:`~sb3_intsac.wrappers.MixedToBox` and get the mixed policy (:mod:`sb3_intsac.mixed`);
+      :meth:`predict` returns their tuples or dicts (a list of them for a batch);
     - warm-up actions (before ``learning_starts``) are uniform on the integer grid, and the replay buffer only
       ever holds grid values;
     - ``target_entropy="auto"`` means ``target_entropy_fraction * sum_k log(n_k)`` (the categorical policy's
-      entropy is positive, so SB3's ``-K`` would only drive the temperature to 0);
+      entropy is positive, so SB3's ``-K`` would only drive the temperature to 0), minus 1 per continuous
+      dimension of a mixed action (SB3's own target for its squashed Gaussian);
     - ``action_noise`` and gSDE are rejected: exploration comes from the categorical policy.
 
     :param policy: the policy model to use (``"MlpPolicy"``, ``"CnnPolicy"``, ``"MultiInputPolicy"`` or a subclass
@@ -72,8 +91,13 @@ class IntegerSAC(SAC):
             raise TypeError(f"IntegerSAC needs an IntegerSACPolicy (or a subclass), got {policy.__name__}")
         env = maybe_make_env(env, kwargs.get("verbose", 0))
         self.target_entropy_fraction = target_entropy_fraction
-        # The user's own action space when it is Discrete/MultiDiscrete: predict() answers in it.
-        self.env_action_space = env.action_space if isinstance(getattr(env, "action_space", None), _INTEGER_SPACES) else None
+        space = getattr(env, "action_space", None)
+        # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
+        self.env_action_space = space if isinstance(space, _INTEGER_SPACES + _MIXED_SPACES) else None
+        if isinstance(policy, str) and policy in MIXED_POLICY_ALIASES and (
+            isinstance(space, MixedBox) or (isinstance(space, _MIXED_SPACES) and MixedLayout(space).n_continuous)
+        ):
+            policy = MIXED_POLICY_ALIASES[policy]
         super().__init__(policy, env, **kwargs)  # type: ignore[arg-type]
 
     @staticmethod
@@ -81,20 +105,23 @@ class IntegerSAC(SAC):
         space = env.action_space
         if isinstance(space, _INTEGER_SPACES):
             env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
+        elif isinstance(space, _MIXED_SPACES):
+            env = VecMixedToBox(env) if isinstance(env, VecEnv) else MixedToBox(env)
         elif isinstance(space, spaces.Box):
             check_finite_box(space)
         else:
             raise TypeError(
-                f"IntegerSAC supports Box (with n_bins), MultiDiscrete and Discrete action spaces, not {space} "
-                "(Dict, Tuple and MultiBinary action spaces are not supported yet)"
+                f"IntegerSAC supports Box (with n_bins), MultiDiscrete, Discrete and Tuple/Dict (of those) action "
+                f"spaces, not {space} (MultiBinary action spaces are not supported yet)"
             )
         return SAC._wrap_env(env, verbose, monitor_wrapper)
 
     def _setup_model(self) -> None:
         auto_target = self.target_entropy == "auto"
         super()._setup_model()
-        if auto_target:
-            self.target_entropy = self.target_entropy_fraction * self.actor.action_dist.max_entropy
+        if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
+            n_continuous = getattr(self.actor, "n_continuous", 0)
+            self.target_entropy = self.target_entropy_fraction * self.actor.action_dist.max_entropy - n_continuous
 
     def _sample_action(
         self,
@@ -105,17 +132,27 @@ class IntegerSAC(SAC):
         """
         Integers uniform on the grid during warm-up, then the actor's STGS sample.
 
+        A mixed action's continuous part is uniform in [-1, 1] during warm-up (SB3's warm-up, scaled), then the
+        actor's squashed Gaussian sample.
+
         :return: the action for the env (its units) and the grid action for the replay buffer
         """
         nvec = self.policy.nvec
+        n_continuous = getattr(self.actor, "n_continuous", 0)
         if self.num_timesteps < learning_starts:
-            a_int = self.action_space.np_random.integers(0, nvec, size=(n_envs, len(nvec)))
+            random = self.action_space.np_random
+            a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))
+            continuous = random.uniform(-1, 1, size=(n_envs, n_continuous)).astype(np.float32) if n_continuous else None
         else:
             assert self._last_obs is not None, "self._last_obs was not set"
             with th.no_grad():
                 observation, _ = self.policy.obs_to_tensor(self._last_obs)
-                a_int = grid_index(self.actor(observation).cpu().numpy(), nvec)
+                actor_action = self.actor(observation).cpu().numpy()
+            a_int = grid_index(actor_action[:, : len(nvec)], nvec)
+            continuous = actor_action[:, len(nvec) :]
         buffer_action = grid_value(a_int.astype(np.float32), nvec.astype(np.float32))
+        if n_continuous:
+            buffer_action = np.concatenate([buffer_action, continuous], axis=1)
         return self.policy.unscale_action(buffer_action), buffer_action
 
     def learn(
@@ -137,9 +174,16 @@ class IntegerSAC(SAC):
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """
-        Like SAC's ``predict``; for a ``Discrete``/``MultiDiscrete`` env the actions are in the env's own space.
+        Like SAC's ``predict``, with actions in the env's own space: integers for a ``Discrete``/``MultiDiscrete``
+        env; for a ``Tuple``/``Dict`` env, one tuple or dict (a list of them, one per env, for a batch of
+        observations, which is what a ``DummyVecEnv`` of such envs takes).
         """
         actions, state = super().predict(observation, state, episode_start, deterministic)
+        if isinstance(self.env_action_space, _MIXED_SPACES):
+            layout = MixedLayout(self.env_action_space)
+            if actions.ndim == 1:
+                return layout.to_space(actions), state  # type: ignore[return-value]
+            return [layout.to_space(action) for action in actions], state  # type: ignore[return-value]
         if self.env_action_space is not None:
             actions = np.asarray(box_to_integer_action(actions, self.env_action_space))
         return actions, state

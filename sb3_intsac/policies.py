@@ -43,6 +43,8 @@ def resolve_nvec(
             f"integer SAC needs a Box action space (use sb3_intsac.MultiDiscreteToBox for discrete ones), "
             f"got {action_space}"
         )
+    if getattr(action_space, "n_continuous", 0):  # a MixedBox: integer and continuous dimensions
+        raise TypeError(f"{action_space} mixes integer and continuous dimensions: use sb3_intsac.MixedSACPolicy")
     if n_bins is not None and nvec is not None:
         raise ValueError("give either n_bins or nvec, not both")
     n_dims = int(np.prod(action_space.shape))
@@ -211,7 +213,7 @@ class IntegerSACPolicy(SACPolicy):
                 "actions have none; exploration comes from the categorical policy itself"
             )
         # Set before SACPolicy.__init__, which builds the actor through make_actor().
-        self.nvec = resolve_nvec(action_space, n_bins, nvec)
+        self.nvec = self._resolve_nvec(action_space, n_bins, nvec)
         self.gumbel_temperature = gumbel_temperature
         self.gumbel_rao_samples = gumbel_rao_samples
         super().__init__(
@@ -229,6 +231,11 @@ class IntegerSACPolicy(SACPolicy):
             n_critics=n_critics,
             share_features_extractor=share_features_extractor,
         )
+
+    @staticmethod
+    def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
+        """The grid of the integer dimensions (:func:`resolve_nvec`; the mixed policy reads it from its space)."""
+        return resolve_nvec(action_space, n_bins, nvec)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -131,12 +131,9 @@ class ActionSpaceEnv(gym.Env):
         return np.zeros(2, np.float32), 0.0, False, False, {}
 
 
-@pytest.mark.parametrize(
-    "space",
-    [spaces.Dict(a=spaces.Discrete(2)), spaces.Tuple([spaces.Discrete(2)]), spaces.MultiBinary(2)],
-    ids=["dict", "tuple", "multibinary"],
-)
+@pytest.mark.parametrize("space", [spaces.MultiBinary(2), spaces.MultiBinary([2, 2])], ids=["multibinary", "multibinary-2d"])
 def test_unsupported_action_spaces(space):
+    # Tuple and Dict action spaces are supported (tests/test_mixed.py); MultiBinary is not.
     with pytest.raises(TypeError, match="not supported yet"):
         IntegerSAC("MlpPolicy", ActionSpaceEnv(space))
 
