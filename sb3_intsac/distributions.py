@@ -57,8 +57,9 @@ class IntegerDistribution(Distribution):
         super().__init__()
         if not (np.isfinite(gumbel_temperature) and gumbel_temperature > 0):
             raise ValueError(f"gumbel_temperature must be a positive number, got {gumbel_temperature!r}")
-        if not isinstance(gumbel_rao_samples, (int, np.integer)) or isinstance(gumbel_rao_samples, bool) or gumbel_rao_samples < 1:
-            raise ValueError(f"gumbel_rao_samples must be a whole number >= 1 (1 is plain STGS), got {gumbel_rao_samples!r}")
+        whole = isinstance(gumbel_rao_samples, (int, np.integer)) and not isinstance(gumbel_rao_samples, bool)
+        if not whole or gumbel_rao_samples < 1:
+            raise ValueError(f"gumbel_rao_samples must be a whole number >= 1 (1 is STGS), got {gumbel_rao_samples!r}")
         self.nvec = check_nvec(nvec)
         self.gumbel_temperature = float(gumbel_temperature)
         self.gumbel_rao_samples = int(gumbel_rao_samples)

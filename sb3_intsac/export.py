@@ -72,12 +72,12 @@ class ObservationNormalization:
     def from_vec_normalize(cls, vec_normalize: VecNormalize) -> ObservationNormalization | None:
         """
         :return: the statistics, or ``None`` when the ``VecNormalize`` leaves observations alone (``norm_obs=False``)
-        :raises ValueError: Dict observations (only flat Box observations can be exported)
+        :raises TypeError: Dict observations (only flat Box observations can be exported)
         """
         if not vec_normalize.norm_obs:
             return None
         if isinstance(vec_normalize.obs_rms, dict):
-            raise ValueError("export supports Box observations only; this VecNormalize normalizes Dict observations")
+            raise TypeError("export supports Box observations only; this VecNormalize normalizes Dict observations")
         rms = vec_normalize.obs_rms
         return cls(np.asarray(rms.mean, np.float64), np.asarray(rms.var, np.float64),
                    float(vec_normalize.epsilon), float(vec_normalize.clip_obs))
@@ -98,7 +98,7 @@ def load_vec_normalize(path: str | Path) -> ObservationNormalization | None:
     with open(path, "rb") as file:
         vec_normalize = pickle.load(file)
     if not isinstance(vec_normalize, VecNormalize):
-        raise ValueError(f"{path} holds a {type(vec_normalize).__name__}, not a VecNormalize")
+        raise TypeError(f"{path} holds a {type(vec_normalize).__name__}, not a VecNormalize")
     return ObservationNormalization.from_vec_normalize(vec_normalize)
 
 
@@ -166,7 +166,7 @@ class DeterministicPolicy(nn.Module):
         super().__init__()
         policy = model.policy
         if not isinstance(policy.observation_space, spaces.Box):
-            raise ValueError(f"export supports Box observation spaces only, got {policy.observation_space}")
+            raise TypeError(f"export supports Box observation spaces only, got {policy.observation_space}")
         self.observation_space = policy.observation_space
         self.normalize_images = policy.normalize_images
         self.actor = policy.actor
@@ -174,7 +174,8 @@ class DeterministicPolicy(nn.Module):
         self.normalization = normalization
         if normalization is not None:
             self.register_buffer("obs_mean", th.as_tensor(normalization.mean, dtype=th.float64))
-            self.register_buffer("obs_std", th.as_tensor(np.sqrt(normalization.var + normalization.epsilon), dtype=th.float64))
+            obs_std = np.sqrt(normalization.var + normalization.epsilon)  # in float64, as VecNormalize computes it
+            self.register_buffer("obs_std", th.as_tensor(obs_std, dtype=th.float64))
         dist: IntegerDistribution = self.actor.action_dist
         self.register_buffer("n", th.as_tensor(dist.nvec, dtype=th.float32))
         env_space = _env_action_space(model)
@@ -332,7 +333,9 @@ def check_onnx(
     mismatches = int(mismatches.sum())
     report = {"n_observations": n_observations, "integer_mismatches": mismatches, "max_float_error": error}
     if mismatches:
-        raise AssertionError(f"onnxruntime and PyTorch disagree on {mismatches} of {n_observations} observations: {report}")
+        raise AssertionError(
+            f"onnxruntime and PyTorch disagree on {mismatches} of {n_observations} observations: {report}"
+        )
     return report
 
 
@@ -343,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("run_or_model", help="a run folder of sb3_intsac.train (logs/<algo>/<env>_<N>) or a .zip model")
     parser.add_argument("--onnx", required=True, help="the .onnx file to write")
-    parser.add_argument("--best", action="store_true", help="export the run's best_model.zip instead of the final model")
+    parser.add_argument("--best", action="store_true", help="export the run's best_model.zip, not its final model")
     parser.add_argument("--vecnormalize", help="a vecnormalize.pkl to use instead of the run's own")
     parser.add_argument("--no-vecnormalize", action="store_true", help="ignore the run's observation statistics")
     parser.add_argument("--opset", type=int, default=DEFAULT_OPSET, help=f"ONNX opset (default {DEFAULT_OPSET})")
@@ -358,7 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     model = load_model(model_path)
     normalization = load_vec_normalize(stats_path) if stats_path is not None else None
     onnx_path = export_onnx(model, args.onnx, normalization, opset=args.opset)
-    print(f"wrote {onnx_path} from {model_path}" + (f" with the observation statistics of {stats_path}" if normalization else ""))
+    statistics = f" with the observation statistics of {stats_path}" if normalization else ""
+    print(f"wrote {onnx_path} from {model_path}{statistics}")
     if args.n_check > 0:
         report = check_onnx(onnx_path, model, normalization, n_observations=args.n_check)
         print(f"onnxruntime matches PyTorch on {report['n_observations']} observations "

@@ -23,7 +23,11 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    NatureCNN,
+)
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch import nn
@@ -86,7 +90,8 @@ class MixedBox(spaces.Box):
         return bool(np.all(integers == np.round(integers)))
 
     def __repr__(self) -> str:
-        return f"MixedBox(nvec={self.nvec.tolist()}, low={self.low[self.n_integer:].tolist()}, high={self.high[self.n_integer:].tolist()})"
+        low, high = self.low[self.n_integer :].tolist(), self.high[self.n_integer :].tolist()
+        return f"MixedBox(nvec={self.nvec.tolist()}, low={low}, high={high})"
 
     def __eq__(self, other: Any) -> bool:
         return (

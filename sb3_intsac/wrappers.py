@@ -204,18 +204,22 @@ class MixedLayout:
         """
         action = np.asarray(action)
         if action.shape != (self.n_integer + self.n_continuous,):
-            raise ValueError(f"action has shape {action.shape}, expected ({self.n_integer + self.n_continuous},) for {self.space}")
+            size = self.n_integer + self.n_continuous
+            raise ValueError(f"action has shape {action.shape}, expected ({size},) for {self.space}")
         integers = as_integers(action[: self.n_integer], self.nvec) + self.start
         continuous = np.asarray(action[self.n_integer :], dtype=np.float64)
         scale = np.maximum(1.0, np.abs(self.high.astype(np.float64)) + np.abs(self.low.astype(np.float64)))
-        outside = ~np.isfinite(continuous) | (continuous < self.low - 1e-6 * scale) | (continuous > self.high + 1e-6 * scale)
+        outside = ~np.isfinite(continuous) | (continuous < self.low - 1e-6 * scale)
+        outside |= continuous > self.high + 1e-6 * scale
         if np.any(outside):
-            raise ValueError(f"continuous action {continuous.tolist()} is outside [{self.low.tolist()}, {self.high.tolist()}]")
+            bounds = f"[{self.low.tolist()}, {self.high.tolist()}]"
+            raise ValueError(f"continuous action {continuous.tolist()} is outside {bounds}")
         entries = {}
         for key in self.integer_keys:
             entry, values = self.space[key], integers[self.slices[key]]
             # a Discrete entry as the space's own scalar (np.int64, as Discrete.sample() gives it)
-            entries[key] = entry.dtype.type(values[0]) if isinstance(entry, spaces.Discrete) else values.astype(entry.dtype)
+            discrete = isinstance(entry, spaces.Discrete)
+            entries[key] = entry.dtype.type(values[0]) if discrete else values.astype(entry.dtype)
         for key in self.continuous_keys:
             entry, values = self.space[key], action[self.slices[key]]
             entries[key] = np.clip(values, entry.low, entry.high).astype(entry.dtype)  # float32 rounding only

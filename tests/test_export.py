@@ -113,12 +113,14 @@ def test_command_line_on_a_normalized_run(normalized_run, tmp_path):
 def test_docs_example_needs_only_onnxruntime_and_numpy(normalized_run, tmp_path):
     """The inference example of docs/export.md, run as written where torch cannot be imported."""
     text = (REPO / "docs" / "export.md").read_text()
-    example = re.search(r"## Inference with onnxruntime and numpy only\n\n```python\n(.*?)```", text, re.S).group(1)
+    section = r"## Inference with onnxruntime and numpy only\n\n```python\n(.*?)```"
+    example = re.search(section, text, re.DOTALL).group(1)
     assert len(example.strip().splitlines()) <= 10
     model, normalization = load_model(find_run_files(normalized_run)[0]), load_vec_normalize(
         find_run_files(normalized_run)[1])
     export_onnx(model, tmp_path / "policy.onnx", normalization)
-    blocker = "import sys\nfor name in ('torch', 'stable_baselines3', 'gymnasium', 'sb3_intsac'):\n    sys.modules[name] = None\n"
+    blocker = "import sys\nfor name in ('torch', 'stable_baselines3', 'gymnasium', 'sb3_intsac'):\n"
+    blocker += "    sys.modules[name] = None\n"
     result = subprocess.run([sys.executable, "-c", blocker + example], cwd=tmp_path, capture_output=True, text=True,
                             timeout=120, env={**os.environ, "PYTHONPATH": ""})
     assert result.returncode == 0, result.stderr[-3000:]
@@ -138,6 +140,6 @@ def test_errors(tmp_path):
     with pytest.raises(TypeError, match="IntegerSACPolicy|not an integer SAC model"):
         load_model(tmp_path / "gaussian.zip")
     multi_obs = IntegerSAC("MultiInputPolicy", SimpleMultiObsEnv(), **TINY)
-    with pytest.raises(ValueError, match="Box observation"):
+    with pytest.raises(TypeError, match="Box observation"):
         export_onnx(multi_obs, tmp_path / "multi.onnx")
     assert ObservationNormalization(np.zeros(2), np.ones(2), 0.0, 1.0)(np.array([3.0, -0.5])).tolist() == [1.0, -0.5]

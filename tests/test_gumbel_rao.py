@@ -1,4 +1,4 @@
-"""Gumbel-Rao: the law of the conditional Gumbel noise, the same forward sample, the same mean gradient, lower variance."""
+"""Gumbel-Rao: the law of the conditional Gumbel noise; the same forward sample and mean gradient, less variance."""
 
 import numpy as np
 import pytest

@@ -1,7 +1,5 @@
-"""Mixed integer and continuous actions: the Tuple/Dict wrapper, the mixed policy, IntegerSAC on them, PowerGym _cbat."""
+"""Mixed integer and continuous actions: the Tuple/Dict wrapper, the mixed policy, IntegerSAC, PowerGym _cbat."""
 
-import os
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -15,11 +13,18 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_intsac import IntegerBox, IntegerSAC, IntegerSACPolicy, MixedBox, MixedSACPolicy, MixedToBox, VecMixedToBox
+from sb3_intsac import (
+    IntegerBox,
+    IntegerSAC,
+    IntegerSACPolicy,
+    MixedBox,
+    MixedSACPolicy,
+    MixedToBox,
+    VecMixedToBox,
+)
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.spaces import grid_value
 
-REPO = Path(__file__).resolve().parent.parent
 TINY = dict(learning_starts=100, batch_size=32, buffer_size=2000, seed=0, policy_kwargs=dict(net_arch=[32]))
 
 
@@ -140,15 +145,18 @@ def test_mixed_box_samples_and_contains():
     assert samples[:, 2].min() < -0.9 and samples[:, 2].max() > 2.9 and abs(samples[:, 2].mean() - 1) < 0.1
     assert not box.contains(np.array([0.5, 1, 0], np.float32))
     assert box.contains(np.array([1, 4, 0.123], np.float32))
-    assert box == MixedBox([2, 5], [-1.0], [3.0]) and box != MixedBox([2, 5], [-1.0], [2.0]) and box != IntegerBox([2, 5])
+    assert box == MixedBox([2, 5], [-1.0], [3.0])
+    assert box != MixedBox([2, 5], [-1.0], [2.0]) and box != IntegerBox([2, 5])
     with pytest.raises(ValueError, match="low < high"):
         MixedBox([2], [1.0], [1.0])
     with pytest.raises(ValueError, match="infinite"):
         MixedBox([2], [-np.inf], [1.0])
 
 
-@pytest.mark.parametrize("bad, match", [(np.array([0.5, 0, 0, 0, 0]), "integer grid"), (np.array([0, 40, 0, 0, 0]), "integer grid"),
-                                        (np.array([0, 0, 0, 1.5, 0]), "outside"), (np.array([0, 0, 0, np.nan, 0]), "outside"),
+@pytest.mark.parametrize("bad, match", [(np.array([0.5, 0, 0, 0, 0]), "integer grid"),
+                                        (np.array([0, 40, 0, 0, 0]), "integer grid"),
+                                        (np.array([0, 0, 0, 1.5, 0]), "outside"),
+                                        (np.array([0, 0, 0, np.nan, 0]), "outside"),
                                         (np.array([0, 0, 0, 0]), "shape")])
 def test_bad_actions_are_rejected(bad, match):
     env = MixedToBox(RecordActionEnv(MIXED_SPACES["tuple-multidiscrete-box"]))
@@ -305,23 +313,14 @@ def test_onnx_export_of_a_mixed_policy(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------------------- PowerGym
-def powergym_data() -> Path:
+@pytest.mark.parametrize("feeder", ["13Bus", "34Bus"])
+def test_powergym_continuous_battery(feeder, data_dir, monkeypatch):
+    """Upstream's _cbat variants: Tuple(MultiDiscrete capacitors and taps, Box battery power)."""
     pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (dss-python)")
     import sb3_intsac.envs.powergym as pg
 
-    if os.environ.get(pg.DATA_ENV_VAR):
-        return Path(os.environ[pg.DATA_ENV_VAR])
-    path = REPO.parent / "shared" / "powergym"
-    if not (path / "systems").is_dir():
-        pytest.skip(f"no PowerGym data: set {pg.DATA_ENV_VAR} to a folder holding upstream's systems/")
-    return path
-
-
-def test_powergym_continuous_battery(monkeypatch):
-    import sb3_intsac.envs.powergym as pg
-
-    monkeypatch.setenv(pg.DATA_ENV_VAR, str(powergym_data()))
-    env = gym.make("PowerGym-13Bus-v0", continuous_battery=True)
+    monkeypatch.setenv(pg.DATA_ENV_VAR, str(data_dir))
+    env = gym.make(f"PowerGym-{feeder}-v0", continuous_battery=True)
     assert isinstance(env.action_space, spaces.Tuple)
     nvec = env.action_space[0].nvec.tolist()
     model = IntegerSAC("MlpPolicy", env, **TINY)
