@@ -262,6 +262,7 @@ def test_vec_env_and_evaluate_policy():
     assert np.isfinite(mean)
 
 
+@pytest.mark.slow
 def test_learns_both_parts():
     """The bandit's optimum needs the integer and the real target: after 1500 steps both are far from random."""
     model = IntegerSAC("MlpPolicy", MixedTargetEnv(), learning_starts=100, batch_size=64, seed=0, gamma=0.0,
