@@ -1,9 +1,13 @@
-"""Shared fixtures: where the PowerGym feeder data is."""
+"""Shared fixtures and helpers: one torch thread, where the PowerGym feeder data is, a recording env."""
 
 import os
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
+import torch as th
+from gymnasium import spaces
 
 from sb3_intsac.envs.powergym.data import DATA_ENV_VAR
 
@@ -27,3 +31,31 @@ def powergym_data_dir() -> Path:
 @pytest.fixture(scope="module")
 def data_dir() -> Path:
     return powergym_data_dir()
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny networks on a shared machine: one torch thread is several times faster than two."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+class RecordActionEnv(gym.Env):
+    """A one-step env with any action space that records the action it receives."""
+
+    observation_space = spaces.Box(-1, 1, (2,), np.float32)
+
+    def __init__(self, action_space: spaces.Space):
+        self.action_space = action_space
+        self.received = []
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        assert self.action_space.contains(action), f"{action!r} not in {self.action_space}"
+        self.received.append(action)
+        return np.zeros(2, np.float32), 0.0, False, False, {}

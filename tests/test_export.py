@@ -9,7 +9,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.envs import SimpleMultiObsEnv
@@ -29,15 +28,6 @@ from sb3_intsac.export import (
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = dict(learning_starts=50, batch_size=32, buffer_size=500, seed=0, policy_kwargs=dict(net_arch=[32]))
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny networks on a shared machine: one torch thread is several times faster than two."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 class BoxObsEnv(gym.Env):

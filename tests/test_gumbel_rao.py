@@ -9,15 +9,6 @@ from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.spaces import grid_value
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny networks on a shared machine: one torch thread is several times faster than two."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def unconditional_gumbel(shape, generator=None):
     return -th.log(-th.log(th.rand(shape, generator=generator).clamp(min=th.finfo(th.float32).tiny)))
 

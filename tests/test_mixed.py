@@ -22,38 +22,11 @@ from sb3_intsac import (
     MixedToBox,
     VecMixedToBox,
 )
+from conftest import RecordActionEnv
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.spaces import grid_value
 
 TINY = dict(learning_starts=100, batch_size=32, buffer_size=2000, seed=0, policy_kwargs=dict(net_arch=[32]))
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny networks on a shared machine: one torch thread is several times faster than two."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
-class RecordActionEnv(gym.Env):
-    """A one-step env with any action space that records the action it receives."""
-
-    observation_space = spaces.Box(-1, 1, (2,), np.float32)
-
-    def __init__(self, action_space: spaces.Space):
-        self.action_space = action_space
-        self.received = []
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(2, np.float32), {}
-
-    def step(self, action):
-        assert self.action_space.contains(action), f"{action!r} not in {self.action_space}"
-        self.received.append(action)
-        return np.zeros(2, np.float32), 0.0, False, False, {}
 
 
 class MixedTargetEnv(gym.Env):

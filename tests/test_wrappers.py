@@ -6,26 +6,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 
+from conftest import RecordActionEnv
 from sb3_intsac import Discretize, IntegerBox, MultiDiscreteToBox, VecMultiDiscreteToBox
 from sb3_intsac.spaces import as_integers, grid_index, grid_value
-
-
-class RecordActionEnv(gym.Env):
-    """A one-step env with any action space that records the action it receives."""
-
-    def __init__(self, action_space: spaces.Space):
-        self.action_space = action_space
-        self.observation_space = spaces.Box(-1, 1, (2,), np.float32)
-        self.received = []
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(2, np.float32), {}
-
-    def step(self, action):
-        assert self.action_space.contains(action), f"{action!r} not in {self.action_space}"
-        self.received.append(action)
-        return np.zeros(2, np.float32), 0.0, False, False, {}
 
 
 INTEGER_SPACES = [spaces.Discrete(5), spaces.Discrete(3, start=-1), spaces.MultiDiscrete([2, 33, 5]),
