@@ -16,6 +16,14 @@ def make(nvec, batch=4, seed=0, temperature=1.0):
     return dist.proba_distribution(logits), logits
 
 
+def repeated(nvec, n_samples, seed):
+    """One random row of logits repeated ``n_samples`` times, set in a fresh distribution."""
+    th.manual_seed(seed)
+    dist = IntegerDistribution(nvec)
+    logits = th.randn(1, int(np.sum(nvec))).repeat(n_samples, 1)
+    return dist.proba_distribution(logits), logits
+
+
 def grid_points(n):
     return grid_value(th.arange(n, dtype=th.float32), th.tensor(float(n)))
 
@@ -34,10 +42,7 @@ def test_samples_exactly_on_grid(nvec):
 @pytest.mark.parametrize("nvec", NVECS)
 def test_frequencies_match_softmax(nvec):
     """Chi-square test of the empirical frequencies of each dimension against softmax(logits)."""
-    th.manual_seed(1)
-    dist = IntegerDistribution(nvec)
-    logits = th.randn(1, int(np.sum(nvec))).repeat(40_000, 1)
-    dist.proba_distribution(logits)
+    dist, logits = repeated(nvec, 40_000, seed=1)
     with th.no_grad():
         dist.rsample()
     index = dist.sampled_index.numpy()
@@ -94,10 +99,7 @@ def test_log_prob_of_sample_and_of_given_actions(nvec):
 
 @pytest.mark.parametrize("nvec", NVECS)
 def test_entropy_is_minus_expected_log_prob(nvec):
-    th.manual_seed(2)
-    dist = IntegerDistribution(nvec)
-    logits = th.randn(1, int(np.sum(nvec))).repeat(50_000, 1)
-    dist.proba_distribution(logits)
+    dist, logits = repeated(nvec, 50_000, seed=2)
     with th.no_grad():
         _, log_prob = dist.log_prob_from_params(logits)
     entropy = dist.entropy()[0]
