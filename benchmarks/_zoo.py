@@ -1,4 +1,4 @@
-"""The launcher's experiment manager with one benchmark setting more: the update-to-data ratio of SAC."""
+"""The launcher's experiment manager with the benchmark's settings: SAC's update-to-data ratio, Gumbel-Rao."""
 
 from fractions import Fraction
 from typing import Any
@@ -38,31 +38,47 @@ def update_to_data(train_freq: Any, gradient_steps: Any) -> float | None:
 
 class BenchmarkExperimentManager(IntegerExperimentManager):
     """
-    :class:`~sb3_intsac.zoo.IntegerExperimentManager` that can lower (or raise) the update-to-data ratio.
+    :class:`~sb3_intsac.zoo.IntegerExperimentManager` with two settings the YAML entries do not vary.
 
     After the YAML entry is read (and checked, and ``n_bins`` applied, exactly as ``python -m
-    sb3_intsac.train`` does), ``train_freq`` and ``gradient_steps`` are replaced by
-    :func:`scaled_update_schedule`; the old and new ratios are kept in :attr:`update_to_data_record`.
+    sb3_intsac.train`` does):
+
+    * ``train_freq`` and ``gradient_steps`` of SAC and integer SAC are replaced by :func:`scaled_update_schedule`
+      (the old and new ratios are kept in :attr:`record`);
+    * integer SAC's ``policy_kwargs`` get ``gumbel_rao_samples`` (the straight-through gradient averaged over that
+      many Gumbel draws given the sampled integers; 1 is plain STGS), also kept in :attr:`record`.
 
     :param update_to_data: gradient steps per env step, or None to keep the entry's
+    :param gumbel_rao_samples: Gumbel-Rao samples of integer SAC, or None to keep the entry's
     :param args: as for :class:`~sb3_intsac.zoo.IntegerExperimentManager`
     :param kwargs: as for :class:`~sb3_intsac.zoo.IntegerExperimentManager`
+    :raise ValueError: ``gumbel_rao_samples`` for an algorithm other than ``intsac``
     """
 
-    def __init__(self, *args, update_to_data: float | None = None, **kwargs) -> None:
+    def __init__(
+        self, *args, update_to_data: float | None = None, gumbel_rao_samples: int | None = None, **kwargs
+    ) -> None:
         super().__init__(*args, **kwargs)
+        if gumbel_rao_samples is not None and self.algo != "intsac":
+            raise ValueError(f"gumbel_rao_samples is a setting of integer SAC, not of {self.algo!r}")
         self.update_to_data = update_to_data
-        self.update_to_data_record: dict[str, Any] = {}
+        self.gumbel_rao_samples = gumbel_rao_samples
+        self.record: dict[str, Any] = {}
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         hyperparams, saved_hyperparams = super().read_hyperparameters()
         if self.algo in ("sac", "intsac"):
             # SB3's defaults: train_freq=1, gradient_steps=1
             train_freq, gradient_steps = hyperparams.get("train_freq", 1), hyperparams.get("gradient_steps", 1)
-            self.update_to_data_record["entry_update_to_data"] = update_to_data(train_freq, gradient_steps)
+            self.record["entry_update_to_data"] = update_to_data(train_freq, gradient_steps)
             if self.update_to_data is not None:
                 train_freq, gradient_steps = scaled_update_schedule(train_freq, gradient_steps, self.update_to_data)
                 for target in (hyperparams, saved_hyperparams):
                     target["train_freq"], target["gradient_steps"] = train_freq, gradient_steps
-            self.update_to_data_record["update_to_data"] = update_to_data(train_freq, gradient_steps)
+            self.record["update_to_data"] = update_to_data(train_freq, gradient_steps)
+        if self.gumbel_rao_samples is not None:
+            # rl_zoo3 has turned a policy_kwargs string of the entry into a dict by now
+            policy_kwargs = {**hyperparams.get("policy_kwargs", {}), "gumbel_rao_samples": self.gumbel_rao_samples}
+            hyperparams["policy_kwargs"], saved_hyperparams["policy_kwargs"] = policy_kwargs, str(policy_kwargs)
+            self.record["gumbel_rao_samples"] = self.gumbel_rao_samples
         return hyperparams, saved_hyperparams

@@ -15,8 +15,9 @@ or half-written ones, so an interrupted sweep loses at most the runs in flight. 
     python -m benchmarks.compare --preset bullet --ray-address auto      # the runs as tasks of a Ray cluster
 
 Algorithms: ``sac`` (continuous SAC), ``intsac`` (integer SAC; on a Box env the grid of the YAML entry, else
-17), ``intsac-d<N>`` (integer SAC on an N-point grid), ``ppo`` / ``ppo-d<N>`` (PPO; on a Box env through
-``Discretize``), ``random`` (uniform random actions) and ``dss`` (PowerGym only: OpenDSS's own controllers,
+17), ``intsac-d<N>`` (integer SAC on an N-point grid), ``intsac-gr<R>`` / ``intsac-d<N>-gr<R>`` (integer SAC
+whose straight-through gradient is averaged over R Gumbel draws given the sampled integers, Gumbel-Rao; R=1 is
+plain STGS), ``ppo`` / ``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``random`` (uniform random actions) and ``dss`` (PowerGym only: OpenDSS's own controllers,
 ``dss_control=True``). ``random`` and ``dss`` do not learn: they are evaluated once, at step 0.
 
 Runs in parallel: a local process pool of ``--workers`` processes (default: the number of cores), one torch
@@ -41,7 +42,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from benchmarks import _results
 from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
@@ -51,7 +52,7 @@ from benchmarks._results import InvalidResult, read_result, result_path, write_a
 
 BASELINES = ("random", "dss")
 SAC_ALGOS = ("sac", "intsac")  # the SAC variants whose update-to-data ratio --update-to-data sets
-_ALGO_PATTERN = re.compile(r"^(?P<zoo>sac|intsac|ppo)(?:-d(?P<n_bins>\d+))?$")
+_ALGO_PATTERN = re.compile(r"^(?P<zoo>sac|intsac|ppo)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +96,15 @@ PRESETS = {
         ),
         seeds=5,
     ),
+    "gumbel-rao": Preset(
+        "Gumbel-Rao (R=8 Gumbel draws per straight-through gradient) against plain STGS (R=1): Pendulum-v1 on a "
+        "17-point grid and PowerGym 13Bus",
+        (
+            Group(("Pendulum-v1",), ("intsac-d17", "intsac-d17-gr8"), 5_000, 1_000, 5),
+            Group(("PowerGym-13Bus-v0",), ("intsac", "intsac-gr8"), 5_000, 1_000, 10),
+        ),
+        seeds=8,
+    ),
 }
 
 
@@ -115,23 +125,39 @@ def env_settings(env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
     return env_kwargs, {**env_kwargs, "load_profiles": "test"}
 
 
-def parse_algo(name: str) -> tuple[str | None, int | None]:
-    """
-    Split a benchmark algorithm name into the launcher's ``--algo`` and ``--n-bins``.
+class Algo(NamedTuple):
+    """A benchmark algorithm name, split into the launcher's settings."""
 
-    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``ppo``, ``ppo-d<N>``, ``random`` or ``dss``
-    :return: ``(zoo algo, n_bins)``; ``(None, None)`` for the baselines that do not learn
-    :raise ValueError: for any other name, or ``sac-d<N>``, or ``N < 2``
+    zoo: str | None  # the launcher's --algo; None for the baselines that do not learn
+    n_bins: int | None  # the launcher's --n-bins, None for the entry's
+    gumbel_rao_samples: int | None  # integer SAC's Gumbel-Rao samples, None for the entry's
+
+
+def parse_algo(name: str) -> Algo:
+    """
+    Split a benchmark algorithm name into the launcher's ``--algo``, ``--n-bins`` and the Gumbel-Rao samples.
+
+    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, ``ppo``,
+        ``ppo-d<N>``, ``random`` or ``dss``
+    :return: the :class:`Algo`; all None for the baselines that do not learn
+    :raise ValueError: for any other name, ``sac-d<N>``, ``-gr<R>`` on anything but integer SAC, ``N < 2`` or
+        ``R < 1``
     """
     if name in BASELINES:
-        return None, None
+        return Algo(None, None, None)
     match = _ALGO_PATTERN.match(name)
     if match is None or (match["zoo"] == "sac" and match["n_bins"]):
-        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, ppo, ppo-d<N>, random or dss")
+        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, ppo, "
+                         "ppo-d<N>, random or dss")
+    if match["rao"] is not None and match["zoo"] != "intsac":
+        raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of integer SAC only")
     n_bins = None if match["n_bins"] is None else int(match["n_bins"])
     if n_bins is not None and n_bins < 2:
         raise ValueError(f"algorithm {name!r}: a grid needs at least 2 points")
-    return match["zoo"], n_bins
+    rao = None if match["rao"] is None else int(match["rao"])
+    if rao is not None and rao < 1:
+        raise ValueError(f"algorithm {name!r}: Gumbel-Rao needs at least 1 sample")
+    return Algo(match["zoo"], n_bins, rao)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -174,13 +200,13 @@ def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str
 
     from benchmarks._zoo import BenchmarkExperimentManager
 
-    zoo_algo, n_bins = parse_algo(run["algo"])
+    algo = parse_algo(run["algo"])
     curve: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
-        args = argparse.Namespace(algo=zoo_algo, env=run["env"], seed=run["seed"], n_bins=n_bins)
+        args = argparse.Namespace(algo=algo.zoo, env=run["env"], seed=run["seed"], n_bins=algo.n_bins)
         manager = BenchmarkExperimentManager(
             args,
-            zoo_algo,
+            algo.zoo,
             run["env"],
             log_folder,
             n_timesteps=run["timesteps"],
@@ -190,10 +216,11 @@ def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str
             eval_env_kwargs=dict(run["eval_env_kwargs"]),
             verbose=0,
             update_to_data=run["update_to_data"],
+            gumbel_rao_samples=algo.gumbel_rao_samples,
         )
         with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
             model, saved_hyperparams = manager.setup_experiment()  # type: ignore[misc]
-        hyperparams = {**saved_hyperparams, **manager.update_to_data_record}
+        hyperparams = {**saved_hyperparams, **manager.record}
 
         class Record(BaseCallback):
             """After each evaluation: append it to the curve and print a progress line."""
@@ -314,7 +341,7 @@ def make_runs(args: argparse.Namespace) -> list[dict[str, Any]]:
             raise ValueError("--timesteps, --eval-freq and --eval-episodes must be positive")
         env_kwargs, eval_env_kwargs = env_settings(env_id)
         for algo in algos:
-            zoo_algo, _ = parse_algo(algo)
+            zoo_algo = parse_algo(algo).zoo
             for seed in range(seeds):
                 runs.append(dict(
                     preset=args.preset, env=env_id, algo=algo, seed=seed, timesteps=timesteps, eval_freq=eval_freq,
@@ -347,9 +374,9 @@ def _check_runs(runs: list[dict[str, Any]]) -> None:
             raise ValueError(f"algorithm 'dss' (OpenDSS's own controllers) is for PowerGym envs, not {env_id}")
         if algo == "sac" and not is_box:
             raise ValueError(f"algorithm 'sac' needs a Box action space; {env_id} has {action_spaces[env_id]}")
-        if parse_algo(algo)[1] is not None and not is_box:
+        if parse_algo(algo).n_bins is not None and not is_box:
             raise ValueError(f"algorithm {algo!r} discretizes a Box action space; {env_id} has none (use "
-                             f"{algo.split('-')[0]!r})")
+                             f"{re.sub(r'-d[0-9]+', '', algo)!r})")
 
 
 def spec_key(run: dict[str, Any]) -> dict[str, Any]:

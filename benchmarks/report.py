@@ -10,8 +10,8 @@ writes into ``RESULTS_DIR`` (or ``--dest``):
   actions, OpenDSS's controllers) as horizontal lines;
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, and the interquartile mean),
   integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
-  else the difference; against PPO the difference integer SAC - PPO) with a 95% bootstrap confidence interval
-  over seeds, the budget, the update-to-data ratio, and the wall-clock time per run;
+  else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
+  the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds, the budget, the update-to-data ratio, and the wall-clock time per run;
 * ``curves.csv``: every learning curve, one row per (run, evaluation).
 
 Invalid result files (unfinished, corrupt) are left out and named on stderr.
@@ -19,6 +19,7 @@ Invalid result files (unfinished, corrupt) are left out and named on stderr.
 
 import argparse
 import csv
+import re
 import sys
 from collections import defaultdict
 from collections.abc import Callable
@@ -44,6 +45,23 @@ LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
 BOOTSTRAP_SAMPLES = 10_000
+_GUMBEL_RAO = re.compile(r"-gr(?P<samples>\d+)$")
+
+
+def label(algo: str) -> str:
+    """The legend's name of a benchmark algorithm, e.g. ``integer SAC d17, Gumbel-Rao R=8`` for ``intsac-d17-gr8``."""
+    match = _GUMBEL_RAO.search(algo)
+    if match is not None:
+        return f"{label(algo[:match.start()])}, Gumbel-Rao R={match['samples']}"
+    return LABELS.get(algo, algo.replace("intsac-d", "integer SAC d"))
+
+
+def style(algo: str) -> tuple[str | None, str]:
+    """``(colour, line style)`` of an algorithm: a Gumbel-Rao variant has its STGS twin's colour, dash-dotted."""
+    match = _GUMBEL_RAO.search(algo)
+    if match is not None:
+        return STYLE.get(algo[:match.start()], (None, "-"))[0], "-."
+    return STYLE.get(algo, (None, "-"))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -102,10 +120,15 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
     :param algo: an algorithm of the env
     :param groups: the env's results by algorithm
     :return: ``(baseline, "ratio" | "difference")``, or None when ``algo`` is not integer SAC or has no baseline:
-        continuous SAC (a ratio where its mean final return is positive, else a difference), else PPO (a difference)
+        for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, else continuous SAC (for both: a ratio
+        where the baseline's mean final return is positive, else a difference), else PPO (a difference)
     """
     if not algo.startswith("intsac"):
         return None
+    match = _GUMBEL_RAO.search(algo)
+    if match is not None and algo[:match.start()] in groups:
+        twin = algo[:match.start()]
+        return twin, "ratio" if final_returns(groups[twin]).mean() > 0 else "difference"
     if "sac" in groups:
         return "sac", "ratio" if final_returns(groups["sac"]).mean() > 0 else "difference"
     if "ppo" in groups:
@@ -125,8 +148,9 @@ def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str
         grouped[result.get("preset", "results")][run["env"]][run["algo"]].append(result)
     order = list(STYLE)
 
-    def algo_key(item: tuple[str, Any]) -> tuple[int, str]:
-        return (order.index(item[0]) if item[0] in order else len(order), item[0])
+    def algo_key(item: tuple[str, Any]) -> tuple[int, str]:  # a Gumbel-Rao variant right after its twin
+        twin = _GUMBEL_RAO.sub("", item[0])
+        return (order.index(twin) if twin in order else len(order), item[0])
 
     def env_key(preset: str) -> Callable[[tuple[str, Any]], tuple[int, str]]:
         known = [env for group in PRESETS[preset].groups for env in group.envs] if preset in PRESETS else []
@@ -180,13 +204,13 @@ def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: st
     for axis, (env, algos) in zip(axes.flat, envs.items()):
         learned_steps = [p["timesteps"] for g in algos.values() for r in g for p in r["curve"] if len(r["curve"]) > 1]
         for algo, group in algos.items():
-            colour, style = STYLE.get(algo, (None, "-"))
-            label = f"{LABELS.get(algo, algo.replace('intsac-d', 'integer SAC d'))} ({len(group)})"
+            colour, line = style(algo)
+            name = f"{label(algo)} ({len(group)})"
             steps, mean, std = mean_curve(group)
             if len(steps) == 1 and steps[0] == 0:  # a baseline that does not learn: a horizontal line
-                axis.axhline(mean[0], color=colour, linestyle=style, label=label)
+                axis.axhline(mean[0], color=colour, linestyle=line, label=name)
                 continue
-            axis.plot(steps, mean, color=colour, linestyle=style, label=label)
+            axis.plot(steps, mean, color=colour, linestyle=line, label=name)
             axis.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
         if learned_steps:
             axis.set_xlim(0, max(learned_steps))
