@@ -5,6 +5,9 @@ report, table read back), a runner killed mid-sweep and resumed, corrupt and hal
 and the Ray path on a local Ray instance.
 """
 
+import argparse
+import contextlib
+import io
 import json
 import os
 import signal
@@ -18,7 +21,8 @@ import pytest
 
 from benchmarks import compare, report
 from benchmarks._results import FORMAT, InvalidResult, read_result, result_path, write_atomic
-from benchmarks._zoo import scaled_update_schedule
+from benchmarks._zoo import BenchmarkExperimentManager, scaled_update_schedule
+from sb3_intsac import zoo
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = ["--timesteps", "200", "--eval-freq", "100", "--eval-episodes", "2"]
@@ -210,11 +214,69 @@ def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message):
         compare.make_runs(compare.parse_args(["--out", str(tmp_path), *args]))
 
 
-@pytest.mark.parametrize("algo", ["sac-d9", "intsac-d1", "td3", "intsac-9"])
+@pytest.mark.parametrize("algo", ["sac-d9", "intsac-d1", "td3", "intsac-9", "sac-gr8", "ppo-d9-gr2", "intsac-gr0",
+                                  "intsac-gr8-d17"])
 def test_unknown_algorithms_are_refused(algo, capsys):
     with pytest.raises(SystemExit):
         compare.parse_args(["--algos", algo])
     assert "--algos" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "name, expected",
+    [("intsac", ("intsac", None, None)), ("intsac-d17", ("intsac", 17, None)), ("intsac-gr8", ("intsac", None, 8)),
+     ("intsac-d17-gr8", ("intsac", 17, 8)), ("ppo-d9", ("ppo", 9, None)), ("dss", (None, None, None))],
+)
+def test_algorithm_names(name, expected):
+    assert tuple(compare.parse_algo(name)) == expected
+
+
+@pytest.mark.parametrize("gumbel_rao_samples, n_bins", [(None, 5), (3, 5), (3, None)])
+def test_gumbel_rao_samples_reach_the_policy(tmp_path, gumbel_rao_samples, n_bins):
+    """The benchmark's -gr<R> setting is in the model rl_zoo3 builds, next to the grid, and in the record."""
+    zoo.register_algorithm()
+    args = argparse.Namespace(algo="intsac", env="Pendulum-v1", seed=0, n_bins=n_bins)
+    manager = BenchmarkExperimentManager(args, "intsac", "Pendulum-v1", str(tmp_path), n_timesteps=10, seed=0,
+                                         verbose=0, gumbel_rao_samples=gumbel_rao_samples)
+    with contextlib.redirect_stdout(io.StringIO()):
+        model, saved_hyperparams = manager.setup_experiment()
+    assert model.actor.action_dist.gumbel_rao_samples == (gumbel_rao_samples or 1)
+    assert model.actor.nvec.tolist() == [n_bins or 17]  # the YAML entry has no grid: the launcher's default
+    assert manager.record.get("gumbel_rao_samples") == gumbel_rao_samples
+    assert ("gumbel_rao_samples" in str(saved_hyperparams.get("policy_kwargs"))) == (gumbel_rao_samples is not None)
+
+
+def test_gumbel_rao_is_refused_for_other_algorithms(tmp_path):
+    args = argparse.Namespace(algo="sac", env="Pendulum-v1", seed=0, n_bins=None)
+    with pytest.raises(ValueError, match="setting of integer SAC"):
+        BenchmarkExperimentManager(args, "sac", "Pendulum-v1", str(tmp_path), gumbel_rao_samples=8)
+
+
+def fake_result(out: Path, env: str, algo: str, seed: int, final: float) -> None:
+    run = dict(env=env, algo=algo, seed=seed, timesteps=10, eval_freq=10, eval_episodes=1)
+    write_atomic(result_path(out, env, algo, seed), dict(
+        format=FORMAT, status="done", preset="gumbel-rao", run=run, hyperparams={}, wall_time=1.0,
+        curve=[dict(timesteps=10, mean=final, std=0.0, wall=1.0, returns=[final])]))
+
+
+def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
+    finals = {"sac": [5.0, 7.0], "intsac-d17-gr8": [4.0, 6.0], "intsac-d17": [1.0, 3.0], "random": [0.0, 0.0]}
+    for algo, values in finals.items():
+        for seed, final in enumerate(values):
+            fake_result(tmp_path, "Pendulum-v1", algo, seed, final)
+    for seed, final in enumerate([-3.0, -1.0]):
+        fake_result(tmp_path, "PowerGym-13Bus-v0", "intsac-gr8", seed, final)
+        fake_result(tmp_path, "PowerGym-13Bus-v0", "intsac", seed, final - 4.0)
+    rows = report.parse_table(report.write_report(tmp_path))
+    # a Gumbel-Rao row follows its twin, and is compared with it; the twin is still compared with SAC
+    assert [(row["algorithm"], row["vs"]) for row in rows] == [
+        ("sac", ""), ("intsac-d17", "sac"), ("intsac-d17-gr8", "intsac-d17"), ("random", ""),
+        ("intsac", ""), ("intsac-gr8", "intsac")]
+    by_name = {row["algorithm"]: row["ratio or difference [95% CI]"] for row in rows}
+    assert by_name["intsac-d17-gr8"].startswith("ratio 2.500") and by_name["intsac-d17"].startswith("ratio 0.333")
+    assert by_name["intsac-gr8"].startswith("difference +4")  # a negative baseline: the difference
+    assert report.label("intsac-d17-gr8") == "integer SAC d17, Gumbel-Rao R=8"
+    assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
 
 
 def test_presets_and_overrides(tmp_path):
@@ -224,6 +286,9 @@ def test_presets_and_overrides(tmp_path):
     assert all(r["env_kwargs"] == {"substitute_load_shape": True} for r in runs)
     assert all(r["eval_env_kwargs"]["load_profiles"] == "test" for r in runs)
     assert [r["update_to_data"] for r in runs if r["seed"] == 0] == [0.25, None, None, None]
+    rao = compare.make_runs(compare.parse_args(["--preset", "gumbel-rao"]))
+    assert {(r["env"], r["algo"]) for r in rao} == {("Pendulum-v1", "intsac-d17"), ("Pendulum-v1", "intsac-d17-gr8"),
+                                                   ("PowerGym-13Bus-v0", "intsac"), ("PowerGym-13Bus-v0", "intsac-gr8")}
     bullet = compare.make_runs(compare.parse_args(["--preset", "bullet", "--envs", "ReacherBulletEnv-v0"]))
     assert {r["algo"] for r in bullet} == {"sac", "intsac-d9", "intsac-d17"} and len(bullet) == 9
     assert {(r["timesteps"], r["eval_freq"]) for r in bullet} == {(1_000_000, 10_000)}
