@@ -3,9 +3,13 @@
 Same env, same network sizes (SB3's default [256, 256]), same batch size, one gradient step per env step.
 Each round times, for every model in turn, ``--steps`` env steps of ``learn()`` (collection + updates) and then
 ``--gradient-steps`` bare ``train()`` updates; alternating rounds spread the machine's noise over all models.
-Ratios are against continuous SAC (> 1 means slower).
+Ratios are against continuous SAC (> 1 means slower). With ``--gumbel-rao-samples R``, integer SAC with the
+Gumbel-Rao gradient (R Gumbel draws per straight-through gradient) on each grid is timed too, and its cost is
+also given against plain STGS (R = 1) on the same grid.
 
     python -m benchmarks.throughput --env Pendulum-v1 --out docs/benchmarks/throughput_pendulum.json
+    python -m benchmarks.throughput --env Pendulum-v1 --n-bins 17 --gumbel-rao-samples 8 \
+        --out docs/benchmarks/throughput_gumbel_rao.json
 """
 
 import argparse
@@ -32,6 +36,9 @@ def main() -> None:
     parser.add_argument("--gradient-steps", type=int, default=500, help="bare updates per model per round")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--n-bins", type=int, nargs="+", default=[9, 17], help="grids of integer SAC (default 9 17)")
+    parser.add_argument("--gumbel-rao-samples", type=int, nargs="+", default=[], metavar="R",
+                        help="also time integer SAC with R Gumbel-Rao samples on each grid")
     parser.add_argument("--out", type=Path, default=None, help="JSON file for the table")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -39,11 +46,16 @@ def main() -> None:
         import pybullet_envs_gymnasium  # noqa: F401
 
     common = dict(batch_size=args.batch_size, learning_starts=args.batch_size, seed=0)
-    models = {
-        "continuous SAC": SAC("MlpPolicy", args.env, **common),
-        "integer SAC d9": IntegerSAC("MlpPolicy", args.env, policy_kwargs=dict(n_bins=9), **common),
-        "integer SAC d17": IntegerSAC("MlpPolicy", args.env, policy_kwargs=dict(n_bins=17), **common),
-    }
+    models = {"continuous SAC": SAC("MlpPolicy", args.env, **common)}
+    stgs_twin = {}  # Gumbel-Rao model -> the STGS model of its grid
+    for n_bins in args.n_bins:
+        stgs = f"integer SAC d{n_bins}"
+        models[stgs] = IntegerSAC("MlpPolicy", args.env, policy_kwargs=dict(n_bins=n_bins), **common)
+        for samples in args.gumbel_rao_samples:
+            name = f"{stgs}, Gumbel-Rao R={samples}"
+            models[name] = IntegerSAC("MlpPolicy", args.env, policy_kwargs=dict(n_bins=n_bins,
+                                                                               gumbel_rao_samples=samples), **common)
+            stgs_twin[name] = stgs
     env_time = dict.fromkeys(models, 0.0)
     grad_time = dict.fromkeys(models, 0.0)
     for model in models.values():
@@ -72,6 +84,8 @@ def main() -> None:
                 critic_params=n_params(model.critic),
             )
         )
+        if name in stgs_twin:
+            rows[-1]["time_ratio_per_gradient_step_vs_stgs"] = grad_time[name] / grad_time[stgs_twin[name]]
     header = "| model | env steps/s | gradient steps/s | time/env step vs SAC | time/gradient step vs SAC | actor params | critic params |"
     lines = [f"{args.env}, batch {args.batch_size}, {args.rounds} rounds x ({args.steps} env steps + "
              f"{args.gradient_steps} updates), {args.threads} torch thread(s)", "", header, "|---" * 7 + "|"]
@@ -79,6 +93,10 @@ def main() -> None:
         lines.append(f"| {r['model']} | {r['env_steps_per_s']:.1f} | {r['gradient_steps_per_s']:.1f} | "
                      f"{r['time_ratio_per_env_step']:.3f} | {r['time_ratio_per_gradient_step']:.3f} | "
                      f"{r['actor_params']} | {r['critic_params']} |")
+    for r in rows:
+        if r["model"] in stgs_twin:
+            lines.append(f"\n{r['model']} against {stgs_twin[r['model']]}: time per gradient step "
+                         f"{r['time_ratio_per_gradient_step_vs_stgs']:.3f}")
     print("\n".join(lines))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
