@@ -93,7 +93,8 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     """
     Sampler for IntegerSAC hyperparameters: rl_zoo3's SAC space (learning rate, batch size, gamma, tau,
     train_freq, net_arch) plus the buffer size, a fixed or automatic entropy coefficient (with the fraction of
-    the maximal entropy to target) and the Gumbel-Softmax temperature.
+    the maximal entropy to target), the Gumbel-Softmax temperature and the straight-through estimator (plain
+    STGS, ``gumbel_rao_samples=1``, or Gumbel-Rao with 8 samples).
 
     :param trial: the Optuna trial
     :param n_actions: number of action dimensions (unused, kept for rl_zoo3's signature)
@@ -112,6 +113,7 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
         "net_arch": trial.suggest_categorical("net_arch", ["small", "medium", "big"]),
         "ent_coef_mode": trial.suggest_categorical("ent_coef_mode", ["fixed", "auto"]),
         "gumbel_temperature": trial.suggest_float("gumbel_temperature", 0.1, 2.0, log=True),
+        "gumbel_rao_samples": trial.suggest_categorical("gumbel_rao_samples", [1, 8]),
     }
     if sampled["ent_coef_mode"] == "fixed":
         sampled["ent_coef"] = trial.suggest_float("ent_coef", 0.001, 0.3, log=True)
@@ -133,10 +135,9 @@ def convert_intsac_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     params = dict(sampled_params)
     if params.pop("ent_coef_mode", "fixed") == "auto":
         params["ent_coef"] = "auto"
-    gumbel_temperature = params.pop("gumbel_temperature", None)
+    policy_params = {key: params.pop(key) for key in ("gumbel_temperature", "gumbel_rao_samples") if key in params}
     hyperparams = convert_offpolicy_params(params)
-    if gumbel_temperature is not None:
-        hyperparams["policy_kwargs"]["gumbel_temperature"] = gumbel_temperature
+    hyperparams["policy_kwargs"].update(policy_params)
     return hyperparams
 
 

@@ -142,6 +142,21 @@ def test_env_without_entry_uses_default(tmp_path: Path):
     assert "n_bins" not in saved_config(log_folder, "intsac", "CartPole-v1")
 
 
+@pytest.mark.parametrize("ent_coef_mode, gumbel_rao_samples", [("fixed", 1), ("auto", 8)])
+def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples):
+    values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
+                  tau=0.01, net_arch="small", ent_coef_mode=ent_coef_mode, gumbel_temperature=0.5,
+                  gumbel_rao_samples=gumbel_rao_samples, ent_coef=0.02, target_entropy_fraction=0.2)
+    kwargs = zoo.sample_intsac_params(optuna.trial.FixedTrial(values), 1, 1, {})
+    assert kwargs["policy_kwargs"] == dict(net_arch=[64, 64], gumbel_temperature=0.5,
+                                           gumbel_rao_samples=gumbel_rao_samples)
+    assert kwargs["ent_coef"] == (0.02 if ent_coef_mode == "fixed" else "auto")
+    assert kwargs.get("target_entropy_fraction") == (0.2 if ent_coef_mode == "auto" else None)
+    kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
+    model = IntegerSAC("MlpPolicy", "Pendulum-v1", **kwargs)
+    assert model.actor.action_dist.gumbel_rao_samples == gumbel_rao_samples and model.batch_size == 64
+
+
 def test_optimize_with_storage(tmp_path: Path):
     log_folder = tmp_path / "logs"
     storage = f"sqlite:///{tmp_path / 'study.db'}"
@@ -158,6 +173,7 @@ def test_optimize_with_storage(tmp_path: Path):
         model = IntegerSAC.load(tmp_path / "trials" / f"trial_{trial.number}" / "best_model.zip", device="cpu")
         assert model.policy.nvec.tolist() == [5]
         assert model.policy.gumbel_temperature == pytest.approx(trial.params["gumbel_temperature"])
+        assert model.actor.action_dist.gumbel_rao_samples == trial.params["gumbel_rao_samples"]
         assert model.ent_coef == ("auto" if trial.params["ent_coef_mode"] == "auto" else trial.params["ent_coef"])
 
     # Train with the hyperparameters of one trial (rl_zoo3's --trial-id, through the intsac converter;
@@ -170,6 +186,7 @@ def test_optimize_with_storage(tmp_path: Path):
     model = IntegerSAC.load(run_dir(tmp_path / "from_trial", "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
     assert model.policy.nvec.tolist() == [5]
     assert model.policy.gumbel_temperature == pytest.approx(trial.params["gumbel_temperature"])
+    assert model.actor.action_dist.gumbel_rao_samples == trial.params["gumbel_rao_samples"]
     assert model.batch_size == 2 ** trial.params["batch_size_pow"]
 
 
