@@ -424,6 +424,20 @@ def _patched(target: Any, values: dict[str, Any], item: bool = False) -> Iterato
             put(name, value)
 
 
+class EnjoyIntegerSAC(IntegerSAC):
+    """What ``enjoy`` loads for ``intsac``: an :class:`IntegerSAC` without the memory of a replay buffer.
+
+    rl_zoo3's ``enjoy`` loads its own off-policy algorithms with ``buffer_size=1`` (evaluating needs no replay
+    buffer); its list of them is local to ``enjoy()``, so ``intsac`` gets the same through this class.
+    """
+
+    @classmethod
+    def load(cls, path: Any, *args: Any, **kwargs: Any) -> IntegerSAC:  # type: ignore[override]
+        """:meth:`IntegerSAC.load` with ``buffer_size=1`` unless given; returns an :class:`IntegerSAC`."""
+        kwargs.setdefault("buffer_size", 1)
+        return IntegerSAC.load(path, *args, **kwargs)
+
+
 def run(command: str) -> None:
     """
     Run rl_zoo3's ``train()`` or ``enjoy()`` with ``intsac`` registered and the launcher's defaults.
@@ -438,6 +452,8 @@ def run(command: str) -> None:
     patches = {"argparse": argparse_module}
     if command == "train":
         patches["ExperimentManager"] = IntegerExperimentManager
+    else:
+        patches["ALGOS"] = {**ALGOS, "intsac": EnjoyIntegerSAC}
     with _patched(module, patches):
         try:
             getattr(module, command)()

@@ -119,6 +119,14 @@ def test_enjoy_evaluates_a_run(runs: Path, algo: str):
     assert "Mean reward" in result.stdout
 
 
+def test_enjoy_loads_without_a_replay_buffer(runs: Path):
+    path = run_dir(runs, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
+    trained, enjoyed = IntegerSAC.load(path, device="cpu"), zoo.EnjoyIntegerSAC.load(path, device="cpu")
+    assert type(enjoyed) is IntegerSAC and enjoyed.replay_buffer.buffer_size == 1 < trained.replay_buffer.buffer_size
+    obs = np.zeros((4, 3), dtype=np.float32)
+    assert np.array_equal(enjoyed.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
+
+
 def test_continue_training(runs: Path):
     log_folder = runs.parent / "continued"
     trained = run_dir(runs, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
