@@ -66,5 +66,8 @@ PowerGym-34Bus-v0:
 PowerGym-123Bus-v0:
   <<: *powergym-defaults
 
+# 8573 observations: SB3's default buffer of 1e6 transitions would take 64 GiB (observations and next
+# observations, float32); 1e5 (the whole budget) takes 6.4 GiB.
 PowerGym-8500Node-v0:
   <<: *powergym-defaults
+  buffer_size: 100000
