@@ -17,8 +17,8 @@ or half-written ones, so an interrupted sweep loses at most the runs in flight. 
 Algorithms: ``sac`` (continuous SAC), ``intsac`` (integer SAC; on a Box env the grid of the YAML entry, else
 17), ``intsac-d<N>`` (integer SAC on an N-point grid), ``intsac-gr<R>`` / ``intsac-d<N>-gr<R>`` (integer SAC
 whose straight-through gradient is averaged over R Gumbel draws given the sampled integers, Gumbel-Rao; R=1 is
-plain STGS), ``ppo`` / ``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``random`` (uniform random actions) and ``dss`` (PowerGym only: OpenDSS's own controllers,
-``dss_control=True``). ``random`` and ``dss`` do not learn: they are evaluated once, at step 0.
+plain STGS), ``ppo`` / ``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``random`` (uniform random
+actions) and ``dss`` (PowerGym only: OpenDSS's own controllers, ``dss_control=True``). ``random`` and ``dss`` do not learn: they are evaluated once, at step 0.
 
 Runs in parallel: a local process pool of ``--workers`` processes (default: the number of cores), one torch
 thread each; with ``--ray-address ADDR`` (``auto`` for the cluster this machine belongs to, ``local`` for a
@@ -53,6 +53,7 @@ from benchmarks._results import InvalidResult, read_result, result_path, write_a
 BASELINES = ("random", "dss")
 SAC_ALGOS = ("sac", "intsac")  # the SAC variants whose update-to-data ratio --update-to-data sets
 _ALGO_PATTERN = re.compile(r"^(?P<zoo>sac|intsac|ppo)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?$")
+_GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,6 +159,17 @@ def parse_algo(name: str) -> Algo:
     if rao is not None and rao < 1:
         raise ValueError(f"algorithm {name!r}: Gumbel-Rao needs at least 1 sample")
     return Algo(match["zoo"], n_bins, rao)
+
+
+def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
+    """
+    The plain STGS algorithm a Gumbel-Rao variant is compared with.
+
+    :param name: a benchmark algorithm name
+    :return: ``(name without "-gr<R>", R)`` for ``...-gr<R>``, else None
+    """
+    match = _GUMBEL_RAO_SUFFIX.search(name)
+    return None if match is None else (name[:match.start()], int(match["rao"]))
 
 
 # ---------------------------------------------------------------------------------------------------------------

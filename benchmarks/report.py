@@ -11,7 +11,8 @@ writes into ``RESULTS_DIR`` (or ``--dest``):
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, and the interquartile mean),
   integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
   else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
-  the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds, the budget, the update-to-data ratio, and the wall-clock time per run;
+  the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds,
+  the budget, the update-to-data ratio, and the wall-clock time per run;
 * ``curves.csv``: every learning curve, one row per (run, evaluation).
 
 Invalid result files (unfinished, corrupt) are left out and named on stderr.
@@ -19,7 +20,6 @@ Invalid result files (unfinished, corrupt) are left out and named on stderr.
 
 import argparse
 import csv
-import re
 import sys
 from collections import defaultdict
 from collections.abc import Callable
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._results import read_results
-from benchmarks.compare import PRESETS
+from benchmarks.compare import PRESETS, gumbel_rao_twin
 
 STYLE = {  # algorithm: (colour, line style)
     "sac": ("tab:blue", "-"),
@@ -45,22 +45,21 @@ LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
 BOOTSTRAP_SAMPLES = 10_000
-_GUMBEL_RAO = re.compile(r"-gr(?P<samples>\d+)$")
 
 
 def label(algo: str) -> str:
     """The legend's name of a benchmark algorithm, e.g. ``integer SAC d17, Gumbel-Rao R=8`` for ``intsac-d17-gr8``."""
-    match = _GUMBEL_RAO.search(algo)
-    if match is not None:
-        return f"{label(algo[:match.start()])}, Gumbel-Rao R={match['samples']}"
+    twin = gumbel_rao_twin(algo)
+    if twin is not None:
+        return f"{label(twin[0])}, Gumbel-Rao R={twin[1]}"
     return LABELS.get(algo, algo.replace("intsac-d", "integer SAC d"))
 
 
 def style(algo: str) -> tuple[str | None, str]:
     """``(colour, line style)`` of an algorithm: a Gumbel-Rao variant has its STGS twin's colour, dash-dotted."""
-    match = _GUMBEL_RAO.search(algo)
-    if match is not None:
-        return STYLE.get(algo[:match.start()], (None, "-"))[0], "-."
+    twin = gumbel_rao_twin(algo)
+    if twin is not None:
+        return STYLE.get(twin[0], (None, "-"))[0], "-."
     return STYLE.get(algo, (None, "-"))
 
 
@@ -125,10 +124,9 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
     """
     if not algo.startswith("intsac"):
         return None
-    match = _GUMBEL_RAO.search(algo)
-    if match is not None and algo[:match.start()] in groups:
-        twin = algo[:match.start()]
-        return twin, "ratio" if final_returns(groups[twin]).mean() > 0 else "difference"
+    twin = gumbel_rao_twin(algo)
+    if twin is not None and twin[0] in groups:
+        return twin[0], "ratio" if final_returns(groups[twin[0]]).mean() > 0 else "difference"
     if "sac" in groups:
         return "sac", "ratio" if final_returns(groups["sac"]).mean() > 0 else "difference"
     if "ppo" in groups:
@@ -149,7 +147,7 @@ def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str
     order = list(STYLE)
 
     def algo_key(item: tuple[str, Any]) -> tuple[int, str]:  # a Gumbel-Rao variant right after its twin
-        twin = _GUMBEL_RAO.sub("", item[0])
+        twin = (gumbel_rao_twin(item[0]) or (item[0],))[0]
         return (order.index(twin) if twin in order else len(order), item[0])
 
     def env_key(preset: str) -> Callable[[tuple[str, Any]], tuple[int, str]]:
