@@ -92,9 +92,12 @@ def import_env_packages() -> None:
 def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Sampler for IntegerSAC hyperparameters: rl_zoo3's SAC space (learning rate, batch size, gamma, tau,
-    train_freq, net_arch) plus the buffer size, a fixed or automatic entropy coefficient (with the fraction of
-    the maximal entropy to target), the Gumbel-Softmax temperature and the straight-through estimator (plain
-    STGS, ``gumbel_rao_samples=1``, or Gumbel-Rao with 8 samples).
+    train_freq, net_arch) plus the buffer size, ``learning_starts``, a fixed or automatic entropy coefficient
+    (with the fraction of the maximal entropy to target), the Gumbel-Softmax temperature and the
+    straight-through estimator (plain STGS, ``gumbel_rao_samples=1``, or Gumbel-Rao with 8 samples).
+
+    Observation normalization is searched for every algorithm alike, by
+    :meth:`IntegerExperimentManager.hyperparameters_optimization` (:data:`NORMALIZE_CHOICES`).
 
     :param trial: the Optuna trial
     :param n_actions: number of action dimensions (unused, kept for rl_zoo3's signature)
@@ -109,6 +112,7 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
         "batch_size_pow": trial.suggest_int("batch_size_pow", 5, 10),
         "buffer_size": trial.suggest_categorical("buffer_size", [10_000, 100_000, 1_000_000]),
         "train_freq": trial.suggest_int("train_freq", 1, 10),
+        "learning_starts": trial.suggest_categorical("learning_starts", [100, 500, 2000]),
         "tau": trial.suggest_float("tau", 0.001, 0.08, log=True),
         "net_arch": trial.suggest_categorical("net_arch", ["small", "medium", "big"]),
         "ent_coef_mode": trial.suggest_categorical("ent_coef_mode", ["fixed", "auto"]),
@@ -123,6 +127,11 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     trial.set_user_attr("gamma", 1 - sampled["one_minus_gamma"])
     trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
     return convert_intsac_params(sampled)
+
+
+# Observation normalization, searched in every study whose entry does not set ``normalize`` (any algorithm):
+# none, observations only (VecNormalize), observations and rewards. The values are rl_zoo3's YAML values.
+NORMALIZE_CHOICES = (False, "dict(norm_obs=True, norm_reward=False)", True)
 
 
 def convert_intsac_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
@@ -344,20 +353,37 @@ class IntegerExperimentManager(ExperimentManager):
             env.close()
 
     def hyperparameters_optimization(self) -> None:
-        if self.algo != "intsac":
-            return super().hyperparameters_optimization()
-        # rl_zoo3 replaces the entry's policy_kwargs by the sampled ones; n_bins (and any other policy
-        # keyword the sampler does not touch) must survive into every trial
-        fixed_policy_kwargs = dict(self._hyperparams.get("policy_kwargs") or {})
-        sample = HYPERPARAMS_SAMPLER[self.algo]
+        """
+        rl_zoo3's Optuna loop, with two additions to every trial's sample.
 
-        def sample_keeping_policy_kwargs(*args) -> dict[str, Any]:
-            sampled = sample(*args)
-            sampled["policy_kwargs"] = {**fixed_policy_kwargs, **sampled.get("policy_kwargs", {})}
+        * Unless the entry sets ``normalize``, the trial also chooses the observation normalization
+          (``normalize`` among :data:`NORMALIZE_CHOICES`, rl_zoo3's own values, so that ``--trial-id`` and a YAML
+          entry written from the trial use it as they would the entry's), for every algorithm alike.
+        * For ``intsac``, ``policy_kwargs`` that the sampler does not touch (``n_bins``) are kept: rl_zoo3
+          replaces the entry's ``policy_kwargs`` by the sampled ones.
+        """
+        with _patched(HYPERPARAMS_SAMPLER, {self.algo: self._sampler()}, item=True):
+            return super().hyperparameters_optimization()
+
+    def _sampler(self) -> Callable[..., dict[str, Any]]:
+        """The algorithm's Optuna sampler with the additions of :meth:`hyperparameters_optimization`."""
+        sample = HYPERPARAMS_SAMPLER[self.algo]
+        fixed_policy_kwargs = dict(self._hyperparams.get("policy_kwargs") or {}) if self.algo == "intsac" else {}
+        search_normalize = not self.normalize
+
+        def sample_with_task_params(trial: optuna.Trial, *args: Any) -> dict[str, Any]:
+            sampled = sample(trial, *args)
+            if fixed_policy_kwargs:
+                sampled["policy_kwargs"] = {**fixed_policy_kwargs, **sampled.get("policy_kwargs", {})}
+            if search_normalize:
+                self.normalize, self.normalize_kwargs = False, {}
+                choice = {"normalize": trial.suggest_categorical("normalize", NORMALIZE_CHOICES)}
+                if "gamma" in sampled:  # VecNormalize's discount follows the sampled one, as rl_zoo3 does
+                    choice["gamma"] = sampled["gamma"]
+                self._preprocess_normalization(choice)  # rl_zoo3's own reading of the key
             return sampled
 
-        with _patched(HYPERPARAMS_SAMPLER, {self.algo: sample_keeping_policy_kwargs}, item=True):
-            return super().hyperparameters_optimization()
+        return sample_with_task_params
 
 
 def _without_discretize(env_wrapper: Any) -> list[Any]:

@@ -21,7 +21,7 @@ import gymnasium as gym
 import sb3_intsac.envs.powergym as pg
 from conftest import powergym_data_dir
 from sb3_intsac.envs.powergym import PowerGymEnv
-from sb3_intsac.envs.powergym.env import parse_upstream_name, reward_weights, upstream_scale
+from sb3_intsac.envs.powergym.env import parse_upstream_name, profile_split, reward_weights, upstream_scale
 
 
 
@@ -146,6 +146,24 @@ def test_gymnasium_semantics(data_dir):
     assert drawn <= set(range(1, 73, 2)) and len(drawn) > 5
     only = PowerGymEnv("13Bus", data_dir=data_dir, load_profiles=[5, 7])
     assert {only.reset()[1]["load_profile"] for _ in range(20)} == {5, 7}
+
+
+@pytest.mark.parametrize("num_profiles", [73, 16, 5])
+def test_profile_splits(num_profiles):
+    """fit and validation cut the training days in two; neither touches a test day."""
+    split = {name: set(profile_split(num_profiles, name).tolist()) for name in ("train", "test", "fit", "validation")}
+    assert split["train"] | split["test"] == set(range(num_profiles)) and not split["train"] & split["test"]
+    assert split["fit"] | split["validation"] == split["train"] and not split["fit"] & split["validation"]
+    assert split["fit"] and split["validation"]
+    assert profile_split(1, "validation").tolist() == profile_split(1, "test").tolist() == [0]
+    with pytest.raises(ValueError, match="'validation'.*not 'valid'"):
+        profile_split(num_profiles, "valid")
+
+
+def test_validation_env_draws_validation_days(data_dir):
+    env = PowerGymEnv("13Bus", data_dir=data_dir, load_profiles="validation")
+    drawn = {env.reset(seed=s)[1]["load_profile"] for s in range(40)}
+    assert drawn <= set(range(2, 73, 4)) and len(drawn) > 5
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"continuous_battery": True, "soc_penalty": True}])

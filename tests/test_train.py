@@ -153,7 +153,7 @@ def test_env_without_entry_uses_default(tmp_path: Path):
 @pytest.mark.parametrize("ent_coef_mode, gumbel_rao_samples", [("fixed", 1), ("auto", 8)])
 def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples):
     values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
-                  tau=0.01, net_arch="small", ent_coef_mode=ent_coef_mode, gumbel_temperature=0.5,
+                  learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode=ent_coef_mode, gumbel_temperature=0.5,
                   gumbel_rao_samples=gumbel_rao_samples, ent_coef=0.02, target_entropy_fraction=0.2)
     kwargs = zoo.sample_intsac_params(optuna.trial.FixedTrial(values), 1, 1, {})
     assert kwargs["policy_kwargs"] == dict(net_arch=[64, 64], gumbel_temperature=0.5,
@@ -163,6 +163,41 @@ def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples)
     kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
     model = IntegerSAC("MlpPolicy", "Pendulum-v1", **kwargs)
     assert model.actor.action_dist.gumbel_rao_samples == gumbel_rao_samples and model.batch_size == 64
+    assert model.learning_starts == 500
+
+
+@pytest.mark.parametrize("algo", ["intsac", "ppo"])
+@pytest.mark.parametrize("normalize", zoo.NORMALIZE_CHOICES)
+def test_search_chooses_the_observation_normalization(tmp_path: Path, algo, normalize):
+    """Every algorithm's trial draws `normalize`; the envs of that trial are built with it."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    zoo.register_algorithm()
+    manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=5), algo, "Pendulum-v1", str(tmp_path),
+                                           n_timesteps=100, optimize_hyperparameters=True, verbose=0)
+    assert manager.setup_experiment() is None  # rl_zoo3 builds no model when optimizing
+    rl_zoo3_sampler = zoo.HYPERPARAMS_SAMPLER[algo]
+    trial = optuna.trial.FixedTrial({**_rl_zoo3_trial_values(rl_zoo3_sampler), "normalize": normalize})
+    sampled = manager._sampler()(trial, 1, 1, {"using_her_replay_buffer": False, "her_kwargs": {}})
+    env, eval_env = manager.create_envs(1, no_log=True), manager.create_envs(1, eval_env=True)
+    if not normalize:
+        assert not isinstance(env, VecNormalize) and not isinstance(eval_env, VecNormalize)
+    else:
+        assert isinstance(env, VecNormalize) and isinstance(eval_env, VecNormalize)
+        assert env.norm_obs and env.norm_reward == (normalize is True) and not eval_env.norm_reward
+        assert env.gamma == pytest.approx(sampled["gamma"])
+    if algo == "intsac":
+        assert sampled["policy_kwargs"]["n_bins"] == 5  # --n-bins survives the sampled policy_kwargs
+    env.close()
+    eval_env.close()
+
+
+def _rl_zoo3_trial_values(sampler) -> dict:
+    """Values for every parameter ``sampler`` asks, drawn by a seeded study."""
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    trial = study.ask()
+    sampler(trial, 1, 1, {"using_her_replay_buffer": False, "her_kwargs": {}})
+    return dict(trial.params)
 
 
 def test_optimize_with_storage(tmp_path: Path):
@@ -196,6 +231,9 @@ def test_optimize_with_storage(tmp_path: Path):
     assert model.policy.gumbel_temperature == pytest.approx(trial.params["gumbel_temperature"])
     assert model.actor.action_dist.gumbel_rao_samples == trial.params["gumbel_rao_samples"]
     assert model.batch_size == 2 ** trial.params["batch_size_pow"]
+    # The trial's observation normalization is used too (rl_zoo3 saves its statistics beside the model)
+    saved_stats = run_dir(tmp_path / "from_trial", "intsac", "Pendulum-v1") / "Pendulum-v1" / "vecnormalize.pkl"
+    assert saved_stats.exists() == bool(trial.params["normalize"])
 
 
 def test_sigint_saves_the_model(tmp_path: Path):

@@ -117,6 +117,33 @@ def upstream_scale(name: str) -> float | None:
     return float(m.group(0)[m.end(1):])
 
 
+PROFILE_SPLITS = ("train", "test", "fit", "validation", "all")
+
+
+def profile_split(num_profiles: int, name: str) -> np.ndarray:
+    """
+    The load profiles (days) of a named split.
+
+    ``train`` is the even indices and ``test`` the odd ones (upstream's split). ``train`` is cut in two for
+    tuning, so that hyperparameters are never chosen on the test days: ``fit`` (indices 0, 4, 8, ...) to train
+    on and ``validation`` (indices 2, 6, 10, ...) to score trials on. ``all`` is every index. A system with one
+    profile (8500Node's substitute load shape) has only that one in every split.
+
+    :param num_profiles: number of load profiles of the system
+    :param name: ``"train"``, ``"test"``, ``"fit"``, ``"validation"`` or ``"all"``
+    :return: the indices, int64, ascending
+    :raise ValueError: another name
+    """
+    if name not in PROFILE_SPLITS:
+        raise ValueError(f"load_profiles must be one of {', '.join(map(repr, PROFILE_SPLITS))} or a list of "
+                         f"indices, not {name!r}")
+    every = np.arange(num_profiles, dtype=np.int64)
+    if name == "all" or num_profiles == 1:
+        return every
+    start, step = {"train": (0, 2), "test": (1, 2), "fit": (0, 4), "validation": (2, 4)}[name]
+    return every[start::step]
+
+
 class PowerGymEnv(gym.Env):
     """Volt-Var control of an IEEE distribution feeder with integer device actions (PowerGym).
 
@@ -138,8 +165,9 @@ class PowerGymEnv(gym.Env):
     :param continuous_battery: upstream's ``_cbat`` variant (a ``Box`` battery action)
     :param scale: upstream's ``_s<scale>`` variant: every load multiplier times ``scale``, ``soc_w`` times ``scale**2``
     :param data_dir: folder holding upstream's ``systems/`` (default: ``$SB3_INTSAC_POWERGYM_DATA``, else the user cache)
-    :param load_profiles: the profiles ``reset()`` draws from when none is given: ``"train"`` (even indices),
-        ``"test"`` (odd indices), ``"all"``, or a sequence of indices
+    :param load_profiles: the profiles ``reset()`` draws from when none is given: a split of
+        :func:`profile_split` (``"train"``, ``"test"``, ``"fit"``, ``"validation"``, ``"all"``) or a sequence of
+        indices
     :param substitute_load_shape: 8500Node only: use the one-profile substitute of SPEC 6.5 when
         ``bic_loadshape.csv`` is absent
     :param dss_control: baseline: OpenDSS's own RegControls/CapControls act, the action is ignored and
@@ -293,20 +321,11 @@ class PowerGymEnv(gym.Env):
         return [self.data_dir / p for p in SUBSTITUTE_LOADSHAPE_FILES]
 
     def _profile_pool(self, load_profiles) -> np.ndarray:
-        all_idx = np.arange(self.num_profiles)
         if isinstance(load_profiles, str):
-            if load_profiles == "all" or self.num_profiles == 1:
-                pool = all_idx
-            elif load_profiles == "train":
-                pool = all_idx[0::2]
-            elif load_profiles == "test":
-                pool = all_idx[1::2]
-            else:
-                raise ValueError(f"load_profiles must be 'train', 'test', 'all' or a list of indices, not {load_profiles!r}")
-        else:
-            pool = np.array([self._check_profile(i) for i in load_profiles], dtype=np.int64)
-            if len(pool) == 0:
-                raise ValueError("load_profiles is empty")
+            return profile_split(self.num_profiles, load_profiles)
+        pool = np.array([self._check_profile(i) for i in load_profiles], dtype=np.int64)
+        if len(pool) == 0:
+            raise ValueError("load_profiles is empty")
         return pool
 
     def _check_profile(self, idx) -> int:

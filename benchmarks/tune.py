@@ -1,0 +1,183 @@
+"""
+Tune integer SAC and its baselines with the same budget: the launcher's ``-optimize`` (rl_zoo3's Optuna loop),
+one study per env and algorithm, the same number of trials and env steps per trial for each algorithm.
+
+PowerGym trials train on the ``fit`` days and are scored on the ``validation`` days (both from the training
+split, see docs/powergym.md); the test days are never seen. Each study is kept in an Optuna journal file
+(``<storage-dir>/<study>.log``), so re-running the same command continues every unfinished study where it
+stopped: a trial that was running when the command was killed is marked failed and replaced, so each study ends
+with ``--trials`` finished (complete or pruned) trials. After each study its trials are written to
+``<out>/<study>.csv`` and the summary of every study to ``<out>/summary.md``.
+
+    python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo intsac \\
+        --trials 20 --timesteps 10000 --out docs/benchmarks/tuning
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+DEFAULT_STORAGE_DIR = Path("logs") / "tuning"
+
+
+def study_name(env_id: str, algo: str) -> str:
+    """The study of ``algo`` on ``env_id``: ``<algo>-<env id>``."""
+    return f"{algo}-{env_id}"
+
+
+def env_kwargs_arguments(env_id: str) -> list[str]:
+    """The launcher's env arguments of a trial: PowerGym trains on the fit days and is scored on validation days."""
+    if not env_id.startswith("PowerGym-"):
+        return []
+    substitute = ["substitute_load_shape:True"] if env_id == "PowerGym-8500Node-v0" else []
+    return ["--env-kwargs", "load_profiles:'fit'", *substitute,
+            "--eval-env-kwargs", "load_profiles:'validation'", *substitute]
+
+
+def optimize_command(args: argparse.Namespace, env_id: str, algo: str) -> list[str]:
+    """The ``python -m sb3_intsac.train -optimize`` command line of one study."""
+    storage = args.storage_dir / f"{study_name(env_id, algo)}.log"
+    return [
+        sys.executable, "-m", "sb3_intsac.train", "--algo", algo, "--env", env_id, "-n", str(args.timesteps),
+        "-optimize", "--max-total-trials", str(args.trials), "--n-evaluations", str(args.evaluations),
+        "--eval-episodes", str(args.eval_episodes), "--sampler", "tpe", "--pruner", "median",
+        "--n-startup-trials", str(args.startup_trials), "--storage", str(storage),
+        "--study-name", study_name(env_id, algo), "--seed", str(args.seed), "--num-threads", "1",
+        "--no-optim-plots", "-f", str(args.storage_dir / "runs"), *env_kwargs_arguments(env_id),
+    ]
+
+
+def _open_study(storage_path: Path, name: str):
+    import optuna
+
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(storage_path)))
+    return optuna.load_study(study_name=name, storage=storage), storage
+
+
+def fail_stale_trials(storage_path: Path, name: str) -> int:
+    """
+    Mark the trials left ``RUNNING`` by a killed command as failed, so that they are replaced.
+
+    Only one command works on a study at a time, so every running trial found before it starts is stale.
+
+    :return: how many were marked
+    """
+    from optuna.trial import TrialState
+
+    if not storage_path.exists():
+        return 0
+    try:
+        study, storage = _open_study(storage_path, name)
+    except KeyError:  # the file exists but the study was never created
+        return 0
+    stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    for trial in stale:
+        storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+    return len(stale)
+
+
+def trials_table(storage_path: Path, name: str) -> list[dict[str, Any]]:
+    """Every finished trial of a study: number, state, value (the last evaluation's mean return), params, minutes."""
+    from optuna.trial import TrialState
+
+    study, _ = _open_study(storage_path, name)
+    rows = []
+    for trial in study.get_trials(states=(TrialState.COMPLETE, TrialState.PRUNED)):
+        value = trial.value if trial.value is not None else (
+            trial.intermediate_values[max(trial.intermediate_values)] if trial.intermediate_values else None)
+        minutes = (trial.datetime_complete - trial.datetime_start).total_seconds() / 60
+        rows.append(dict(number=trial.number, state=trial.state.name, value=value, minutes=round(minutes, 2),
+                         **trial.params, **{f"attr_{k}": v for k, v in trial.user_attrs.items()}))
+    return rows
+
+
+def write_study(out: Path, storage_path: Path, name: str) -> dict[str, Any]:
+    """Write ``<out>/<name>.csv`` and return the study's summary (trials, best trial)."""
+    import pandas as pd
+
+    rows = trials_table(storage_path, name)
+    out.mkdir(parents=True, exist_ok=True)
+    frame = pd.DataFrame(rows)
+    temporary = out / f".{name}.csv.tmp"
+    frame.to_csv(temporary, index=False)
+    os.replace(temporary, out / f"{name}.csv")
+    complete = [row for row in rows if row["state"] == "COMPLETE"]
+    best = max(complete, key=lambda row: row["value"]) if complete else None
+    return dict(name=name, finished=len(rows), complete=len(complete), best=best,
+                minutes=sum(row["minutes"] for row in rows))
+
+
+def write_summary(out: Path, summaries: list[dict[str, Any]], command: list[str]) -> Path:
+    """``<out>/summary.md``: per study the trials, the best validation return and its parameters."""
+    lines = ["# Tuning studies", "", "```bash", " ".join(command), "```", "",
+             "| study | finished trials (complete) | minutes | best trial | validation return | parameters |",
+             "|---|---|---|---|---|---|"]
+    for summary in summaries:
+        best = summary["best"]
+        params = "" if best is None else ", ".join(
+            f"{key}={value}" for key, value in best.items()
+            if key not in ("number", "state", "value", "minutes") and not key.startswith("attr_"))
+        lines.append(f"| {summary['name']} | {summary['finished']} ({summary['complete']}) | "
+                     f"{summary['minutes']:.0f} | {'-' if best is None else best['number']} | "
+                     f"{'-' if best is None else format(best['value'], '.3f')} | {params} |")
+    path = out / "summary.md"
+    temporary = out / ".summary.md.tmp"
+    temporary.write_text("\n".join(lines) + "\n")
+    os.replace(temporary, path)
+    return path
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.tune", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", required=True, help="env ids")
+    parser.add_argument("--algos", nargs="+", default=["ppo", "intsac"], help="algorithms (default ppo intsac)")
+    parser.add_argument("--trials", type=int, default=20, help="finished trials per study (default 20)")
+    parser.add_argument("--timesteps", type=int, default=10_000, help="env steps per trial (default 1e4)")
+    parser.add_argument("--evaluations", type=int, default=2, help="evaluations per trial, for pruning (default 2)")
+    parser.add_argument("--eval-episodes", type=int, default=18, help="episodes per evaluation (default 18)")
+    parser.add_argument("--startup-trials", type=int, default=5, help="trials before TPE and pruning (default 5)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the Optuna sampler (default 0)")
+    parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
+                        help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
+    parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")
+    args = parser.parse_args(argv)
+    for name in ("trials", "timesteps", "evaluations", "eval_episodes"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be at least 1")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} is not a folder")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m benchmarks.tune``."""
+    args = parse_args(argv)
+    command = ["python", "-m", "benchmarks.tune", *(sys.argv[1:] if argv is None else argv)]
+    args.storage_dir.mkdir(parents=True, exist_ok=True)
+    summaries = []
+    for env_id in args.envs:
+        for algo in args.algos:
+            name = study_name(env_id, algo)
+            storage_path = args.storage_dir / f"{name}.log"
+            stale = fail_stale_trials(storage_path, name)
+            if stale:
+                print(f"{name}: {stale} trial(s) interrupted earlier, marked failed and redone", flush=True)
+            print(f"{name}: up to {args.trials} trials of {args.timesteps} steps", flush=True)
+            result = subprocess.run(optimize_command(args, env_id, algo), env={**os.environ, "OMP_NUM_THREADS": "1"})
+            if result.returncode != 0:
+                print(f"error: study {name} failed (exit {result.returncode}); re-run to continue it", file=sys.stderr)
+                sys.exit(1)
+            summaries.append(write_study(args.out, storage_path, name))
+            write_summary(args.out, summaries, command)
+            best = summaries[-1]["best"]
+            print(f"{name}: {summaries[-1]['finished']} trials, best validation return "
+                  f"{'-' if best is None else round(best['value'], 3)} -> {args.out}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
