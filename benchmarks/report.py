@@ -13,7 +13,12 @@ writes into ``RESULTS_DIR`` (or ``--dest``):
   else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
   the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds,
   the budget, the update-to-data ratio, and the wall-clock time per run;
-* ``curves.csv``: every learning curve, one row per (run, evaluation).
+* ``curves.csv``: every learning curve, one row per (run, evaluation);
+* in ``table.md`` too, for an env with both ``random`` and ``dss`` results (PowerGym), the time to a good
+  policy: per learner the env steps and wall-clock minutes until a run's evaluation first reaches (a) halfway
+  from uniform random actions to OpenDSS's controllers and (b) OpenDSS's controllers (their mean final
+  returns), as the median over seeds, where a seed that never reaches it counts as never (so the median is
+  "not reached" when half of the seeds or more never got there).
 
 Invalid result files (unfinished, corrupt) are left out and named on stderr.
 """
@@ -45,6 +50,8 @@ LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
 BOOTSTRAP_SAMPLES = 10_000
+TIME_COLUMNS = ("env", "algorithm", "target", "target return", "seeds that reach it", "median env steps",
+                "median wall-clock")
 
 
 def label(algo: str) -> str:
@@ -261,6 +268,42 @@ def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[st
     return rows
 
 
+def first_reached(result: dict[str, Any], target: float) -> dict[str, Any] | None:
+    """The first evaluation of a run whose mean return is at least ``target`` (None if none is)."""
+    return next((point for point in result["curve"] if point["mean"] >= target), None)
+
+
+def _median_or_never(values: list[float | None]) -> float | None:
+    """The median, a missing value counting as larger than every other; None when the median is missing."""
+    ordered = sorted(values, key=lambda value: (value is None, value or 0.0))
+    middle = ordered[(len(ordered) - 1) // 2], ordered[len(ordered) // 2]
+    return None if None in middle else (middle[0] + middle[1]) / 2  # type: ignore[operator]
+
+
+def time_to_target_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
+    """The rows of the time-to-a-good-policy table (see the module docstring and :data:`TIME_COLUMNS`)."""
+    rows = []
+    for env, algos in envs.items():
+        if "random" not in algos or "dss" not in algos:
+            continue
+        random_return, dss_return = final_returns(algos["random"]).mean(), final_returns(algos["dss"]).mean()
+        targets = (("halfway random to dss", (random_return + dss_return) / 2), ("dss", dss_return))
+        for algo, group in algos.items():
+            if algo in ("random", "dss"):
+                continue
+            for name, target in targets:
+                points = [first_reached(result, target) for result in group]
+                steps = _median_or_never([None if p is None else p["timesteps"] for p in points])
+                wall = _median_or_never([None if p is None else p["wall"] / 60 for p in points])
+                rows.append({
+                    "env": env, "algorithm": algo, "target": name, "target return": f"{target:.4g}",
+                    "seeds that reach it": f"{sum(p is not None for p in points)}/{len(points)}",
+                    "median env steps": "not reached" if steps is None else f"{steps:.0f}",
+                    "median wall-clock": "not reached" if wall is None else f"{wall:.1f} min",
+                })
+    return rows
+
+
 def _format_utd(values: set[tuple[Any, Any]]) -> str:
     if values == {(None, None)}:
         return "-"
@@ -273,18 +316,20 @@ def _format_utd(values: set[tuple[Any, Any]]) -> str:
     return ", ".join(sorted(texts))
 
 
-def markdown_table(rows: list[dict[str, str]]) -> str:
-    """``rows`` as a markdown table with the :data:`COLUMNS` header."""
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(row[column] for column in COLUMNS) + " |" for row in rows]
+def markdown_table(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMNS) -> str:
+    """``rows`` as a markdown table with the ``columns`` header."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(row[column] for column in columns) + " |" for row in rows]
     return "\n".join(lines)
 
 
-def parse_table(text: str) -> list[dict[str, str]]:
+def parse_table(text: str, columns: tuple[str, ...] = COLUMNS) -> list[dict[str, str]]:
     """
-    Read back the rows of every markdown table in ``text`` (the inverse of :func:`markdown_table`).
+    Read back the rows of the markdown tables in ``text`` whose header is ``columns`` (the inverse of
+    :func:`markdown_table`).
 
     :param text: markdown holding tables whose first row is the header
+    :param columns: the header of the tables to read (default: the results table's)
     :return: one dict per row, header cell -> cell text
     """
     rows, header = [], None
@@ -295,7 +340,7 @@ def parse_table(text: str) -> list[dict[str, str]]:
         cells = [cell.strip() for cell in line.strip().strip("|").split("|")]
         if header is None:
             header = cells
-        elif not all(set(cell) <= set("-:") for cell in cells):
+        elif tuple(header) == tuple(columns) and not all(set(cell) <= set("-:") for cell in cells):
             rows.append(dict(zip(header, cells)))
     return rows
 
@@ -343,6 +388,14 @@ def write_report(results_dir: Path, dest: Path | None = None) -> str:
             "steps per env step of the SAC variants. 95% CI: percentile bootstrap over seeds "
             f"({BOOTSTRAP_SAMPLES} resamples).\n\n" + markdown_table(table_rows(envs)) + "\n"
         )
+        time_rows = time_to_target_rows(envs)
+        if time_rows:
+            sections.append(
+                f"#### {preset}: time to a good policy\n\nThe first evaluation of a run at or above the target (the "
+                "mean final return of `dss`, or halfway from `random` to it); median over seeds, a seed that never "
+                "gets there counting as never. Wall-clock: since the run started, evaluations included.\n\n"
+                + markdown_table(time_rows, TIME_COLUMNS) + "\n"
+            )
     text = "\n".join(sections)
     tmp = dest / ".table.md.tmp"
     tmp.write_text(text)

@@ -279,6 +279,38 @@ def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
     assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
 
 
+def curve_result(out: Path, env: str, algo: str, seed: int, means: list[float]) -> None:
+    """A finished result file whose run evaluated ``means`` at steps 100, 200, ... (one minute apart)."""
+    run = dict(env=env, algo=algo, seed=seed, timesteps=100 * len(means), eval_freq=100, eval_episodes=1)
+    steps = [0] if algo in ("random", "dss") else [100 * (k + 1) for k in range(len(means))]
+    write_atomic(result_path(out, env, algo, seed), dict(
+        format=FORMAT, status="done", preset="powergym", run=run, hyperparams={}, wall_time=60.0 * len(means),
+        curve=[dict(timesteps=t, mean=m, std=0.0, wall=60.0 * (k + 1), returns=[m])
+               for k, (t, m) in enumerate(zip(steps, means))]))
+
+
+def test_time_to_a_good_policy(tmp_path):
+    env = "PowerGym-13Bus-v0"
+    for seed in range(3):
+        curve_result(tmp_path, env, "random", seed, [-40.0])
+        curve_result(tmp_path, env, "dss", seed, [-10.0])
+    # halfway is -25: intsac's seeds reach it at 200, 300, 300 steps; dss (-10) only seed 0, at 400
+    for seed, means in enumerate([[-30, -20, -15, -9], [-35, -30, -24, -11], [-38, -26, -25, -12]]):
+        curve_result(tmp_path, env, "intsac", seed, means)
+    for seed, means in enumerate([[-30, -20], [-50, -50], [-50, -50]]):  # PPO: one seed of three gets halfway
+        curve_result(tmp_path, env, "ppo", seed, means)
+    text = report.write_report(tmp_path)
+    rows = {(row["algorithm"], row["target"]): row for row in report.parse_table(text, report.TIME_COLUMNS)}
+    assert rows["intsac", "halfway random to dss"]["target return"] == "-25"
+    assert rows["intsac", "halfway random to dss"]["seeds that reach it"] == "3/3"
+    assert rows["intsac", "halfway random to dss"]["median env steps"] == "300"
+    assert rows["intsac", "halfway random to dss"]["median wall-clock"] == "3.0 min"
+    assert rows["intsac", "dss"]["seeds that reach it"] == "1/3"
+    assert rows["intsac", "dss"]["median env steps"] == "not reached"
+    assert rows["ppo", "halfway random to dss"]["median env steps"] == "not reached"
+    assert len(rows) == 4 and len(report.parse_table(text)) == 4  # the results table is read apart
+
+
 def test_presets_and_overrides(tmp_path):
     runs = compare.make_runs(compare.parse_args(["--preset", "powergym", "--envs", "PowerGym-8500Node-v0",
                                                  "--seeds", "2", "--update-to-data", "0.25"]))
