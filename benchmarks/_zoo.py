@@ -1,7 +1,11 @@
-"""The launcher's experiment manager with the benchmark's settings: SAC's update-to-data ratio, Gumbel-Rao."""
+"""The launcher's experiment manager with the benchmark's settings (SAC's update-to-data ratio, Gumbel-Rao),
+and the callback that checkpoints a run."""
 
+from collections.abc import Callable
 from fractions import Fraction
 from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_intsac.zoo import IntegerExperimentManager
 
@@ -82,3 +86,29 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
             hyperparams["policy_kwargs"], saved_hyperparams["policy_kwargs"] = policy_kwargs, str(policy_kwargs)
             self.record["gumbel_rao_samples"] = self.gumbel_rao_samples
         return hyperparams, saved_hyperparams
+
+
+class CheckpointEvery(BaseCallback):
+    """
+    Save a checkpoint at the first rollout start after every ``every`` env steps.
+
+    At a rollout's start the previous rollout's updates are done, so a checkpoint holds everything the run did
+    up to ``num_timesteps``, the evaluations of those steps included.
+
+    :param every: env steps between checkpoints
+    :param save: what saves one (:func:`benchmarks._checkpoint.save` with the run's arguments)
+    :param start: ``num_timesteps`` when training (re)starts, already saved
+    """
+
+    def __init__(self, every: int, save: Callable[[], None], start: int) -> None:
+        super().__init__()
+        self.every, self.save, self.last = every, save, start
+
+    def _on_rollout_start(self) -> None:
+        steps = self.model.num_timesteps
+        if steps // self.every > self.last // self.every:
+            self.save()
+            self.last = steps
+
+    def _on_step(self) -> bool:
+        return True

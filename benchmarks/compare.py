@@ -7,8 +7,13 @@ the same hyperparameter files, ``--n-bins`` logic, wrappers, normalization and s
 a separate eval env every ``--eval-freq`` steps (SB3's ``EvalCallback``) and once more at the end. Each run's
 curve (timesteps, mean return, std, wall time), its full configuration, the versions and the seed go to its own
 JSON file, written atomically. Re-running the same command skips finished runs and redoes unfinished, corrupt
-or half-written ones, so an interrupted sweep loses at most the runs in flight. At the end the report
-(``benchmarks.report``: figure, table, CSV) is written into the results folder and the table printed.
+or half-written ones. Every ``--checkpoint-every`` env steps (and at its end) a run saves its state
+(``benchmarks._checkpoint``: model and optimizers, replay buffer, ``VecNormalize`` statistics, random states,
+the curve so far) under ``--checkpoint-dir``; re-running the command continues an unfinished run from its last
+checkpoint ("resuming ... at 180000/300000 steps"), so a killed sweep loses at most the steps since each run's
+last checkpoint, and a larger ``--timesteps`` extends finished runs from their final checkpoint. The result file
+records where a run was resumed (``resumed_from``). At the end the report (``benchmarks.report``: figure,
+table, CSV) is written into the results folder and the table printed.
 
     python -m benchmarks.compare --preset quick --seeds 5 --out results/quick
     python -m benchmarks.compare --preset powergym --envs PowerGym-13Bus-v0 --seeds 3 --timesteps 20000
@@ -44,7 +49,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from benchmarks import _results
+from benchmarks import _checkpoint, _results
 from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -181,8 +186,9 @@ def run_one(run: dict[str, Any]) -> dict[str, Any]:
     Train and evaluate one run (or evaluate a baseline) and return its result.
 
     :param run: the run's specification (see :func:`make_runs`)
-    :return: ``curve``, ``hyperparams``, ``wall_time``, ``cpu_time``, ``versions`` and ``machine``; the runner adds
-        the rest of the result file
+    :return: ``curve``, ``hyperparams``, ``resumed_from`` (the steps at which the run continued from a checkpoint),
+        ``wall_time`` (over all legs of a resumed run, up to the checkpoints they continued from), ``cpu_time`` (of
+        this leg), ``versions`` and ``machine``; the runner adds the rest of the result file
     """
     import torch
 
@@ -193,13 +199,16 @@ def run_one(run: dict[str, Any]) -> dict[str, Any]:
     zoo.import_env_packages()
     start, cpu_start = time.time(), time.process_time()
     label = f"{run['env']} {run['algo']} seed {run['seed']}"
+    resumed_from: list[int] = []
     if run["algo"] in BASELINES:
         curve, hyperparams = _evaluate_baseline(run, start, label), {}
     else:
-        curve, hyperparams = _train(run, start, label)
+        curve, hyperparams, resumed_from, earlier = _train(run, start, label)
+        start -= earlier  # a resumed run's wall-clock time counts its earlier legs (up to their checkpoint)
     return dict(
         curve=curve,
         hyperparams=hyperparams,
+        resumed_from=resumed_from,
         wall_time=time.time() - start,
         cpu_time=time.process_time() - cpu_start,
         versions=versions(),
@@ -207,13 +216,24 @@ def run_one(run: dict[str, Any]) -> dict[str, Any]:
     )
 
 
-def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _train(
+    run: dict[str, Any], start: float, label: str
+) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float]:
+    """
+    Train one run, from its last checkpoint where there is one, and evaluate it along the way.
+
+    :return: the curve, the hyperparameters, the steps it was resumed at, and the wall-clock seconds of its
+        earlier legs (0 for a run that started from step 0)
+    """
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-    from benchmarks._zoo import BenchmarkExperimentManager
+    from benchmarks._zoo import BenchmarkExperimentManager, CheckpointEvery
 
     algo = parse_algo(run["algo"])
     curve: list[dict[str, Any]] = []
+    resumed_from: list[int] = []
+    earlier = 0.0
+    checkpointing = run.get("checkpoint")
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
         args = argparse.Namespace(algo=algo.zoo, env=run["env"], seed=run["seed"], n_bins=algo.n_bins)
         manager = BenchmarkExperimentManager(
@@ -233,6 +253,22 @@ def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str
         with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
             model, saved_hyperparams = manager.setup_experiment()  # type: ignore[misc]
         hyperparams = {**saved_hyperparams, **manager.record}
+        eval_env = manager.create_envs(manager.n_eval_envs, eval_env=True)
+        run_dir = Path(checkpointing["run_dir"]) if checkpointing else None
+        if run_dir is not None:
+            found = _checkpoint.latest(run_dir, checkpoint_spec(run), run["timesteps"],
+                                       log=lambda message: print(f"  {label}: {message}", flush=True))
+            if found is not None:
+                model = _resume(model, found, eval_env)
+                curve, resumed_from = found.curve, [*found.resumed_from, found.num_timesteps]
+                earlier = found.elapsed
+                start -= earlier  # the curve's wall-clock times go on from the checkpoint's
+                print(f"  {label}: resuming at {found.num_timesteps}/{run['timesteps']} steps from {found.folder}",
+                      flush=True)
+
+        def save_checkpoint() -> None:
+            assert run_dir is not None
+            _checkpoint.save(run_dir, model, eval_env, run, curve, resumed_from, time.time() - start)
 
         class Record(BaseCallback):
             """After each evaluation: append it to the curve and print a progress line."""
@@ -244,7 +280,7 @@ def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str
                 return True
 
         evaluation = EvalCallback(
-            manager.create_envs(manager.n_eval_envs, eval_env=True),
+            eval_env,
             n_eval_episodes=run["eval_episodes"],
             eval_freq=max(run["eval_freq"] // manager.n_envs, 1),
             log_path=os.path.join(log_folder, "evaluations"),
@@ -252,14 +288,46 @@ def _train(run: dict[str, Any], start: float, label: str) -> tuple[list[dict[str
             callback_after_eval=Record(),
             verbose=0,
         )
-        model.learn(run["timesteps"], callback=[*manager.callbacks, evaluation])
+        evaluation.n_calls = model.num_timesteps // manager.n_envs  # a resumed run keeps its evaluation schedule
+        callbacks = [*manager.callbacks, evaluation]
+        if run_dir is not None:
+            callbacks.append(CheckpointEvery(checkpointing["every"], save_checkpoint, model.num_timesteps))
+        if model.num_timesteps < run["timesteps"]:
+            model.learn(run["timesteps"] - model.num_timesteps, callback=callbacks, reset_num_timesteps=not resumed_from)
         if not curve or curve[-1]["timesteps"] != model.num_timesteps:
             evaluation.eval_freq, evaluation.n_calls = 1, 0  # one more evaluation, of the final policy
             evaluation.num_timesteps = model.num_timesteps
             evaluation.on_step()
+        if run_dir is not None:
+            save_checkpoint()  # the final state: a later, larger --timesteps continues from here
         model.get_env().close()
-        evaluation.eval_env.close()
-    return curve, hyperparams
+        eval_env.close()
+    return curve, hyperparams, resumed_from, earlier
+
+
+def checkpoint_spec(run: dict[str, Any]) -> dict[str, Any]:
+    """What a run's checkpoint must match: its specification without the budget (which may grow)."""
+    return {key: value for key, value in spec_key(run).items() if key != "timesteps"}
+
+
+def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
+    """
+    The model of a checkpoint, on the envs rl_zoo3 built for this run, with its replay buffer, ``VecNormalize``
+    statistics and random states.
+    """
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = model.get_env()
+    if found.vecnormalize is not None:
+        if not isinstance(env, VecNormalize):
+            raise _checkpoint.InvalidCheckpoint(f"{found.folder}: has VecNormalize statistics, the run has none")
+        env = VecNormalize.load(str(found.vecnormalize), env.venv)
+    resumed = type(model).load(found.model, env=env, device=model.device)
+    if found.replay_buffer is not None:
+        resumed.load_replay_buffer(found.replay_buffer)
+    _checkpoint.restore_rng_states(found.rng_states(), resumed.get_env(), eval_env)
+    resumed._last_obs = None  # learn() starts a new episode (the one in flight at the checkpoint is not saved)
+    return resumed
 
 
 def _evaluate_baseline(run: dict[str, Any], start: float, label: str) -> list[dict[str, Any]]:
@@ -392,13 +460,19 @@ def _check_runs(runs: list[dict[str, Any]]) -> None:
 
 
 def spec_key(run: dict[str, Any]) -> dict[str, Any]:
-    """The part of a run's specification that must match for a finished result to count (not the preset name)."""
-    return {key: value for key, value in run.items() if key != "preset"}
+    """
+    The part of a run's specification that must match for a finished result to count: not the preset's name,
+    nor where its checkpoints go.
+    """
+    return {key: value for key, value in run.items() if key not in ("preset", "checkpoint")}
 
 
 def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, Any]], int]:
     """
     Which runs are left to do.
+
+    A finished run with a smaller budget and otherwise the same specification is to do as well: it is extended
+    (continued from its last checkpoint, where there is one).
 
     :param runs: every run of the sweep
     :param results_dir: the sweep's folder
@@ -417,10 +491,15 @@ def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, 
             print(f"invalid result, redoing the run: {error}", flush=True)
             todo.append(run)
             continue
-        if spec_key(result["run"]) != json.loads(json.dumps(spec_key(run))):
-            mismatched.append(f"  {path}: {_difference(result['run'], run)}")
-        else:
+        old, new = json.loads(json.dumps(spec_key(result["run"]))), json.loads(json.dumps(spec_key(run)))
+        if old == new:
             done += 1
+        elif ({**old, "timesteps": None} == {**new, "timesteps": None} and old["timesteps"] < new["timesteps"]
+              and run["algo"] not in BASELINES):
+            print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps", flush=True)
+            todo.append(run)
+        else:
+            mismatched.append(f"  {path}: {_difference(result['run'], run)}")
     if mismatched:
         raise ValueError("finished runs were made with other settings; use another --out, or delete them to redo "
                          "them:\n" + "\n".join(mismatched))
@@ -541,8 +620,18 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     :param command: the command line, recorded in every result file
     :return: the number of runs that failed
     """
+    folders = [("--out", args.out)] + ([("--checkpoint-dir", args.checkpoint_dir)] if args.checkpoint_every else [])
+    for option, folder in folders:  # before any run: a run's result must have somewhere to go
+        problem = unwritable_folder(folder)
+        if problem:
+            raise ValueError(f"argument {option}: {problem}")
     runs = make_runs(args)
     todo, done = plan(runs, args.out)
+    for run in todo:
+        run["checkpoint"] = None if not args.checkpoint_every else dict(
+            every=args.checkpoint_every,
+            run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, args.out, run["env"], run["algo"],
+                                                       run["seed"])))
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
           f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
     failed = 0
@@ -576,6 +665,24 @@ def _duration(seconds: float) -> str:
     return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{seconds:02d}s"
 
 
+def unwritable_folder(folder: Path) -> str | None:
+    """
+    Why results could not be written into ``folder`` (created if missing), or None when they can.
+
+    :param folder: a results or checkpoint folder
+    :return: the problem in words, or None
+    """
+    if folder.exists() and not folder.is_dir():
+        return f"{folder} is a file, not a folder"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        return f"cannot write into {folder}: {error.strerror or error}"
+    return None
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.compare", description=__doc__,
@@ -591,6 +698,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="gradient steps per env step of every SAC variant (default: the YAML entry's, 1 for "
                              "the reference settings); e.g. 0.25 when compute-bound")
     parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
+    parser.add_argument("--checkpoint-every", type=int, default=_checkpoint.DEFAULT_EVERY, metavar="N",
+                        help="save each run's state every N env steps, and at its end, so that re-running the "
+                             f"command continues it (default {_checkpoint.DEFAULT_EVERY}; 0: no checkpoints)")
+    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
+                        help="where checkpoints go (default: the user cache, "
+                             f"{_checkpoint.default_checkpoint_dir()})")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: cores)")
     parser.add_argument("--ray-address", help="run on Ray: a cluster address, 'auto', or 'local'")
     args = parser.parse_args(argv)
@@ -600,6 +713,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error("--workers must be at least 1")
     if args.update_to_data is not None and args.update_to_data <= 0:
         parser.error("--update-to-data must be positive")
+    if args.checkpoint_every < 0:
+        parser.error("--checkpoint-every must be 0 (no checkpoints) or positive")
+
     try:
         for algo in args.algos or ():
             parse_algo(algo)

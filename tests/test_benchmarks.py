@@ -10,6 +10,7 @@ import contextlib
 import io
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -30,7 +31,9 @@ TIMEOUT = 300
 
 
 def compare_command(out: Path, *args: str) -> list[str]:
-    return [sys.executable, "-m", "benchmarks.compare", "--out", str(out), *args]
+    """The runner's command line; the checkpoints go beside ``out`` (never into the user's cache)."""
+    checkpoints = out.parent / f"{out.name}-checkpoints"
+    return [sys.executable, "-m", "benchmarks.compare", "--out", str(out), "--checkpoint-dir", str(checkpoints), *args]
 
 
 def run_compare(out: Path, data_dir: Path, *args: str) -> subprocess.CompletedProcess:
@@ -148,10 +151,35 @@ def test_second_call_skips_finished_runs_and_redoes_broken_files(quick_sweep, da
 
 def test_other_settings_are_refused_not_mixed(quick_sweep, data_dir):
     out, _ = quick_sweep
-    result = run_compare(out, data_dir, "--preset", "quick", "--seeds", "2", "--timesteps", "300",
-                         "--eval-freq", "100", "--eval-episodes", "2")
-    assert result.returncode == 2
-    assert "other settings" in result.stderr and "timesteps 200 (asked 300)" in result.stderr
+    for changed, difference in ((["--timesteps", "100", "--eval-freq", "100"], "timesteps 200 (asked 100)"),
+                                (["--timesteps", "200", "--eval-freq", "50"], "eval_freq 100 (asked 50)")):
+        result = run_compare(out, data_dir, "--preset", "quick", "--seeds", "2", *changed, "--eval-episodes", "2")
+        assert result.returncode == 2
+        assert "other settings" in result.stderr and difference in result.stderr
+
+
+@pytest.mark.parametrize("problem", ["file", "read-only"])
+def test_an_output_folder_that_cannot_be_written_is_refused_before_any_run(tmp_path, data_dir, problem):
+    target = tmp_path / "target"
+    if problem == "file":
+        target.write_text("not a folder")
+    else:
+        target.mkdir()
+        target.chmod(0o500)
+        if os.access(target, os.W_OK):  # root writes anywhere
+            pytest.skip("this user can write into a read-only folder")
+    for option in ("--out", "--checkpoint-dir"):
+        out = target if option == "--out" else tmp_path / "out"
+        command = [*compare_command(out, "--envs", "Pendulum-v1", "--algos", "random", "--seeds", "1")]
+        if option == "--checkpoint-dir":
+            command[command.index("--checkpoint-dir") + 1] = str(target)
+        result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                                timeout=TIMEOUT)
+        assert result.returncode == 2, result.stderr
+        assert f"argument {option}" in result.stderr and str(target) in result.stderr
+        assert "runs in" not in result.stdout  # nothing started
+    if target.is_dir():
+        target.chmod(0o700)
 
 
 def test_resume_after_killing_the_runner(tmp_path, data_dir):
@@ -176,6 +204,92 @@ def test_resume_after_killing_the_runner(tmp_path, data_dir):
     assert all(path.read_bytes() == content for path, content in kept.items())
     assert all(read_result(path)["status"] == "done" for path in files)
     assert not list(out.rglob("*.tmp"))
+
+
+def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path, data_dir):
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from benchmarks import _checkpoint
+
+    out = tmp_path / "killed"
+    args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", "--timesteps", "400",
+            "--eval-freq", "200", "--eval-episodes", "2", "--checkpoint-every", "200"]
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "killed-checkpoints", out, "Pendulum-v1", "intsac-d9", 0)
+    runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + TIMEOUT
+    try:
+        while not _checkpoint.checkpoints(run_dir) and time.time() < deadline and runner.poll() is None:
+            time.sleep(0.05)
+    finally:
+        os.killpg(runner.pid, signal.SIGKILL)  # the runner and its worker, mid-run
+        runner.wait()
+    result_file = result_path(out, "Pendulum-v1", "intsac-d9", 0)
+    assert _checkpoint.checkpoints(run_dir) and not result_file.exists(), "killed after a checkpoint, before the end"
+    saved = int(_checkpoint.checkpoints(run_dir)[0].name.removeprefix("step_"))
+
+    result = run_compare(out, data_dir, *args)
+    assert_ok(result)
+    assert f"resuming at {saved}/400 steps" in result.stdout
+    data = read_result(result_file)
+    assert data["resumed_from"] == [saved]
+    assert [point["timesteps"] for point in data["curve"]] == [200, 400]  # no evaluation lost or repeated
+    final = _checkpoint.checkpoints(run_dir)[0]
+    assert final.name == "step_400"
+    model_data, params, _ = load_from_zip_file(final / "model.zip")
+    assert model_data["num_timesteps"] == 400
+    # The optimizers went on: Adam has counted every gradient step since the start (learning_starts is 100)
+    assert all(state["step"] == model_data["_n_updates"] for state in params["actor.optimizer"]["state"].values())
+    assert model_data["_n_updates"] >= 400 - 100 - 1
+    with open(final / "replay_buffer.pkl", "rb") as file:
+        assert pickle.load(file).size() == 400
+
+    # A larger budget extends the finished run from its final checkpoint
+    result = run_compare(out, data_dir, *[("600" if a == "400" else a) for a in args])
+    assert_ok(result)
+    assert "extending" in result.stdout and "resuming at 400/600 steps" in result.stdout
+    data = read_result(result_file)
+    assert [point["timesteps"] for point in data["curve"]] == [200, 400, 600]
+    assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
+
+
+def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from benchmarks import _checkpoint
+    from sb3_intsac import Discretize, IntegerSAC
+
+    env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
+    eval_env = make_vec_env("Pendulum-v1", n_envs=1, seed=1, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
+    model = IntegerSAC("MlpPolicy", env, learning_starts=10, policy_kwargs=dict(net_arch=[16]), seed=0)
+    run = dict(env="Pendulum-v1", algo="intsac-d5", seed=0, eval_freq=10, eval_episodes=1)
+    run_dir = tmp_path / "run"
+    for steps in (20, 40, 60):
+        model.learn(20, reset_num_timesteps=False)
+        _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0)
+    assert [p.name for p in _checkpoint.checkpoints(run_dir)] == ["step_60", "step_40"]  # the two newest are kept
+    (run_dir / ".step_80.half-written").mkdir()  # a checkpoint whose writer was killed is never read
+    messages: list[str] = []
+    found = _checkpoint.latest(run_dir, run, 100, log=messages.append)
+    assert found is not None and found.num_timesteps == 60 and not messages
+
+    model_file = run_dir / "step_60" / "model.zip"
+    model_file.write_bytes(model_file.read_bytes()[:100])
+    found = _checkpoint.latest(run_dir, run, 100, log=messages.append)
+    assert found is not None and found.num_timesteps == 40
+    assert "model.zip is corrupt" in messages[0]
+    (run_dir / "step_40" / _checkpoint.STATE_FILE).write_text('{"files": ')
+    messages.clear()
+    assert _checkpoint.latest(run_dir, run, 100, log=messages.append) is None
+    assert "no readable state.json" in messages[1] and "starts from step 0" in messages[-1]
+    # Another run's checkpoint, or one past the budget, is not used either
+    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0)
+    messages.clear()
+    assert _checkpoint.latest(run_dir, {**run, "seed": 1}, 100, log=messages.append) is None
+    assert "made for another run" in messages[0]
+    messages.clear()
+    assert _checkpoint.latest(run_dir, run, 50, log=messages.append) is None
+    assert "past this run's budget of 50 steps" in messages[0]
 
 
 @pytest.mark.slow

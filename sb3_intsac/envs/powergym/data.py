@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from sb3_intsac.cache import user_cache_dir
+
 UPSTREAM_REPO = "siemens/powergym"
 UPSTREAM_COMMIT = "c9fc6d8357308a1f2bd2389474b56089c2a6bd78"
 DEFAULT_BASE_URL = f"https://raw.githubusercontent.com/{UPSTREAM_REPO}/{UPSTREAM_COMMIT}/"
@@ -149,13 +151,7 @@ def verify_all(root: str | Path) -> list[str]:
 
 def default_cache_dir() -> Path:
     """The per-user cache folder for this commit's data."""
-    if sys.platform.startswith("win"):
-        base = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData" / "Local"))
-    elif sys.platform == "darwin":
-        base = Path.home() / "Library" / "Caches"
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "sb3_intsac" / "powergym" / UPSTREAM_COMMIT[:12]
+    return user_cache_dir("powergym", UPSTREAM_COMMIT[:12])
 
 
 def _as_data_root(folder: Path) -> Path:

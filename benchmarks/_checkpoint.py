@@ -1,0 +1,249 @@
+"""
+Checkpoints of one ``benchmarks.compare`` run, so that a killed run continues where it was.
+
+A run's checkpoints live in ``<checkpoint dir>/<sweep>/<env id>/<algorithm>/seed_<k>/step_<N>/``, where
+``<sweep>`` names the results folder (a hash of its absolute path, so two sweeps never share a checkpoint).
+One checkpoint is a folder holding
+
+* ``model.zip``: the model as SB3 saves it (parameters, optimizer states, ``num_timesteps``, the learning-rate
+  schedule's progress, the entropy coefficient);
+* ``replay_buffer.pkl``: the replay buffer of an off-policy algorithm;
+* ``vecnormalize.pkl``: the ``VecNormalize`` statistics, where the entry normalizes;
+* ``rng.pkl``: the random states of Python, NumPy, PyTorch and of the training and evaluation envs;
+* ``state.json`` (written last): the run's specification, ``num_timesteps``, the evaluation curve so far, the
+  steps at which the run was resumed before, the wall-clock seconds trained so far, and the SHA-256 of every
+  other file.
+
+A checkpoint is written into a temporary folder that is renamed into place once complete, so a kill leaves
+either the whole checkpoint or none. The two newest are kept: when the newest cannot be read (a file missing,
+a hash that does not match, another run's), the run falls back to the one before, and says so.
+"""
+
+import hashlib
+import json
+import os
+import pickle
+import random
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_intsac.cache import user_cache_dir
+
+STATE_FILE = "state.json"
+KEEP = 2  # checkpoints kept per run: the newest and the one before, to fall back to
+DEFAULT_EVERY = 10_000
+
+
+def default_checkpoint_dir() -> Path:
+    """``<user cache>/sb3_intsac/benchmarks/checkpoints``."""
+    return user_cache_dir("benchmarks", "checkpoints")
+
+
+def run_checkpoint_dir(root: Path, results_dir: Path, env_id: str, algo: str, seed: int) -> Path:
+    """
+    The folder of one run's checkpoints.
+
+    :param root: the checkpoint folder (``--checkpoint-dir``)
+    :param results_dir: the sweep's results folder (``--out``)
+    :param env_id: gymnasium id
+    :param algo: benchmark algorithm name
+    :param seed: the run's seed
+    :return: ``root / <sweep> / env_id / algo / seed_<seed>``
+    """
+    resolved = str(Path(results_dir).resolve())
+    sweep = f"{Path(resolved).name}-{hashlib.sha256(resolved.encode()).hexdigest()[:12]}"
+    return Path(root) / sweep / env_id.replace("/", "__") / algo / f"seed_{seed}"
+
+
+class InvalidCheckpoint(ValueError):
+    """A checkpoint folder that is incomplete, corrupt, or of another run."""
+
+
+@dataclass
+class Checkpoint:
+    """A checkpoint that was read back and checked (its files exist and match their hashes)."""
+
+    folder: Path
+    num_timesteps: int
+    curve: list[dict[str, Any]]
+    resumed_from: list[int]
+    run: dict[str, Any]
+    elapsed: float  # wall-clock seconds the run had trained for when the checkpoint was written
+
+    @property
+    def model(self) -> Path:
+        return self.folder / "model.zip"
+
+    @property
+    def replay_buffer(self) -> Path | None:
+        path = self.folder / "replay_buffer.pkl"
+        return path if path.exists() else None
+
+    @property
+    def vecnormalize(self) -> Path | None:
+        path = self.folder / "vecnormalize.pkl"
+        return path if path.exists() else None
+
+    def rng_states(self) -> dict[str, Any]:
+        """The random states saved with the checkpoint (see :func:`rng_states`)."""
+        with open(self.folder / "rng.pkl", "rb") as file:
+            return pickle.load(file)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _fsync_folder(folder: Path) -> None:
+    for path in folder.iterdir():
+        with open(path, "rb") as file:
+            os.fsync(file.fileno())
+
+
+def rng_states(env: Any, eval_env: Any) -> dict[str, Any]:
+    """
+    The random states a run depends on besides the model's: Python's, NumPy's and PyTorch's global generators,
+    and the ``np_random`` generator of every env of the training and evaluation ``VecEnv``.
+    """
+    import torch
+
+    return dict(python=random.getstate(), numpy=np.random.get_state(), torch=torch.get_rng_state(),
+                env=env.unwrapped.get_attr("np_random"), eval_env=eval_env.unwrapped.get_attr("np_random"))
+
+
+def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
+    """
+    Put back what :func:`rng_states` saved.
+
+    The envs are reset first (the innermost ``VecEnv``, so that no ``VecNormalize`` statistics change): a
+    ``VecEnv`` applies the seed it was given at its next reset, which would otherwise replay the run's first
+    episodes instead of continuing its random stream.
+    """
+    import torch
+
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    for wrapped, generators in ((env, states["env"]), (eval_env, states["eval_env"])):
+        vec_env = wrapped.unwrapped
+        vec_env.reset()
+        for index, generator in enumerate(generators):
+            vec_env.set_attr("np_random", generator, indices=index)
+
+
+def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: list[dict[str, Any]],
+         resumed_from: list[int], elapsed: float) -> Path:
+    """
+    Write one checkpoint atomically and keep the :data:`KEEP` newest.
+
+    :param run_dir: the run's checkpoint folder (:func:`run_checkpoint_dir`)
+    :param model: the SB3 model being trained
+    :param eval_env: the evaluation ``VecEnv``
+    :param run: the run's specification
+    :param curve: the evaluations so far
+    :param resumed_from: the steps at which the run was resumed earlier
+    :param elapsed: wall-clock seconds the run has trained for, over all its legs
+    :return: the checkpoint's folder
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    steps = int(model.num_timesteps)
+    temporary = Path(tempfile.mkdtemp(dir=run_dir, prefix=f".step_{steps}."))
+    try:
+        model.save(temporary / "model.zip")
+        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+            model.save_replay_buffer(temporary / "replay_buffer.pkl")
+        vec_normalize = model.get_vec_normalize_env()
+        if vec_normalize is not None:
+            vec_normalize.save(str(temporary / "vecnormalize.pkl"))
+        with open(temporary / "rng.pkl", "wb") as file:
+            pickle.dump(rng_states(model.get_env(), eval_env), file)
+        files = {path.name: _sha256(path) for path in sorted(temporary.iterdir())}
+        state = dict(num_timesteps=steps, curve=curve, resumed_from=resumed_from, run=run, elapsed=elapsed,
+                     files=files)
+        (temporary / STATE_FILE).write_text(json.dumps(state, indent=1, default=str))
+        _fsync_folder(temporary)
+        final = run_dir / f"step_{steps}"
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(temporary, final)
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
+    for old in checkpoints(run_dir)[KEEP:]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def checkpoints(run_dir: Path) -> list[Path]:
+    """The run's checkpoint folders, newest (most steps) first; temporary folders are not listed."""
+    if not run_dir.is_dir():
+        return []
+    found = [path for path in run_dir.iterdir() if path.is_dir() and path.name.startswith("step_")
+             and path.name[5:].isdigit()]
+    return sorted(found, key=lambda path: int(path.name[5:]), reverse=True)
+
+
+def read(folder: Path, spec: dict[str, Any]) -> Checkpoint:
+    """
+    Read and check one checkpoint.
+
+    :param folder: a ``step_<N>`` folder
+    :param spec: the run's specification without its budget; the checkpoint's must match it
+    :raise InvalidCheckpoint: naming what is wrong
+    """
+    try:
+        state = json.loads((folder / STATE_FILE).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InvalidCheckpoint(f"{folder}: no readable {STATE_FILE} ({error})") from error
+    if not isinstance(state, dict) or not isinstance(state.get("files"), dict):
+        raise InvalidCheckpoint(f"{folder}: {STATE_FILE} is not a checkpoint's")
+    for name, digest in state["files"].items():
+        path = folder / name
+        if not path.is_file():
+            raise InvalidCheckpoint(f"{folder}: {name} is missing")
+        if _sha256(path) != digest:
+            raise InvalidCheckpoint(f"{folder}: {name} is corrupt (its SHA-256 does not match)")
+    if "model.zip" not in state["files"] or "rng.pkl" not in state["files"]:
+        raise InvalidCheckpoint(f"{folder}: the model or the random states are missing")
+    saved = {key: value for key, value in state.get("run", {}).items() if key in spec}
+    if json.loads(json.dumps(saved, default=str)) != json.loads(json.dumps(spec, default=str)):
+        raise InvalidCheckpoint(f"{folder}: made for another run ({saved} instead of {spec})")
+    try:
+        return Checkpoint(folder, int(state["num_timesteps"]), list(state["curve"]), list(state["resumed_from"]),
+                          state["run"], float(state["elapsed"]))
+    except (KeyError, TypeError, ValueError) as error:
+        raise InvalidCheckpoint(f"{folder}: {STATE_FILE} lacks {error}") from error
+
+
+def latest(run_dir: Path, spec: dict[str, Any], budget: int, log: Any = print) -> Checkpoint | None:
+    """
+    The newest usable checkpoint of a run; unusable ones are reported through ``log`` and skipped.
+
+    :param run_dir: the run's checkpoint folder
+    :param spec: the run's specification without its budget (see :func:`read`)
+    :param budget: the run's env steps; a checkpoint past them (of a longer run) is not used
+    :param log: where the messages go
+    :return: the checkpoint, or None when there is none usable
+    """
+    found = checkpoints(run_dir)
+    for folder in found:
+        try:
+            checkpoint = read(folder, spec)
+        except InvalidCheckpoint as error:
+            log(f"checkpoint not usable, trying the one before: {error}")
+            continue
+        if checkpoint.num_timesteps <= budget:
+            return checkpoint
+        log(f"checkpoint {folder} is past this run's budget of {budget} steps, trying the one before")
+    if found:
+        log(f"no usable checkpoint in {run_dir}: the run starts from step 0")
+    return None
