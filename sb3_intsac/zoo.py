@@ -14,6 +14,7 @@ rl_zoo3 does the work (argument parsing, env creation, callbacks, saving, Optuna
 import argparse
 import contextlib
 import difflib
+import functools
 import importlib
 import inspect
 import sys
@@ -351,6 +352,32 @@ class IntegerExperimentManager(ExperimentManager):
             return (wrapper(env) if wrapper is not None else env).action_space
         finally:
             env.close()
+
+    def learn(self, model: Any) -> None:
+        """
+        rl_zoo3's training loop; with ``-i`` (continue training) the run goes on where the saved model stopped.
+
+        rl_zoo3 restarts a loaded model at step 0 (``num_timesteps`` and the learning-rate schedule reset). Here
+        ``-n`` is the run's total budget: a model saved at step ``k`` trains ``n - k`` more steps with
+        ``reset_num_timesteps=False``, so ``num_timesteps``, the schedule's progress (``1 - steps / n``) and
+        warm-up (``learning_starts``) continue; the replay buffer is loaded when it was saved beside the model
+        (rl_zoo3's ``--save-replay-buffer``).
+        """
+        if not self.continue_training:
+            return super().learn(model)
+        done = int(model.num_timesteps)
+        if done >= self.n_timesteps:
+            print(f"The model has trained {done} steps, not fewer than -n {self.n_timesteps}: nothing to train "
+                  "(give the total budget with -n)")
+            return None
+        print(f"Continuing training at step {done} of {self.n_timesteps}")
+        # rl_zoo3 calls model.learn(self.n_timesteps, ...): for this call only, the remaining steps, not reset
+        model.learn = functools.partial(type(model).learn, model, reset_num_timesteps=False)
+        try:
+            with _patched(self, {"n_timesteps": self.n_timesteps - done}):
+                return super().learn(model)
+        finally:
+            del model.learn  # the class's method again (and nothing extra in what rl_zoo3 saves next)
 
     def hyperparameters_optimization(self) -> None:
         """

@@ -127,16 +127,31 @@ def test_enjoy_loads_without_a_replay_buffer(runs: Path):
     assert np.array_equal(enjoyed.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
 
 
-def test_continue_training(runs: Path):
-    log_folder = runs.parent / "continued"
-    trained = run_dir(runs, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
-    result = train("intsac", "Pendulum-v1", log_folder, "-i", str(trained), "--n-bins", "9", n_timesteps=150)
+def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path):
+    first, continued = tmp_path / "first", tmp_path / "continued"
+    assert_ok(train("intsac", "Pendulum-v1", first, "--n-bins", "9", "--save-replay-buffer", n_timesteps=200))
+    trained_path = run_dir(first, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
+    trained = IntegerSAC.load(trained_path, device="cpu")
+    result = train("intsac", "Pendulum-v1", continued, "-i", str(trained_path), "--n-bins", "9",
+                   "--save-replay-buffer", n_timesteps=350)
     assert_ok(result)
-    assert "Loading pretrained agent" in result.stdout
-    model = IntegerSAC.load(run_dir(log_folder, "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert "Loading replay buffer" in result.stdout and "Continuing training at step 200 of 350" in result.stdout
+    folder = run_dir(continued, "intsac", "Pendulum-v1")
+    model = IntegerSAC.load(folder / "Pendulum-v1.zip", device="cpu")
     assert model.policy.nvec.tolist() == [9]
-    # rl_zoo3 restarts the timestep count, the gradient updates go on from the trained agent's
-    assert model._n_updates > IntegerSAC.load(trained, device="cpu")._n_updates
+    # 150 more steps, one gradient step each (rl_zoo3 alone would restart at 0 and train 350)
+    assert model.num_timesteps == 350 and model._n_updates == trained._n_updates + 150
+    assert model._current_progress_remaining == pytest.approx(0.0)  # the schedule ran over the 350 steps
+    model.load_replay_buffer(folder / "replay_buffer.pkl")
+    assert model.replay_buffer.size() == 350  # the saved transitions, then the new ones
+
+    # A budget the model has already trained: said, and nothing trained
+    result = train("intsac", "Pendulum-v1", tmp_path / "again", "-i", str(trained_path), "--n-bins", "9",
+                   n_timesteps=150)
+    assert_ok(result)
+    assert "nothing to train" in result.stdout
+    again = IntegerSAC.load(run_dir(tmp_path / "again", "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert again.num_timesteps == 200 and again._n_updates == trained._n_updates
 
 
 def test_env_without_entry_uses_default(tmp_path: Path):
