@@ -7,6 +7,7 @@ and the Ray path on a local Ray instance.
 
 import argparse
 import contextlib
+import csv
 import io
 import json
 import os
@@ -290,6 +291,37 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     messages.clear()
     assert _checkpoint.latest(run_dir, run, 50, log=messages.append) is None
     assert "past this run's budget of 50 steps" in messages[0]
+
+
+def test_policy_day_figure_of_a_trained_powergym_run(tmp_path, data_dir):
+    out = tmp_path / "pg"
+    assert_ok(run_compare(out, data_dir, "--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac",
+                          "--seeds", "1", "--workers", "1", *TINY))
+    figure = tmp_path / "day.png"
+    command = [sys.executable, "-m", "benchmarks.policy_day", "--results", str(out), "--env", "PowerGym-13Bus-v0",
+               "--checkpoint-dir", str(tmp_path / "pg-checkpoints"), "--out", str(figure)]
+    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                            timeout=TIMEOUT)
+    assert_ok(result)
+    printed = json.loads(result.stdout.strip().splitlines()[-1])
+    assert printed["day"] == 1 and printed["seed"] == 0  # the first test day (odd indices)
+    assert figure.stat().st_size > 10_000
+    with open(figure.with_suffix(".csv")) as file:
+        rows = list(csv.DictReader(file))
+    assert [(row["controller"], int(row["hour"])) for row in rows] == [
+        (name, hour) for name in ("policy", "opendss") for hour in range(1, 25)]
+    taps = [int(row[key]) for row in rows for key in row if key.startswith("tap ")]
+    assert len(taps) == 48 * 3 and all(0 <= tap <= 32 for tap in taps)
+    assert all(float(row["v min"]) <= float(row["v max"]) for row in rows)
+    # OpenDSS's controllers leave the battery idle; their return is that of the dss baseline on this day
+    assert all(float(row["battery kW Battery.batt1"]) == 0 for row in rows if row["controller"] == "opendss")
+    assert -7 < printed["opendss_return"] < -4
+
+    # A run without checkpoints cannot be shown, and the message says why
+    command[command.index("--checkpoint-dir") + 1] = str(tmp_path / "elsewhere")
+    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                            timeout=TIMEOUT)
+    assert result.returncode == 2 and "no final checkpoint" in result.stderr
 
 
 @pytest.mark.slow

@@ -160,6 +160,26 @@ def test_profile_splits(num_profiles):
         profile_split(num_profiles, "valid")
 
 
+def test_device_state_reports_the_action_taken(data_dir):
+    env = PowerGymEnv("13Bus", data_dir=data_dir)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.device_state()
+    env.reset(options={"load_profile": 4})
+    action = np.array([1, 0, 3, 17, 30, 20])  # 2 capacitors, 3 regulators, 1 battery (20: discharging)
+    obs, *_ = env.step(action)
+    state = env.device_state()
+    assert state["hour"] == 1 and state["load_profile"] == 4
+    assert state["capacitors"].tolist() == [1, 0] and state["taps"].tolist() == [3, 17, 30]
+    assert state["battery_kw"][0] > 0 and len(state["battery_soc"]) == 1
+    np.testing.assert_allclose(state["voltages"], obs[: len(state["voltages"])], atol=1e-6)  # the observation's
+    assert state["regulator_names"] == ["Regulator.reg1", "Regulator.reg2", "Regulator.reg3"]
+    state["taps"][0] = 99  # a copy
+    assert env.device_state()["taps"][0] == 3
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.device_state()
+
+
 def test_validation_env_draws_validation_days(data_dir):
     env = PowerGymEnv("13Bus", data_dir=data_dir, load_profiles="validation")
     drawn = {env.reset(seed=s)[1]["load_profile"] for s in range(40)}

@@ -479,6 +479,26 @@ class PowerGymEnv(gym.Env):
 
         return render_feeder(self)
 
+    def device_state(self) -> dict[str, Any]:
+        """
+        What the devices and the feeder are doing now, for plots and logs (copies, safe to keep).
+
+        :return: ``hour`` (steps taken this episode), ``load_profile``, ``capacitors`` (0 open, 1 closed, one per
+            capacitor), ``taps`` (tap numbers 0..32, one per regulator), ``battery_kw`` (commanded power,
+            positive = discharge, one per battery), ``battery_soc`` and ``voltages`` (per-unit, every node);
+            plus the device names ``capacitor_names``, ``regulator_names`` and ``battery_names``
+        :raise RuntimeError: before ``reset()`` or after ``close()``
+        """
+        if self.load_profile is None or self.circuit is None:
+            raise RuntimeError("call reset() first" if self.circuit is not None else "the env is closed")
+        return dict(
+            hour=int(self.t), load_profile=int(self.load_profile),
+            capacitors=np.array(self.cap_status, dtype=np.int64), taps=np.array(self.reg_tap_number, dtype=np.int64),
+            battery_kw=np.array(self.bat_cmd_kw, dtype=np.float64), battery_soc=np.array(self.bat_soc, dtype=np.float64),
+            voltages=np.array(self.circuit.node_voltages_pu(), dtype=np.float64),
+            capacitor_names=list(self.cap_names), regulator_names=list(self.reg_names), battery_names=list(self.bat_names),
+        )
+
     def close(self):
         """Free the OpenDSS circuit (the env cannot be used afterwards)."""
         if self.circuit is not None:

@@ -1,0 +1,205 @@
+"""
+One test day of a trained PowerGym policy next to OpenDSS's own controllers: what each does, hour by hour.
+
+For a run of a ``benchmarks.compare`` results folder (by default the seed of ``--algo`` with the best final
+return), the policy of its final checkpoint (``benchmarks._checkpoint``) controls the feeder for one test day
+(deterministic actions); the same day is then run with OpenDSS's RegControls/CapControls (``dss_control=True``).
+The figure has, per hour: the tap position of every regulator, the state of every capacitor, the battery
+power (the controllers leave the batteries idle), and the band of node voltages (lowest and highest per-unit
+voltage of any node) with the 0.95-1.05 limits. A CSV beside it holds the same numbers.
+
+    python -m benchmarks.policy_day --results docs/benchmarks/powergym-1e5 --env PowerGym-13Bus-v0 \\
+        --out docs/benchmarks/powergym-1e5/13Bus_day.png
+"""
+
+import argparse
+import csv
+import json
+import pickle
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks import _checkpoint
+from benchmarks._results import read_results
+from benchmarks.compare import checkpoint_spec
+
+V_LOW, V_HIGH = 0.95, 1.05
+
+
+def best_run(results_dir: Path, env_id: str, algo: str, seed: int | None = None) -> dict[str, Any]:
+    """
+    The result of ``algo`` on ``env_id`` with the best final return (or the one of ``seed``).
+
+    :raise ValueError: no such finished run in the folder
+    """
+    results, _ = read_results(results_dir)
+    found = [r for r in results if r["run"]["env"] == env_id and r["run"]["algo"] == algo
+             and (seed is None or r["run"]["seed"] == seed)]
+    if not found:
+        which = f"{algo} seed {seed}" if seed is not None else algo
+        raise ValueError(f"no finished run of {which} on {env_id} in {results_dir}")
+    return max(found, key=lambda result: result["curve"][-1]["mean"])
+
+
+def load_policy(result: dict[str, Any], results_dir: Path, checkpoint_dir: Path) -> tuple[Any, Any]:
+    """
+    The model of a run's final checkpoint, and its ``VecNormalize`` statistics (None if it has none).
+
+    :raise ValueError: the run has no usable checkpoint (made before checkpoints, or deleted)
+    """
+    from sb3_intsac import IntegerSAC
+
+    run = result["run"]
+    run_dir = _checkpoint.run_checkpoint_dir(checkpoint_dir, results_dir, run["env"], run["algo"], run["seed"])
+    found = _checkpoint.latest(run_dir, checkpoint_spec(run), run["timesteps"], log=print)
+    if found is None or found.num_timesteps < result["curve"][-1]["timesteps"]:
+        raise ValueError(f"no final checkpoint of {run['env']} {run['algo']} seed {run['seed']} in {run_dir} "
+                         "(re-run its benchmarks.compare command with checkpoints to make one)")
+    model = IntegerSAC.load(found.model, device="cpu")
+    statistics = None
+    if found.vecnormalize is not None:
+        with open(found.vecnormalize, "rb") as file:
+            statistics = pickle.load(file)
+    return model, statistics
+
+
+def run_day(env: Any, day: int, act: Any) -> tuple[list[dict[str, Any]], float]:
+    """
+    One episode on load profile ``day``.
+
+    :param env: a PowerGym env (``gym.make``'s)
+    :param day: the load profile
+    :param act: observation -> action (None for ``dss_control``)
+    :return: the device state after every hour (:meth:`PowerGymEnv.device_state`) and the episode's return
+    """
+    obs, _ = env.reset(options={"load_profile": day})
+    states, total, done = [], 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(act(obs))
+        total += reward
+        states.append(env.unwrapped.device_state())
+        done = terminated or truncated
+    return states, total
+
+
+def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], path: Path, title: str) -> None:
+    """The figure of the module docstring (PNG), written to a temporary file, then renamed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hours = np.arange(1, len(policy) + 1)
+    first = policy[0]
+    panels = [("regulator tap (0..32)", "taps", first["regulator_names"]),
+              ("capacitor (1 = closed)", "capacitors", first["capacitor_names"]),
+              ("battery power kW (+ discharge)", "battery_kw", first["battery_names"])]
+    panels = [panel for panel in panels if panel[2]]
+    figure, axes = plt.subplots(len(panels) + 1, 1, figsize=(8, 2.3 * (len(panels) + 1)), sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for axis, (ylabel, key, names) in zip(axes, panels):
+        for k, name in enumerate(names):
+            colour = colours[k % len(colours)]
+            offset = 0.04 * k if key == "capacitors" else 0.0  # capacitors side by side, not on top of each other
+            axis.step(hours, [s[key][k] + offset for s in policy], where="mid", color=colour,
+                      label=f"{name.split('.', 1)[-1]} (policy)")
+            if key != "battery_kw":  # OpenDSS's controllers leave the batteries idle
+                axis.step(hours, [s[key][k] + offset for s in controllers], where="mid", color=colour,
+                          linestyle="--", alpha=0.8, label=f"{name.split('.', 1)[-1]} (OpenDSS)")
+        axis.set_ylabel(ylabel)
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=6, ncol=4, loc="best")
+    voltage_axis = axes[-1]
+    for states, name, colour in ((policy, "policy", "tab:green"), (controllers, "OpenDSS", "black")):
+        low = [s["voltages"].min() for s in states]
+        high = [s["voltages"].max() for s in states]
+        voltage_axis.fill_between(hours, low, high, step="mid", alpha=0.25, color=colour, label=f"{name}: min-max")
+        voltage_axis.step(hours, low, where="mid", color=colour, linewidth=0.8)
+        voltage_axis.step(hours, high, where="mid", color=colour, linewidth=0.8)
+    for limit in (V_LOW, V_HIGH):
+        voltage_axis.axhline(limit, color="tab:red", linestyle=":", linewidth=1)
+    voltage_axis.set_ylabel("node voltage (p.u.)")
+    voltage_axis.set_xlabel("hour")
+    voltage_axis.grid(alpha=0.3)
+    voltage_axis.legend(fontsize=7)
+    figure.suptitle(title, fontsize=9)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.tmp.png")
+    figure.savefig(temporary, dpi=110)
+    plt.close(figure)
+    temporary.replace(path)
+
+
+def write_csv(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], path: Path) -> None:
+    """One row per (controller, hour): taps, capacitors, battery kW, lowest and highest node voltage."""
+    first = policy[0]
+    columns = ([f"tap {n}" for n in first["regulator_names"]] + [f"capacitor {n}" for n in first["capacitor_names"]]
+               + [f"battery kW {n}" for n in first["battery_names"]] + ["v min", "v max"])
+    temporary = path.with_name(f".{path.name}.tmp")
+    with open(temporary, "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["controller", "hour", *columns])
+        for name, states in (("policy", policy), ("opendss", controllers)):
+            for s in states:
+                writer.writerow([name, s["hour"], *s["taps"].tolist(), *s["capacitors"].tolist(),
+                                 *[f"{v:.3f}" for v in s["battery_kw"]], f"{s['voltages'].min():.5f}",
+                                 f"{s['voltages'].max():.5f}"])
+    temporary.replace(path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m benchmarks.policy_day``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.policy_day", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", type=Path, required=True, help="a benchmarks.compare results folder")
+    parser.add_argument("--env", required=True, help="a PowerGym env id of that folder")
+    parser.add_argument("--algo", default="intsac", help="the learner (default intsac)")
+    parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
+    parser.add_argument("--day", type=int, help="the load profile (default: the first test day)")
+    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
+                        help="where the runs' checkpoints are (benchmarks.compare's --checkpoint-dir)")
+    parser.add_argument("--out", type=Path, help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV "
+                                                 "of the same name goes beside it")
+    args = parser.parse_args(argv)
+    import gymnasium as gym
+
+    from sb3_intsac import zoo
+    from sb3_intsac.envs.powergym.env import profile_split
+
+    zoo.import_env_packages()
+    try:
+        result = best_run(args.results, args.env, args.algo, args.seed)
+        model, statistics = load_policy(result, args.results, args.checkpoint_dir)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    env_kwargs = dict(result["run"]["eval_env_kwargs"])
+    env = gym.make(args.env, **env_kwargs)
+    day = args.day if args.day is not None else int(profile_split(env.unwrapped.num_profiles, "test")[0])
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        if statistics is not None:
+            obs = statistics.normalize_obs(obs)
+        return model.predict(obs, deterministic=True)[0]
+
+    policy, policy_return = run_day(env, day, act)
+    env.close()
+    controlled = gym.make(args.env, **{**env_kwargs, "dss_control": True})
+    controllers, controllers_return = run_day(controlled, day, lambda obs: None)
+    controlled.close()
+    run = result["run"]
+    out = args.out or args.results / args.env / args.algo / f"day_{day}.png"
+    title = (f"{args.env}, load profile {day}: {args.algo} seed {run['seed']} ({run['timesteps']} steps) "
+             f"return {policy_return:.2f}, OpenDSS controllers {controllers_return:.2f}")
+    plot_day(policy, controllers, out, title)
+    write_csv(policy, controllers, out.with_suffix(".csv"))
+    print(json.dumps(dict(figure=str(out), day=day, policy_return=policy_return,
+                          opendss_return=controllers_return, seed=run["seed"])))
+
+
+if __name__ == "__main__":
+    main()
