@@ -14,6 +14,8 @@ writes into ``RESULTS_DIR`` (or ``--dest``):
   the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds,
   the budget, the update-to-data ratio, and the wall-clock time per run;
 * ``curves.csv``: every learning curve, one row per (run, evaluation);
+* in ``table.md`` too, the area under the learning curve (the mean return over training) per learner, compared
+  the same way;
 * in ``table.md`` too, for an env with both ``random`` and ``dss`` results (PowerGym), the time to a good
   policy: per learner the env steps and wall-clock minutes until a run's evaluation first reaches (a) halfway
   from uniform random actions to OpenDSS's controllers and (b) OpenDSS's controllers (their mean final
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._results import read_results
-from benchmarks.compare import PRESETS, gumbel_rao_twin
+from benchmarks.compare import BASELINES, PRESETS, gumbel_rao_twin
 
 STYLE = {  # algorithm: (colour, line style)
     "sac": ("tab:blue", "-"),
@@ -50,6 +52,7 @@ LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
 BOOTSTRAP_SAMPLES = 10_000
+AUC_COLUMNS = ("env", "algorithm", "steps", "seeds", "mean return over training", "vs", "ratio or difference [95% CI]")
 TIME_COLUMNS = ("env", "algorithm", "target", "target return", "seeds that reach it", "median env steps",
                 "median wall-clock")
 
@@ -77,6 +80,19 @@ def style(algo: str) -> tuple[str | None, str]:
 def final_returns(group: list[dict[str, Any]]) -> np.ndarray:
     """The return of the last evaluation of each run of ``group``."""
     return np.array([result["curve"][-1]["mean"] for result in group], dtype=float)
+
+
+def curve_area(result: dict[str, Any]) -> float:
+    """
+    The area under a run's learning curve, per env step: the trapezoid integral of the evaluation returns from
+    the first evaluation to the last, divided by the steps between them (the mean return over training, which a
+    slow start lowers even when the final return catches up). A run evaluated once has its one return.
+    """
+    steps = np.array([point["timesteps"] for point in result["curve"]], dtype=float)
+    means = np.array([point["mean"] for point in result["curve"]], dtype=float)
+    if len(steps) < 2 or steps[-1] == steps[0]:
+        return float(means[-1])
+    return float(np.sum((means[1:] + means[:-1]) / 2 * np.diff(steps)) / (steps[-1] - steps[0]))
 
 
 def interquartile_mean(values: np.ndarray) -> float:
@@ -268,6 +284,35 @@ def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[st
     return rows
 
 
+def area_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
+    """
+    The rows of the area-under-the-curve table (:data:`AUC_COLUMNS`): per learner the mean over seeds of
+    :func:`curve_area`, and integer SAC against the baseline of :func:`comparison` (a ratio where the
+    baseline's mean area is positive, else the difference) with its bootstrap interval.
+    """
+    rows = []
+    for env, algos in envs.items():
+        for algo, group in algos.items():
+            if algo in BASELINES:
+                continue
+            areas = np.array([curve_area(result) for result in group])
+            versus, compared = "", ""
+            found = comparison(algo, algos)
+            if found is not None:
+                baseline = found[0]
+                baseline_areas = np.array([curve_area(result) for result in algos[baseline]])
+                statistic = "ratio" if baseline_areas.mean() > 0 else "difference"
+                estimate, low, high = bootstrap_ci(areas, baseline_areas, statistic)
+                versus = baseline
+                compared = (f"ratio {estimate:.3f} [{low:.3f}, {high:.3f}]" if statistic == "ratio"
+                            else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]")
+            steps = sorted({r["curve"][-1]["timesteps"] for r in group})
+            rows.append({"env": env, "algorithm": algo, "steps": "/".join(str(s) for s in steps),
+                         "seeds": str(len(group)), "mean return over training": f"{areas.mean():.4g} ± {areas.std():.3g}",
+                         "vs": versus, "ratio or difference [95% CI]": compared})
+    return rows
+
+
 def first_reached(result: dict[str, Any], target: float) -> dict[str, Any] | None:
     """The first evaluation of a run whose mean return is at least ``target`` (None if none is)."""
     return next((point for point in result["curve"] if point["mean"] >= target), None)
@@ -388,6 +433,12 @@ def write_report(results_dir: Path, dest: Path | None = None) -> str:
             "steps per env step of the SAC variants. 95% CI: percentile bootstrap over seeds "
             f"({BOOTSTRAP_SAMPLES} resamples).\n\n" + markdown_table(table_rows(envs)) + "\n"
         )
+        sections.append(
+            f"#### {preset}: area under the learning curve\n\nThe mean evaluation return over training (the "
+            "trapezoid area under a run's curve from its first evaluation to its last, per env step), mean ± std "
+            "over seeds; a slower start lowers it even where the final return catches up. Against the same "
+            "baseline as above, with a 95% bootstrap interval.\n\n" + markdown_table(area_rows(envs), AUC_COLUMNS)
+            + "\n")
         time_rows = time_to_target_rows(envs)
         if time_rows:
             sections.append(

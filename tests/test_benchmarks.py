@@ -455,6 +455,13 @@ def test_time_to_a_good_policy(tmp_path):
     assert rows["intsac", "dss"]["median env steps"] == "not reached"
     assert rows["ppo", "halfway random to dss"]["median env steps"] == "not reached"
     assert len(rows) == 4 and len(report.parse_table(text)) == 4  # the results table is read apart
+    # The area under the curve: intsac seed 0 evaluated -30, -20, -15, -9 at steps 100..400
+    areas = {row["algorithm"]: row for row in report.parse_table(text, report.AUC_COLUMNS)}
+    assert set(areas) == {"intsac", "ppo"}
+    expected = np.mean([np.trapezoid(m, dx=100) / 300 for m in ([-30, -20, -15, -9], [-35, -30, -24, -11],
+                                                                [-38, -26, -25, -12])])
+    assert float(areas["intsac"]["mean return over training"].split(" ± ")[0]) == pytest.approx(expected, abs=0.01)
+    assert areas["intsac"]["vs"] == "ppo" and areas["intsac"]["ratio or difference [95% CI]"].startswith("difference")
 
 
 def test_presets_and_overrides(tmp_path):
