@@ -15,10 +15,12 @@ The graph maps a batch of raw observations to the actions of ``model.predict(obs
     action       the env's own units: integers with the space's ``start`` for a Discrete ((batch,)) or
                  MultiDiscrete env (int64), the endpoint-grid value low + a (high - low) / (n - 1) for a Box env
                  with ``n_bins`` (float32)
+    valid        (batch,) bool: False for an observation with a NaN or an infinity, whose index is then -1 (every
+                 integer action outside the action space) and whose float actions are NaN
 
 For a mixed integer and continuous policy (:mod:`sb3_intsac.mixed`) the graph has three outputs instead:
 ``index`` (the integer part, as above), ``integer_action`` (the integer part in the env's units) and
-``continuous_action`` (the squashed Gaussian's mode ``tanh(mean)`` rescaled to the Box's bounds).
+``continuous_action`` (the squashed Gaussian's mode ``tanh(mean)`` rescaled to the Box's bounds), and ``valid``.
 
 After writing the file, :func:`check_onnx` runs it with onnxruntime on observations drawn from the observation
 space and compares it with the PyTorch policy (identical integers required).
@@ -201,6 +203,9 @@ class DeterministicPolicy(nn.Module):
         self.n_int = n_int
 
     def forward(self, observation: th.Tensor) -> tuple[th.Tensor, ...]:
+        # An observation with a NaN or an infinity has no action: valid is False, index -1 (so every integer
+        # output is outside the action space) and float outputs NaN, never a plausible action
+        valid = th.isfinite(observation.reshape(observation.shape[0], -1)).all(dim=1)
         obs = observation
         if self.normalization is not None:  # VecNormalize.normalize_obs, in float64 as SB3 does it
             clip = self.normalization.clip_obs
@@ -209,20 +214,24 @@ class DeterministicPolicy(nn.Module):
         latent = self.actor.latent_pi(self.actor.features_extractor(obs))
         dist: IntegerDistribution = self.actor.action_dist
         index = dist.block_logits(self.actor.logits(latent)).argmax(dim=-1)  # (batch, K): the mode
+        index = th.where(valid[:, None], index, th.full_like(index, -1))
+        nan = th.tensor(float("nan"))
         if self.mixed:  # the squashed Gaussian's mode tanh(mean), rescaled like SB3's unscale_action
             x = th.tanh(self.actor.mu(latent))
             low, high = self.low[self.n_int :], self.high[self.n_int :]
-            continuous = low + (0.5 * (x + 1.0) * (high - low))
-            return index, index + self.start, continuous
+            continuous = th.where(valid[:, None], low + (0.5 * (x + 1.0) * (high - low)), nan)
+            return index, index + self.start, continuous, valid
         if self.integer_output == "start":
             action = index + self.start
-            return index, action[:, 0] if self.discrete else action
+            return index, action[:, 0] if self.discrete else action, valid
         x = 2 * (index.float() / (self.n - 1)) - 1  # grid_value, as IntegerDistribution.mode computes it
-        return index, self.low + (0.5 * (x + 1.0) * (self.high - self.low))  # SB3's unscale_action
+        action = th.where(valid[:, None], self.low + (0.5 * (x + 1.0) * (self.high - self.low)), nan)
+        return index, action, valid  # SB3's unscale_action
 
     def output_names(self) -> list[str]:
         """Names of the graph's outputs, in order."""
-        return ["index", "integer_action", "continuous_action"] if self.mixed else ["index", "action"]
+        names = ["index", "integer_action", "continuous_action"] if self.mixed else ["index", "action"]
+        return [*names, "valid"]
 
 
 def export_onnx(
@@ -282,12 +291,12 @@ def reference_actions(
         start = MixedLayout(env_space).start if isinstance(env_space, (spaces.Tuple, spaces.Dict)) else 0
         n_int = len(dist.nvec)
         return {"index": index.numpy(), "integer_action": as_integers(box_actions[:, :n_int], dist.nvec) + start,
-                "continuous_action": box_actions[:, n_int:]}
+                "continuous_action": box_actions[:, n_int:], "valid": np.ones(len(observations), dtype=bool)}
     actions, _ = model.predict(obs, deterministic=True)
     actions = np.asarray(actions)
     if hasattr(model.action_space, "nvec") and not np.issubdtype(actions.dtype, np.integer):
         actions = as_integers(actions, dist.nvec)  # stock SAC on an IntegerBox: the integers its wrapper hands on
-    return {"index": index.numpy(), "action": actions}
+    return {"index": index.numpy(), "action": actions, "valid": np.ones(len(observations), dtype=bool)}
 
 
 def check_onnx(
@@ -301,7 +310,8 @@ def check_onnx(
     Run the graph with onnxruntime and compare it with the PyTorch policy.
 
     Observations are drawn from the observation space (a Box with infinite bounds is sampled as SB3 does,
-    from a normal law), then fed raw to the graph and, normalized, to ``model.predict``.
+    from a normal law), then fed raw to the graph and, normalized, to ``model.predict``. Observations with a
+    NaN or an infinity must come out flagged: ``valid`` False, ``index`` -1, float actions NaN.
 
     :param onnx_path: the exported graph
     :param model: the model it was exported from
@@ -311,7 +321,7 @@ def check_onnx(
     :return: ``n_observations``, ``integer_mismatches`` (observations with some integer output different: must
         be 0) and ``max_float_error`` (largest difference of a float output: a Box env's grid value, the
         continuous part of a mixed policy)
-    :raises AssertionError: some integer differs
+    :raises AssertionError: some integer differs, or a non-finite observation is not flagged
     """
     import onnxruntime
 
@@ -326,12 +336,21 @@ def check_onnx(
     error = 0.0  # largest difference of a float output
     for name in names:
         got, want = outputs[name], expected[name].reshape(outputs[name].shape)
-        if np.issubdtype(want.dtype, np.integer):
+        if np.issubdtype(want.dtype, np.integer) or want.dtype == bool:
             mismatches |= (got != want).reshape(n_observations, -1).any(axis=1)
         else:
             error = max(error, float(np.abs(got.astype(np.float64) - want).max()))
     mismatches = int(mismatches.sum())
     report = {"n_observations": n_observations, "integer_mismatches": mismatches, "max_float_error": error}
+    broken = np.repeat(observations[:1], 3, axis=0)  # one NaN, one +inf, one -inf entry
+    for row, value in enumerate((np.nan, np.inf, -np.inf)):
+        broken[row].reshape(-1)[row % broken[row].size] = value
+    flagged = dict(zip(names, session.run(None, {"observation": broken})))
+    unflagged = (flagged["valid"].any() or (flagged["index"] != -1).any()
+                 or any(np.isfinite(flagged[name]).any() for name in ("action", "continuous_action")
+                        if name in flagged and np.issubdtype(flagged[name].dtype, np.floating)))
+    if unflagged:
+        raise AssertionError(f"the graph does not flag non-finite observations: {flagged}")
     if mismatches:
         raise AssertionError(
             f"onnxruntime and PyTorch disagree on {mismatches} of {n_observations} observations: {report}"

@@ -57,6 +57,29 @@ def build(kind):
     return SAC(IntegerSACPolicy, MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 9)), **TINY)
 
 
+@pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins"])
+def test_onnx_flags_non_finite_observations(kind, tmp_path):
+    """A NaN or infinite observation never comes out as a plausible action (predict raises for it)."""
+    import onnxruntime
+
+    model = build(kind)
+    path = export_onnx(model, tmp_path / "policy.onnx")
+    session = onnxruntime.InferenceSession(str(path))
+    model.observation_space.seed(0)
+    obs = np.stack([model.observation_space.sample() for _ in range(4)]).astype(np.float32)
+    obs[1, 0], obs[2, -1], obs[3, 0] = np.nan, np.inf, -np.inf
+    index, action, valid = session.run(["index", "action", "valid"], {"observation": obs})
+    assert valid.tolist() == [True, False, False, False]
+    assert (index[0] >= 0).all() and (index[1:] == -1).all()
+    if np.issubdtype(action.dtype, np.integer):
+        assert model.env_action_space.contains(action[0])
+        assert not any(model.env_action_space.contains(a) for a in action[1:])
+    else:
+        assert np.isfinite(action[0]).all() and np.isnan(action[1:]).all()
+    with pytest.raises(ValueError):
+        model.predict(obs[1:2], deterministic=True)
+
+
 @pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins", "sac-integer-box"])
 def test_onnx_matches_pytorch(kind, tmp_path):
     model = build(kind)
