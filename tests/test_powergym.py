@@ -380,6 +380,32 @@ def test_missing_and_corrupt_data_files(data_dir, tmp_path):
         PowerGymEnv("13Bus", data_dir=tmp_path / "nowhere")
 
 
+def test_a_stray_loadshape_file_is_not_read_and_verify_reports_it(data_dir, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    copy = tmp_path / "pg"
+    shutil.copytree(data_dir, copy, copy_function=shutil.copyfile, ignore=shutil.ignore_patterns("traces"))
+    for p in [copy, *copy.rglob("*")]:
+        p.chmod(0o755 if p.is_dir() else 0o644)
+    loadshape = copy / "systems" / "13Bus" / "loadshape"
+    original = loadshape / "LoadShape1.CSV"
+    shutil.copyfile(original, loadshape / "LoadShape1 - Copy.csv")
+    env = PowerGymEnv("13Bus", data_dir=copy)
+    assert env.unwrapped.num_profiles == 73  # not 97: the copy is not a profile, so the days stay the same
+    assert all("Copy" not in p.name for p in env.unwrapped.loadshape_files)
+    np.testing.assert_array_equal(env.unwrapped.profiles, PowerGymEnv("13Bus", data_dir=data_dir).profiles)
+    verify = subprocess.run([sys.executable, "-m", "sb3_intsac.envs.powergym", "verify", str(copy)],
+                            capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 1
+    assert "systems/13Bus/loadshape/LoadShape1 - Copy.csv" in verify.stderr and "not in the manifest" in verify.stderr
+    (loadshape / "LoadShape1 - Copy.csv").unlink()
+    verify = subprocess.run([sys.executable, "-m", "sb3_intsac.envs.powergym", "verify", str(copy)],
+                            capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0 and "all files match" in verify.stdout
+
+
 def test_non_convergence_is_reported_not_raised(data_dir):
     env = PowerGymEnv("123Bus", data_dir=data_dir)
     env.reset(options={"load_profile": 0})

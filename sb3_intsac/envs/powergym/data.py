@@ -137,6 +137,20 @@ def verify_system(root: str | Path, system_folder: str) -> list[str]:
     return absent
 
 
+def folder_files(folder: str) -> list[str]:
+    """The names of the manifest's files directly in ``folder`` (a path relative to the data folder)."""
+    prefix = folder.rstrip("/") + "/"
+    return sorted(p[len(prefix):] for p in load_manifest() if p.startswith(prefix) and "/" not in p[len(prefix):])
+
+
+def unlisted_files(root: str | Path) -> list[str]:
+    """Files under ``root/systems`` that the manifest does not list (the envs never read them), relative paths."""
+    root = Path(root)
+    manifest = load_manifest()
+    found = (p.relative_to(root).as_posix() for p in (root / "systems").rglob("*") if p.is_file())
+    return sorted(p for p in found if p not in manifest)
+
+
 def verify_all(root: str | Path) -> list[str]:
     """Verify every manifest file under ``root``; return the optional files that are absent."""
     root = Path(root)

@@ -301,7 +301,8 @@ class PowerGymEnv(gym.Env):
 
     # ------------------------------------------------------------------ construction helpers
     def _loadshape_files(self, substitute: bool) -> list[Path]:
-        files = loadshape_files(self.system_dir / "loadshape")
+        folder = self.system_dir / "loadshape"
+        files = loadshape_files(folder, data.folder_files(f"systems/{self.system_info.folder}/loadshape"))
         if files:
             return files
         if self.system != "8500Node":

@@ -50,14 +50,19 @@ def find_load_names(master_path: Path) -> list[str]:
     raise ValueError(f"{master_path}: found no daily loads")
 
 
-def loadshape_files(folder: Path) -> list[Path]:
-    """The loadshape CSVs PowerGym reads from a ``loadshape/`` folder, in sorted order (SPEC 6.2, B8)."""
-    if not folder.is_dir():
-        return []
-    return sorted(
-        (p for p in folder.iterdir() if "loadshape" in p.name.lower() and p.name.lower().endswith(".csv")),
-        key=lambda p: p.name,
-    )
+def is_loadshape_csv(name: str) -> bool:
+    """Whether PowerGym reads a file of this name as a load shape: ``loadshape`` in it and ``.csv`` (SPEC 6.2, B8)."""
+    return "loadshape" in name.lower() and name.lower().endswith(".csv")
+
+
+def loadshape_files(folder: Path, names: list[str]) -> list[Path]:
+    """
+    The load-shape CSVs of a ``loadshape/`` folder that PowerGym reads, in sorted order: the ``names`` (the
+    manifest's files of that folder) that are load shapes and exist. Any other file in the folder (a stray copy
+    such as ``LoadShape1 - Copy.csv``) is not read: it would change the profiles and so the train/test days.
+    """
+    return sorted((folder / name for name in names if is_loadshape_csv(name) and (folder / name).is_file()),
+                  key=lambda p: p.name)
 
 
 @functools.lru_cache(maxsize=16)
