@@ -39,6 +39,11 @@ MIXED_POLICY_ALIASES: dict[str, type[MixedSACPolicy]] = {
 DEFAULT_TARGET_ENTROPY_FRACTION = 0.1
 
 
+def own_action_space(space: spaces.Space | None) -> spaces.Space | None:
+    """The action space :meth:`IntegerSAC.predict` answers in: the env's, when it is integer or mixed, else None."""
+    return space if isinstance(space, _INTEGER_SPACES + _MIXED_SPACES) else None
+
+
 class IntegerSAC(SAC):
     """
     Soft Actor-Critic with integer actions (straight-through Gumbel-Softmax actor, SB3's critics unchanged).
@@ -93,7 +98,7 @@ class IntegerSAC(SAC):
         self.target_entropy_fraction = target_entropy_fraction
         space = getattr(env, "action_space", None)
         # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
-        self.env_action_space = space if isinstance(space, _INTEGER_SPACES + _MIXED_SPACES) else None
+        self.env_action_space = own_action_space(space)
         if isinstance(policy, str) and policy in MIXED_POLICY_ALIASES and (
             isinstance(space, MixedBox) or (isinstance(space, _MIXED_SPACES) and MixedLayout(space).n_continuous)
         ):
@@ -115,6 +120,30 @@ class IntegerSAC(SAC):
                 f"spaces, not {space} (MultiBinary action spaces are not supported yet)"
             )
         return SAC._wrap_env(env, verbose, monitor_wrapper)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """
+        SB3's ``set_env``; :meth:`predict` then answers in the new env's own action space (its ``start`` offsets).
+
+        :raise ValueError: the new env's integers are not the model's (SB3's check of the spaces)
+        """
+        space = own_action_space(env.action_space)
+        super().set_env(env, force_reset)  # SB3 refuses another grid (the IntegerBoxes differ)
+        if space is not None:
+            self.env_action_space = space
+
+    @classmethod
+    def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> "IntegerSAC":  # type: ignore[override]
+        """
+        SB3's ``load``; with ``env``, :meth:`predict` answers in that env's own action space, not the saved one.
+
+        :raise ValueError: the env's integers are not the model's (SB3's check of the spaces)
+        """
+        model = super().load(path, env, *args, **kwargs)  # SB3 refuses another grid (the IntegerBoxes differ)
+        space = None if env is None else own_action_space(env.action_space)
+        if space is not None:
+            model.env_action_space = space
+        return model
 
     def _setup_model(self) -> None:
         auto_target = self.target_entropy == "auto"

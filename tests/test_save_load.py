@@ -77,3 +77,46 @@ def test_corrupt_file_gives_sb3_error(tmp_path):
     (tmp_path / "garbage.zip").write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="zip"):
         IntegerSAC.load(tmp_path / "garbage.zip")
+
+
+@pytest.mark.parametrize("attach", ["load", "set_env"])
+def test_predict_follows_the_env_the_model_is_attached_to(attach, tmp_path):
+    """Same integers, another start: predict answers in the new env's space (10..12, not the saved 0..2)."""
+    from gymnasium import spaces
+
+    class Env(gym.Env):
+        observation_space = spaces.Box(-1, 1, (2,), np.float32)
+
+        def __init__(self, action_space):
+            self.action_space = action_space
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            assert self.action_space.contains(np.asarray(action)), action  # the env's own integers only
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+    env_with = Env
+
+    model = IntegerSAC("MlpPolicy", env_with(spaces.MultiDiscrete([3, 3, 3])), policy_kwargs=dict(net_arch=[16]),
+                       **TINY)
+    model.save(tmp_path / "model.zip")
+    shifted = env_with(spaces.MultiDiscrete([3, 3, 3], start=[10, 10, 10]))
+    if attach == "load":
+        model = IntegerSAC.load(tmp_path / "model.zip", env=shifted)
+    else:
+        model.set_env(shifted)
+    obs = observations(model, 20)
+    actions, _ = model.predict(obs, deterministic=True)
+    assert all(shifted.action_space.contains(a) for a in actions)
+    assert model.env_action_space == shifted.action_space
+    model.learn(60)  # training sends the new env its own integers
+    # Another grid is refused, naming both
+    other = env_with(spaces.MultiDiscrete([3, 3, 4]))
+    with pytest.raises(ValueError, match=r"do not match: IntegerBox\(\[3, 3, 3\]\) != IntegerBox\(\[3, 3, 4\]\)"):
+        if attach == "load":
+            IntegerSAC.load(tmp_path / "model.zip", env=other)
+        else:
+            model.set_env(other)
