@@ -311,33 +311,58 @@ class IntegerExperimentManager(ExperimentManager):
         # n_bins is the launcher's key, never a constructor argument
         entry_n_bins = hyperparams.pop("n_bins", None)
         saved_hyperparams.pop("n_bins", None)
-        if self.algo not in DISCRETIZING_ALGOS:
-            self._n_bins_ignored("it has no discrete policy")
-            return
-        if self.algo == "ppo":
-            # The launcher owns the Discretize wrapper (a reused config.yml lists it): probe the env without it
-            env_wrapper = _without_discretize(hyperparams.get("env_wrapper"))
-            if "env_wrapper" in hyperparams:
-                hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper or None
+        if self.algo == "intsac":
+            self._apply_n_bins_intsac(hyperparams, saved_hyperparams, entry_n_bins)
+        elif self.algo == "ppo":
+            self._apply_n_bins_ppo(hyperparams, saved_hyperparams, entry_n_bins)
         else:
-            policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
-            if "nvec" in policy_kwargs:
-                if self.n_bins_argument is not None:
-                    raise HyperparameterError(f"{self.config}: policy_kwargs sets nvec; drop it or --n-bins")
-                return
-            entry_n_bins = entry_n_bins or policy_kwargs.get("n_bins")
+            self._n_bins_ignored("it has no discrete policy")
+
+    def _apply_n_bins_intsac(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any],
+                             entry_n_bins: int | None) -> None:
+        """Integer SAC on a Box: the grid goes into ``policy_kwargs["n_bins"]`` (an entry's ``nvec`` is kept)."""
+        policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
+        if "nvec" in policy_kwargs:
+            if self.n_bins_argument is not None:
+                raise HyperparameterError(f"{self.config}: policy_kwargs sets nvec; drop it or --n-bins")
+            return
         if not isinstance(self._probe_action_space(hyperparams), spaces.Box):
             self._n_bins_ignored("its action space is not a Box")
             return
-
-        n_bins = self.n_bins_argument or entry_n_bins or DEFAULT_N_BINS
+        n_bins = self._grid(entry_n_bins or policy_kwargs.get("n_bins"))
+        hyperparams["policy_kwargs"] = {**policy_kwargs, "n_bins": n_bins}
         saved_hyperparams["n_bins"] = n_bins
-        if self.algo == "intsac":
-            hyperparams["policy_kwargs"] = {**policy_kwargs, "n_bins": n_bins}
-        else:
-            env_wrapper = [*env_wrapper, {DISCRETIZE_WRAPPER: {"n_bins": n_bins}}]
-            hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper
-        print(f"Discretizing the Box action space into {n_bins} bins per dimension")
+
+    def _apply_n_bins_ppo(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any],
+                          entry_n_bins: int | None) -> None:
+        """PPO on a Box: the launcher's :class:`~sb3_intsac.wrappers.Discretize` is the last env wrapper."""
+        # The launcher owns the Discretize wrapper (a reused config.yml lists it): probe the env without it
+        env_wrapper = _without_discretize(hyperparams.get("env_wrapper"))
+        if "env_wrapper" in hyperparams:
+            hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper or None
+        if not isinstance(self._probe_action_space(hyperparams), spaces.Box):
+            self._n_bins_ignored("its action space is not a Box")
+            return
+        n_bins = self._grid(entry_n_bins)
+        env_wrapper = [*env_wrapper, {DISCRETIZE_WRAPPER: {"n_bins": n_bins}}]
+        hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = env_wrapper
+        saved_hyperparams["n_bins"] = n_bins
+
+    def _grid(self, entry_n_bins: int | None) -> int:
+        """
+        The grid of a Box action space: the trained model's when continuing one (``-i``), else ``--n-bins``,
+        else the entry's, else :data:`DEFAULT_N_BINS`; printed.
+
+        :raise HyperparameterError: ``--n-bins`` differs from the grid of the model given with ``-i``
+        """
+        trained = trained_n_bins(self.trained_agent, self.algo) if self.continue_training else None
+        if trained is not None and self.n_bins_argument is not None and self.n_bins_argument != trained:
+            raise HyperparameterError(f"--n-bins {self.n_bins_argument}: the model {self.trained_agent} was trained "
+                                      f"on a grid of {trained} points; drop --n-bins or give --n-bins {trained}")
+        n_bins = trained or self.n_bins_argument or entry_n_bins or DEFAULT_N_BINS
+        print(f"Discretizing the Box action space into {n_bins} bins per dimension"
+              + (" (the grid of the model being continued)" if trained is not None else ""))
+        return n_bins
 
     def _n_bins_ignored(self, reason: str) -> None:
         if self.n_bins_argument is not None:
@@ -411,6 +436,24 @@ class IntegerExperimentManager(ExperimentManager):
             return sampled
 
         return sample_with_task_params
+
+
+def trained_n_bins(path: str, algo: str) -> int | None:
+    """
+    The grid of a saved model on a Box env: integer SAC's ``policy_kwargs["n_bins"]``, or the (uniform)
+    ``nvec`` of PPO's discretized action space; None when it has none.
+
+    :param path: a model ``.zip``
+    :param algo: ``intsac`` or ``ppo``
+    """
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    if algo == "intsac":
+        return (data or {}).get("policy_kwargs", {}).get("n_bins")
+    space = (data or {}).get("action_space")
+    nvec = getattr(space, "nvec", None)
+    return int(nvec.flat[0]) if nvec is not None and len(set(nvec.flat)) == 1 else None
 
 
 def _without_discretize(env_wrapper: Any) -> list[Any]:

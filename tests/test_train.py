@@ -127,6 +127,20 @@ def test_enjoy_loads_without_a_replay_buffer(runs: Path):
     assert np.array_equal(enjoyed.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
 
 
+@pytest.mark.parametrize("algo", ["intsac", "ppo"])
+def test_continue_training_keeps_the_models_grid(runs: Path, tmp_path: Path, algo: str):
+    trained = run_dir(runs, algo, "Pendulum-v1") / "Pendulum-v1.zip"  # trained with --n-bins 9
+    result = train(algo, "Pendulum-v1", tmp_path / "other", "-i", str(trained), "--n-bins", "5", n_timesteps=300)
+    assert result.returncode == 2
+    assert "trained on a grid of 9 points; drop --n-bins or give --n-bins 9" in result.stderr
+    assert not (tmp_path / "other").exists() or not list((tmp_path / "other").rglob("*.zip"))
+    # Without --n-bins the model's grid is used (not the default 17) and recorded
+    result = train(algo, "Pendulum-v1", tmp_path / "same", "-i", str(trained), n_timesteps=300)
+    assert_ok(result)
+    assert "into 9 bins per dimension (the grid of the model being continued)" in result.stdout
+    assert saved_config(tmp_path / "same", algo, "Pendulum-v1")["n_bins"] == 9
+
+
 def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path):
     first, continued = tmp_path / "first", tmp_path / "continued"
     assert_ok(train("intsac", "Pendulum-v1", first, "--n-bins", "9", "--save-replay-buffer", n_timesteps=200))
