@@ -71,7 +71,9 @@ def as_integers(values: np.ndarray, nvec: np.ndarray, what: str = "action") -> n
     if values.shape[-1:] != nvec.shape:
         raise ValueError(f"{what} has shape {values.shape}, expected (..., {len(nvec)}) for nvec={nvec.tolist()}")
     a_int = np.rint(values)
-    tolerance = np.maximum(1e-4, 1e-6 * (nvec - 1))
+    # float32 grid values x = 2 a / (n - 1) - 1 carry an error of about 6e-8 (n - 1) back on a: allow 4x that,
+    # and never a quarter of the step between two integers or more (which would read 2.4 as 2)
+    tolerance = np.minimum(0.25, np.maximum(1e-4, 2.5e-7 * (nvec - 1)))
     off_grid = ~np.isfinite(values) | (np.abs(values - a_int) > tolerance) | (a_int < 0) | (a_int > nvec - 1)
     if np.any(off_grid):
         raise ValueError(

@@ -74,6 +74,10 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.action_space = IntegerBox(nvec)
 
     def action(self, action: np.ndarray) -> np.ndarray | int:
+        """One action of the :class:`IntegerBox` (shape ``(K,)``) as the env's own action."""
+        if np.shape(action) != self.action_space.shape:  # a batch belongs to VecMultiDiscreteToBox
+            raise ValueError(f"action has shape {np.shape(action)}, expected {self.action_space.shape} (one action "
+                             "of this env; for a batch of envs wrap the VecEnv with VecMultiDiscreteToBox)")
         return box_to_integer_action(action, self.env.action_space)
 
 

@@ -495,6 +495,9 @@ def test_render_rgb_array(data_dir):
     second = env.render()
     assert second.shape == first.shape and np.any(first != second)
     assert PowerGymEnv("13Bus", data_dir=data_dir).render() is None
+    env.close()
+    with pytest.raises(RuntimeError, match="the env is closed"):
+        env.render()
 
 
 # ---------------------------------------------------------------------------------------------- training

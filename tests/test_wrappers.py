@@ -15,15 +15,17 @@ INTEGER_SPACES = [spaces.Discrete(5), spaces.Discrete(3, start=-1), spaces.Multi
                   spaces.MultiDiscrete([4, 4], start=[1, -2])]
 
 
-def wrapped_envs():
-    yield MultiDiscreteToBox(gym.make("CartPole-v1"))
-    yield Discretize(gym.make("Pendulum-v1"), 9)
-    yield MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 17))
-    yield MultiDiscreteToBox(RecordActionEnv(spaces.MultiDiscrete([2, 33, 5])))
+WRAPPED_ENVS = {
+    "cartpole": lambda: MultiDiscreteToBox(gym.make("CartPole-v1")),
+    "pendulum-d9": lambda: Discretize(gym.make("Pendulum-v1"), 9),
+    "pendulum-d17-box": lambda: MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 17)),
+    "multidiscrete": lambda: MultiDiscreteToBox(RecordActionEnv(spaces.MultiDiscrete([2, 33, 5]))),
+}
 
 
-@pytest.mark.parametrize("env", wrapped_envs(), ids=["cartpole", "pendulum-d9", "pendulum-d17-box", "multidiscrete"])
-def test_check_env(env):
+@pytest.mark.parametrize("name", list(WRAPPED_ENVS))
+def test_check_env(name):
+    env = WRAPPED_ENVS[name]()
     gym_check_env(env, skip_render_check=True)
     sb3_check_env(env, warn=False)
 
@@ -71,7 +73,7 @@ def test_integer_box_samples_uniformly_on_grid():
 
 
 @pytest.mark.parametrize("bad", [np.array([0.5, 3, 1]), np.array([2, 3, 1]), np.array([-1, 0, 0]),
-                                 np.array([np.nan, 0, 0]), np.array([0, 0])])
+                                 np.array([np.nan, 0, 0]), np.array([0, 0]), np.array([[1, 2, 0]])])
 def test_off_grid_actions_are_rejected(bad):
     env = MultiDiscreteToBox(RecordActionEnv(spaces.MultiDiscrete([2, 33, 5])))
     env.reset(seed=0)
@@ -85,6 +87,16 @@ def test_float_rounding_is_tolerated_but_not_more():
     assert as_integers(np.array([7 + 3e-6]), nvec) == 7
     with pytest.raises(ValueError):
         as_integers(np.array([7.01]), nvec)
+
+
+@pytest.mark.parametrize("n", [33, 10_000, 1_000_000])
+def test_large_grids_read_float32_grid_values_and_refuse_off_grid_ones(n):
+    nvec = np.array([n])
+    a = np.random.default_rng(0).integers(0, n, size=(1000, 1))
+    x = grid_value(a.astype(np.float32), nvec.astype(np.float32))  # what the actor hands on, in float32
+    np.testing.assert_array_equal(grid_index(x, nvec), a)
+    with pytest.raises(ValueError, match="not on the integer grid"):
+        as_integers(np.array([2.4]), nvec)  # never rounded to 2, however large the grid
 
 
 @pytest.mark.parametrize("n_bins", [2, 9, 17])

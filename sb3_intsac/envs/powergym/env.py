@@ -476,6 +476,8 @@ class PowerGymEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        if self.circuit is None:
+            raise RuntimeError("the env is closed: render() needs an open env")
         from .render import render_feeder
 
         return render_feeder(self)
