@@ -33,6 +33,16 @@ def data_dir() -> Path:
     return powergym_data_dir()
 
 
+@pytest.fixture
+def powergym_data_env(data_dir: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """
+    The data folder, also as ``$SB3_INTSAC_POWERGYM_DATA`` for this test: for code under test that finds the
+    data the way a user's code does (by the variable, else the user cache), in this process.
+    """
+    monkeypatch.setenv(DATA_ENV_VAR, str(data_dir))
+    return data_dir
+
+
 @pytest.fixture(autouse=True)
 def one_thread():
     """Tiny networks on a shared machine: one torch thread is several times faster than two."""

@@ -355,7 +355,9 @@ def test_ray_local_instance(tmp_path, data_dir):
         (["--envs", "NoSuchEnv-v0", "--algos", "intsac"], "unknown environment"),
     ],
 )
-def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message):
+def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message, request):
+    if any(arg.startswith("PowerGym-") for arg in args):
+        request.getfixturevalue("powergym_data_env")  # the runner builds the env to read its action space
     with pytest.raises(ValueError, match=message):
         compare.make_runs(compare.parse_args(["--out", str(tmp_path), *args]))
 
@@ -464,7 +466,7 @@ def test_time_to_a_good_policy(tmp_path):
     assert areas["intsac"]["vs"] == "ppo" and areas["intsac"]["ratio or difference [95% CI]"].startswith("difference")
 
 
-def test_presets_and_overrides(tmp_path):
+def test_presets_and_overrides(tmp_path, powergym_data_env):
     runs = compare.make_runs(compare.parse_args(["--preset", "powergym", "--envs", "PowerGym-8500Node-v0",
                                                  "--seeds", "2", "--update-to-data", "0.25"]))
     assert [(r["algo"], r["seed"]) for r in runs] == [(a, s) for a in ("intsac", "ppo", "random", "dss") for s in (0, 1)]

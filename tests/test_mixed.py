@@ -288,12 +288,11 @@ def test_onnx_export_of_a_mixed_policy(tmp_path):
 
 # ------------------------------------------------------------------------------------------------------- PowerGym
 @pytest.mark.parametrize("feeder", ["13Bus", "34Bus"])
-def test_powergym_continuous_battery(feeder, data_dir, monkeypatch):
+def test_powergym_continuous_battery(feeder, powergym_data_env):
     """Upstream's _cbat variants: Tuple(MultiDiscrete capacitors and taps, Box battery power)."""
     pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (dss-python)")
-    import sb3_intsac.envs.powergym as pg
+    import sb3_intsac.envs.powergym  # noqa: F401 (registers the envs)
 
-    monkeypatch.setenv(pg.DATA_ENV_VAR, str(data_dir))
     env = gym.make(f"PowerGym-{feeder}-v0", continuous_battery=True)
     assert isinstance(env.action_space, spaces.Tuple)
     nvec = env.action_space[0].nvec.tolist()
