@@ -66,6 +66,21 @@ COMMAND_LINE_KEYS = {
     "tensorboard_log": "--tensorboard-log",
 }
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
+# Numeric hyperparameters of SB3's algorithms: (kind, lowest, highest, lowest included); kind "int" or "float"
+NUMBER_KEYS: dict[str, tuple[str, float, float, bool]] = {
+    "batch_size": ("int", 1, float("inf"), True),
+    "buffer_size": ("int", 1, float("inf"), True),
+    "learning_starts": ("int", 0, float("inf"), True),
+    "n_steps": ("int", 1, float("inf"), True),
+    "n_epochs": ("int", 1, float("inf"), True),
+    "n_envs": ("int", 1, float("inf"), True),
+    "gamma": ("float", 0, 1, False),
+    "gae_lambda": ("float", 0, 1, True),
+    "tau": ("float", 0, 1, False),
+    "target_entropy_fraction": ("float", 0, 1, False),
+    "max_grad_norm": ("float", 0, float("inf"), False),
+    "vf_coef": ("float", 0, float("inf"), True),
+}
 
 
 class HyperparameterError(ValueError):
@@ -231,6 +246,8 @@ def _check_value(key: str, value: Any) -> None:
         float(initial_value)
     elif key == "n_timesteps":
         int(value)
+    elif key in NUMBER_KEYS:
+        _check_number(value, *NUMBER_KEYS[key])
     elif key == "n_bins":
         if not isinstance(value, int) or value < 2:
             raise ValueError("expected an integer >= 2")
@@ -239,6 +256,16 @@ def _check_value(key: str, value: Any) -> None:
             if isinstance(name, str):
                 module, _, attribute = name.rpartition(".")
                 getattr(importlib.import_module(module), attribute)
+
+
+def _check_number(value: Any, kind: str, low: float, high: float, low_included: bool) -> None:
+    """A number of the right kind in ``[low, high]`` (``(low, high]`` unless ``low_included``)."""
+    integral = isinstance(value, int) or (isinstance(value, float) and value.is_integer() and kind == "int")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind == "int" and not integral):
+        raise ValueError(f"expected {'an integer' if kind == 'int' else 'a number'}")
+    if not (low <= value <= high) or (value == low and not low_included):
+        bracket = "[" if low_included else "("
+        raise ValueError(f"expected a value in {bracket}{low:g}, {high:g}]")
 
 
 def _select_entry(hyperparams_dict: dict[str, Any], env_id: str, is_atari: bool) -> tuple[str, dict[str, Any]]:

@@ -325,8 +325,15 @@ def test_unknown_algo_or_env_lists_the_choices(tmp_path: Path, args: list[str], 
         ),
         ("default:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_rate: fast\n", ["'learning_rate'", "'default'"]),
         ("Pendulum-v1:\n  n_timesteps: 100\n   policy: MlpPolicy\n", ["line 3"]),
+        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  batch_size: large\n",
+         ["'batch_size'", "'large'", "expected an integer"]),
+        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  gamma: 1.5\n",
+         ["'gamma'", "1.5", "expected a value in (0, 1]"]),
+        ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  learning_starts: -5\n",
+         ["'learning_starts'", "expected a value in [0, inf]"]),
     ],
-    ids=["unknown key", "bad policy_kwargs", "bad schedule", "syntax error"],
+    ids=["unknown key", "bad policy_kwargs", "bad schedule", "syntax error", "batch size not a number",
+         "gamma out of range", "negative learning_starts"],
 )  # fmt: skip
 def test_malformed_yaml_names_file_and_key(tmp_path: Path, content: str, expected: list[str]):
     config = tmp_path / "broken.yml"
