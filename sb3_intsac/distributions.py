@@ -117,7 +117,8 @@ class IntegerDistribution(Distribution):
         self.logits = logits  # (batch, K, n_max)
         self.log_normalizer = th.logsumexp(logits, dim=-1)  # (batch, K): log sum_j exp(logits_kj)
         if not bool(th.isfinite(self.log_normalizer).all()):  # NaN or +inf in some logit (cheaper than checking all)
-            raise ValueError("the actor produced non-finite logits (NaN or inf): training has diverged")
+            raise ValueError("the actor produced non-finite logits (NaN or inf) from finite observations: training "
+                             "has diverged (its weights are not finite, or too large)")
         self.sampled_index = self.sampled_one_hot = None
         return self
 

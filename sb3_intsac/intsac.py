@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_intsac.mixed import MixedBox, MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
-from sb3_intsac.spaces import check_finite_box, grid_index, grid_value
+from sb3_intsac.spaces import check_finite, check_finite_box, grid_index, grid_value
 from sb3_intsac.wrappers import (
     MixedLayout,
     MixedToBox,
@@ -117,7 +117,7 @@ class IntegerSAC(SAC):
         else:
             raise TypeError(
                 f"IntegerSAC supports Box (with n_bins), MultiDiscrete, Discrete and Tuple/Dict (of those) action "
-                f"spaces, not {space} (MultiBinary action spaces are not supported yet)"
+                f"spaces; {type(space).__name__} action spaces ({space}) are not supported yet"
             )
         return SAC._wrap_env(env, verbose, monitor_wrapper)
 
@@ -183,6 +183,17 @@ class IntegerSAC(SAC):
         if n_continuous:
             buffer_action = np.concatenate([buffer_action, continuous], axis=1)
         return self.policy.unscale_action(buffer_action), buffer_action
+
+    def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray, new_obs: Any, reward: np.ndarray,
+                          dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """SB3's, after checking what the env returned: a NaN is named where it came from, not at the actor."""
+        step = f"at step {self.num_timesteps}"
+        check_finite(reward, f"reward the env returned {step}")
+        check_finite(new_obs, f"observation the env returned {step}")
+        for info in infos:
+            if "terminal_observation" in info:
+                check_finite(info["terminal_observation"], f"final observation of the episode ending {step}")
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def learn(
         self: SelfIntegerSAC,

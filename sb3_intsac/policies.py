@@ -19,7 +19,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from sb3_intsac.distributions import IntegerDistribution
-from sb3_intsac.spaces import IntegerBox, check_finite_box, check_nvec
+from sb3_intsac.spaces import IntegerBox, check_finite, check_finite_box, check_nvec
 
 # Keys of SACPolicy's actor arguments that only its Gaussian actor has.
 _GAUSSIAN_ACTOR_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
@@ -247,6 +247,10 @@ class IntegerSACPolicy(SACPolicy):
             gumbel_rao_samples=self.gumbel_rao_samples,
         )
         return data
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        check_finite(observation, "observation")  # not "training has diverged": the input is at fault
+        return super()._predict(observation, deterministic)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:  # type: ignore[override]
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)

@@ -44,6 +44,20 @@ def check_finite_box(space: spaces.Box) -> None:
         raise ValueError(f"a Box with infinite bounds cannot be discretized: {space}")
 
 
+def check_finite(values: Any, what: str) -> None:
+    """
+    :param values: an array, a tensor, or a dict of them (a ``Dict`` observation)
+    :param what: what they are, for the message (``"observation"``, ``"reward"``)
+    :raises ValueError: some entry is NaN or infinite, naming ``what`` (and the key of a dict)
+    """
+    items = values.items() if isinstance(values, dict) else [(None, values)]
+    for key, value in items:
+        finite = value.isfinite().all() if hasattr(value, "isfinite") else np.isfinite(np.asarray(value)).all()
+        if not bool(finite):
+            name = what if key is None else f"{what}[{key!r}]"
+            raise ValueError(f"the {name} has NaN or infinite entries: {value}")
+
+
 def grid_value(a_int: ArrayLike, nvec: ArrayLike) -> ArrayLike:
     """
     Map integers to the endpoint grid of [-1, 1]: ``x = 2 * a / (n - 1) - 1``.

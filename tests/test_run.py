@@ -131,10 +131,12 @@ class ActionSpaceEnv(gym.Env):
         return np.zeros(2, np.float32), 0.0, False, False, {}
 
 
-@pytest.mark.parametrize("space", [spaces.MultiBinary(2), spaces.MultiBinary([2, 2])], ids=["multibinary", "multibinary-2d"])
+@pytest.mark.parametrize("space", [spaces.MultiBinary(2), spaces.MultiBinary([2, 2]), spaces.Text(5),
+                                   spaces.Graph(spaces.Box(0, 1, (2,)), spaces.Discrete(2))],
+                         ids=["multibinary", "multibinary-2d", "text", "graph"])
 def test_unsupported_action_spaces(space):
-    # Tuple and Dict action spaces are supported (tests/test_mixed.py); MultiBinary is not.
-    with pytest.raises(TypeError, match="not supported yet"):
+    # Tuple and Dict action spaces are supported (tests/test_mixed.py); these are not, and the message names them
+    with pytest.raises(TypeError, match=f"{type(space).__name__} action spaces .* are not supported yet"):
         IntegerSAC("MlpPolicy", ActionSpaceEnv(space))
 
 
@@ -162,3 +164,31 @@ def test_bad_input():
         IntegerSACPolicy(spaces.Box(-1, 1, (2,)), spaces.Discrete(3), lambda _: 1e-3)
     with pytest.raises(TypeError, match="log_std_init"):
         IntegerSACPolicy(spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (2,)), lambda _: 1e-3, n_bins=3, log_std_init=-3)
+
+
+@pytest.mark.parametrize("broken, message", [
+    ("observation", "observation the env returned at step 3 has NaN"),
+    ("reward", "reward the env returned at step 3 has NaN"),
+])
+def test_a_nan_from_the_env_is_named_where_it_came_from(broken, message):
+    class BrokenEnv(gym.Env):
+        observation_space = spaces.Box(-1, 1, (2,), np.float32)
+        action_space = spaces.MultiDiscrete([3])
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.t = 0
+            return np.zeros(2, np.float32), {}
+
+        def step(self, action):
+            self.t += 1
+            obs, reward = np.zeros(2, np.float32), 0.0
+            if self.t == 3:
+                obs, reward = (np.array([np.nan, 0], np.float32), 0.0) if broken == "observation" else (obs, np.nan)
+            return obs, reward, False, False, {}
+
+    model = IntegerSAC("MlpPolicy", BrokenEnv(), learning_starts=1, policy_kwargs=dict(net_arch=[8]), seed=0)
+    with pytest.raises(ValueError, match=message):
+        model.learn(10)
+    with pytest.raises(ValueError, match="the observation has NaN or infinite entries"):
+        model.predict(np.array([np.inf, 0], np.float32))
