@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -28,6 +29,20 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
         server = self.server
         path = self.path.lstrip("/")
         server.requests.append(path)
+        if path in server.trickle:  # one byte every 50 ms: the per-read timeout never fires (bounded: 10 s)
+            body = (Path(self.directory) / path).read_bytes()
+            self.send_response(200)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            try:
+                for k in range(min(len(body), 200)):
+                    self.wfile.write(body[k:k + 1])
+                    self.wfile.flush()
+                    time.sleep(0.05)
+            except OSError:  # the client gave up
+                pass
+            self.close_connection = True
+            return
         if path in server.corrupt or path in server.truncate:
             body = (Path(self.directory) / path).read_bytes()
             if path in server.corrupt:
@@ -50,7 +65,7 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
 def server(data_dir):
     handler = lambda *a, **kw: _Handler(*a, directory=str(data_dir), **kw)
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    httpd.requests, httpd.corrupt, httpd.truncate = [], set(), set()
+    httpd.requests, httpd.corrupt, httpd.truncate, httpd.trickle = [], set(), set(), set()
     httpd.url = f"http://127.0.0.1:{httpd.server_address[1]}/"
     thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
     thread.start()
@@ -120,7 +135,52 @@ def test_offline_and_stalled_servers_give_one_clear_error(tmp_path):
         url = f"http://127.0.0.1:{stalled.getsockname()[1]}/"
         with pytest.raises(data.PowerGymDownloadError, match="timed out"):
             data.fetch(tmp_path, FILES_13BUS[:1], base_url=url, timeout=0.5)
-    assert _leftovers(tmp_path) == []
+    assert list(tmp_path.rglob("*")) == []  # no file and no empty folder
+
+
+def test_a_trickling_server_hits_the_deadline_and_leaves_nothing(server, tmp_path):
+    target = "systems/13Bus/IEEE13Nodeckt_daily.dss"
+    server.trickle.add(target)
+    dest = tmp_path / "cache"
+    start = time.monotonic()
+    with pytest.raises(data.PowerGymDownloadError, match="too slow.*deadline"):
+        data.fetch(dest, [target], base_url=server.url, timeout=5, deadline=0.5)
+    assert time.monotonic() - start < 5
+    assert not dest.exists()  # no .part file, no empty folders
+
+
+def test_sigterm_during_a_download_leaves_no_part_file(server, tmp_path):
+    target = "systems/13Bus/IEEE13Nodeckt_daily.dss"
+    server.trickle.add(target)
+    dest = tmp_path / "cache"
+    code = (f"from sb3_intsac.envs.powergym import data\n"
+            f"data.fetch({str(dest)!r}, [{target!r}], base_url={server.url!r}, timeout=30, deadline=60)")
+    process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while not list(dest.rglob("*.part")) and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.02)
+    assert list(dest.rglob("*.part")), "the download must be in flight"
+    process.terminate()
+    process.wait(timeout=30)
+    assert process.returncode != 0
+    assert not dest.exists() or not [p for p in dest.rglob("*")], "a .part file or an empty folder was left"
+
+
+def test_a_folder_that_cannot_be_written_is_not_called_offline(server, tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    with pytest.raises(data.PowerGymDataError, match="cannot write the PowerGym data into") as error:
+        data.fetch(blocker / "cache", FILES_13BUS[:1], base_url=server.url)
+    assert "offline" not in str(error.value)
+
+
+def test_download_cli_refuses_what_is_not_a_url(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "sb3_intsac.envs.powergym", "download", "--dest", str(tmp_path),
+                             "--url", "notaurl"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "argument --url: 'notaurl' is not a URL" in result.stderr
+    with pytest.raises(ValueError, match="not a URL"):
+        data.fetch(tmp_path, FILES_13BUS[:1], base_url="notaurl")
 
 
 def test_missing_required_file_on_server(server, tmp_path, data_dir):

@@ -15,12 +15,18 @@ def main(argv=None) -> int:
     dl.add_argument("--dest", default=None, help="target folder (default: the per-user cache)")
     dl.add_argument("--url", default=None, help=f"base URL (default: ${data.URL_ENV_VAR}, else upstream on GitHub)")
     dl.add_argument("--timeout", type=float, default=30.0, help="seconds before a stalled download is given up")
+    dl.add_argument("--deadline", type=float, default=600.0, help="seconds for the whole download (default 600)")
     ve = sub.add_parser("verify", help="check a data folder against the manifest")
     ve.add_argument("folder", nargs="?", default=None, help=f"default: ${data.DATA_ENV_VAR}, else the user cache")
     args = parser.parse_args(argv)
+    if args.command == "download" and args.url is not None:
+        try:
+            data.check_base_url(args.url)
+        except ValueError as exc:
+            parser.error(f"argument --url: {exc}")
     try:
         if args.command == "download":
-            root = data.fetch(args.dest, base_url=args.url, timeout=args.timeout)
+            root = data.fetch(args.dest, base_url=args.url, timeout=args.timeout, deadline=args.deadline)
             print(f"PowerGym data ready in {root}")
             print(f"(point {data.DATA_ENV_VAR} there, or leave it unset to use the user cache)")
         else:

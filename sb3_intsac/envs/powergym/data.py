@@ -15,18 +15,23 @@ time out, and an unreachable server gives one error that says what to set instea
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import http.client
 import os
-import sys
+import signal
 import tempfile
+import threading
+import time
 import urllib.error
+import urllib.parse
 import urllib.request
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from sb3_intsac.cache import user_cache_dir
 
@@ -99,7 +104,7 @@ def verify_file(root: Path, entry: ManifestEntry) -> None:
     path = root / entry.path
     try:
         st = path.stat()
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         raise PowerGymDataError(f"PowerGym data file missing: {path}. {HOW_TO_GET}") from None
     key = (str(path), st.st_size, st.st_mtime_ns, entry.sha1)
     if key in _verified:
@@ -208,16 +213,28 @@ def find_data_dir(
     return root
 
 
-def _download_one(url: str, dest: Path, entry: ManifestEntry, timeout: float) -> None:
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".part")
+def _download_one(url: str, dest: Path, entry: ManifestEntry, timeout: float, deadline: float) -> None:
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".part")
+    except OSError as exc:  # the machine may well be online: it is the folder
+        raise PowerGymDataError(
+            f"cannot write the PowerGym data into {dest.parent} ({exc.strerror or exc}). Make it writable, or set "
+            f"{DATA_ENV_VAR} to a folder holding upstream's systems/ (or pass data_dir=)."
+        ) from None
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout) as response:
             expected = response.headers.get("Content-Length")
             received = 0
             while True:
-                chunk = response.read(1 << 16)
+                if time.monotonic() > deadline:  # a server that trickles bytes never trips the per-read timeout
+                    raise PowerGymDownloadError(
+                        f"download of {url} is too slow: not done within the deadline ({received} bytes so far); "
+                        "nothing was written. Try again later, give a longer --deadline, or use a mirror "
+                        f"({URL_ENV_VAR})."
+                    )
+                chunk = response.read1(1 << 16)  # what has arrived: the deadline is checked as bytes come
                 if not chunk:
                     break
                 out.write(chunk)
@@ -240,30 +257,86 @@ def _download_one(url: str, dest: Path, entry: ManifestEntry, timeout: float) ->
             tmp.unlink()
 
 
+def check_base_url(base_url: str) -> str:
+    """
+    :return: ``base_url`` ending in ``/``
+    :raise ValueError: it is not an ``http://``, ``https://`` or ``file://`` URL
+    """
+    parsed = urllib.parse.urlparse(base_url)
+    if parsed.scheme not in ("http", "https", "file") or (parsed.scheme != "file" and not parsed.netloc):
+        raise ValueError(f"{base_url!r} is not a URL: expected http://HOST/..., https://HOST/... or file:///...")
+    return base_url if base_url.endswith("/") else base_url + "/"
+
+
+@contextlib.contextmanager
+def _cleanup_on_sigterm() -> Iterator[None]:
+    """Turn SIGTERM into an exception while downloading, so that the ``.part`` file in flight is removed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _remove_empty_folders(root: Path, keep_root: bool) -> None:
+    """Remove the empty folders a failed download left under ``root`` (and ``root`` unless ``keep_root``)."""
+    if not root.is_dir():
+        return
+    for folder in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            folder.rmdir()  # only succeeds when empty
+    if not keep_root:
+        with contextlib.suppress(OSError):
+            root.rmdir()
+
+
 def fetch(
     dest: str | Path | None = None,
     paths: Iterable[str] | None = None,
     base_url: str | None = None,
     timeout: float = 30.0,
+    deadline: float = 600.0,
 ) -> Path:
     """Download (the named, else all) manifest files into ``dest`` that are not already there and valid.
+
+    A file is written only once complete and verified (a temporary ``.part`` file is renamed); a failed or
+    interrupted download (an exception, Ctrl-C, SIGTERM) leaves neither ``.part`` files nor empty folders.
 
     :param dest: target data folder (default: the per-user cache)
     :param paths: manifest paths (default: every file of the manifest)
     :param base_url: where ``<base_url><path>`` is served (default: ``$SB3_INTSAC_POWERGYM_URL``, else
         upstream's pinned commit on GitHub)
-    :param timeout: seconds before a stalled connection is given up
+    :param timeout: seconds before a stalled connection (no byte at all) is given up
+    :param deadline: seconds for the whole download, however the server trickles its bytes
     :return: the data folder
+    :raise ValueError: ``base_url`` is not a URL, or a path is not in the manifest
     """
     manifest = load_manifest()
     root = Path(dest).expanduser() if dest is not None else default_cache_dir()
-    base_url = base_url or os.environ.get(URL_ENV_VAR) or DEFAULT_BASE_URL
-    if not base_url.endswith("/"):
-        base_url += "/"
+    base_url = check_base_url(base_url or os.environ.get(URL_ENV_VAR) or DEFAULT_BASE_URL)
     wanted = list(paths) if paths is not None else list(manifest)
     unknown = [p for p in wanted if p not in manifest]
     if unknown:
         raise ValueError(f"not in the PowerGym manifest: {unknown}")
+    root_existed = root.is_dir()
+    try:
+        with _cleanup_on_sigterm():
+            _fetch_files(root, manifest, wanted, base_url, timeout, time.monotonic() + deadline)
+    except BaseException:
+        _remove_empty_folders(root, keep_root=root_existed)
+        raise
+    return root
+
+
+def _fetch_files(root: Path, manifest: dict[str, ManifestEntry], wanted: list[str], base_url: str, timeout: float,
+                 deadline: float) -> None:
     for p in wanted:
         entry = manifest[p]
         try:
@@ -273,7 +346,7 @@ def fetch(
             pass
         url = base_url + p
         try:
-            _download_one(url, root / p, entry, timeout)
+            _download_one(url, root / p, entry, timeout, deadline)
         except urllib.error.HTTPError as exc:
             if p in OPTIONAL_FILES:
                 warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped")
@@ -293,4 +366,3 @@ def fetch(
                 f"Set {DATA_ENV_VAR} to a folder holding upstream's systems/ (a checkout of "
                 f"{UPSTREAM_REPO}@{UPSTREAM_COMMIT[:7]}), pass data_dir=, or set {URL_ENV_VAR} to a mirror."
             ) from None
-    return root
