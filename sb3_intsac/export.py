@@ -142,8 +142,24 @@ def load_model(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
     """
     Load a model saved by :class:`~sb3_intsac.IntegerSAC` or by stock SAC with an integer policy.
 
-    :raises TypeError: the model's actor is not an integer actor
+    :raises TypeError: the model is not an integer SAC model (a PPO or Gaussian SAC model, say)
+    :raises ValueError: the file is not a readable SB3 model (corrupt or of another kind)
     """
+    import zipfile
+
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from sb3_intsac.policies import IntegerSACPolicy
+
+    try:
+        data, _, _ = load_from_zip_file(path, device=device, load_data=True)
+    except (zipfile.BadZipFile, ValueError, KeyError, EOFError) as error:
+        raise ValueError(f"{path} is not a readable SB3 model file ({error})") from error
+    policy_class = (data or {}).get("policy_class")
+    if not (isinstance(policy_class, type) and issubclass(policy_class, IntegerSACPolicy)):
+        name = getattr(policy_class, "__name__", policy_class)
+        raise TypeError(f"export supports integer SAC models (IntegerSAC, or SAC with IntegerSACPolicy); {path} "
+                        f"holds a model with the policy {name}")
     model = IntegerSAC.load(path, device=device)
     actor = getattr(model.policy, "actor", None)
     if not isinstance(getattr(actor, "action_dist", None), IntegerDistribution):
@@ -371,19 +387,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--opset", type=int, default=DEFAULT_OPSET, help=f"ONNX opset (default {DEFAULT_OPSET})")
     parser.add_argument("--n-check", type=int, default=1000, help="observations compared with onnxruntime (0: skip)")
     args = parser.parse_args(argv)
-
-    model_path, stats_path = find_run_files(args.run_or_model, best=args.best)
-    if args.vecnormalize:
-        stats_path = Path(args.vecnormalize)
-    if args.no_vecnormalize:
-        stats_path = None
-    model = load_model(model_path)
-    normalization = load_vec_normalize(stats_path) if stats_path is not None else None
+    try:
+        model_path, stats_path = find_run_files(args.run_or_model, best=args.best)
+        if args.vecnormalize:
+            stats_path = Path(args.vecnormalize)
+        if args.no_vecnormalize:
+            stats_path = None
+        model = load_model(model_path)
+        normalization = load_vec_normalize(stats_path) if stats_path is not None else None
+    except (FileNotFoundError, TypeError, ValueError) as error:  # the input is not what export takes
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     onnx_path = export_onnx(model, args.onnx, normalization, opset=args.opset)
     statistics = f" with the observation statistics of {stats_path}" if normalization else ""
     print(f"wrote {onnx_path} from {model_path}{statistics}")
     if args.n_check > 0:
-        report = check_onnx(onnx_path, model, normalization, n_observations=args.n_check)
+        try:
+            report = check_onnx(onnx_path, model, normalization, n_observations=args.n_check)
+        except AssertionError as error:  # the graph does not do what the policy does
+            print(f"error: {error}", file=sys.stderr)
+            return 1
         print(f"onnxruntime matches PyTorch on {report['n_observations']} observations "
               f"(integer mismatches: {report['integer_mismatches']}, "
               f"largest float difference: {report['max_float_error']:.3g})")

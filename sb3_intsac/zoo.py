@@ -17,6 +17,7 @@ import difflib
 import functools
 import importlib
 import inspect
+import io
 import sys
 import types
 from collections.abc import Callable, Iterator
@@ -503,6 +504,19 @@ def _check_env(parser: argparse.ArgumentParser, env_id: str, gym_packages: list[
         parser.error(f"argument --env: unknown environment '{env_id}'{hint}\nRegistered environments: {', '.join(registered)}")
 
 
+def _check_run_exists(parser: argparse.ArgumentParser, parsed: argparse.Namespace) -> None:
+    """``enjoy`` needs a trained run: look it up as rl_zoo3's ``enjoy`` will, and say so plainly if there is none."""
+    from rl_zoo3.utils import get_model_path
+
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # "Loading latest experiment, id=..." comes again later
+            get_model_path(parsed.exp_id, parsed.folder, parsed.algo, parsed.env, parsed.load_best,
+                           parsed.load_checkpoint, parsed.load_last_checkpoint)
+    except (AssertionError, ValueError) as error:
+        if "rl-trained-agents" not in parsed.folder:  # rl_zoo3 downloads those from the hub
+            parser.error(f"{error} (train one with python -m sb3_intsac.train, or give -f / --exp-id)")
+
+
 def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
     """
     An ``ArgumentParser`` for rl_zoo3's ``train()`` / ``enjoy()`` that knows the launcher's extras.
@@ -527,6 +541,8 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
             if command == "train" and parsed.n_bins is not None and parsed.n_bins < 2:
                 self.error("argument --n-bins: must be at least 2")
             _check_env(self, str(parsed.env), parsed.gym_packages)
+            if command == "enjoy":
+                _check_run_exists(self, parsed)
             return parsed
 
     return LauncherArgumentParser
@@ -577,9 +593,19 @@ def run(command: str) -> None:
         patches["ExperimentManager"] = IntegerExperimentManager
     else:
         patches["ALGOS"] = {**ALGOS, "intsac": EnjoyIntegerSAC}
+    try:
+        from sb3_intsac.envs.powergym import PowerGymDataError, PowerGymDownloadError
+
+        data_errors: tuple[type[Exception], ...] = (PowerGymDataError, PowerGymDownloadError)
+    except ImportError:  # no powergym extra: no PowerGym env either
+        data_errors = ()
     with _patched(module, patches):
         try:
             getattr(module, command)()
         except HyperparameterError as error:
             print(f"error: {error}", file=sys.stderr)
             sys.exit(2)
+        except data_errors as error:  # the env's data: its own clear message, not a traceback before it
+            print(f"error: {error}", file=sys.stderr)
+            sys.exit(1)
+

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
-from stable_baselines3 import SAC
+from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.envs import SimpleMultiObsEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -160,8 +160,16 @@ def test_errors(tmp_path):
         find_run_files(tmp_path)
     gaussian = SAC("MlpPolicy", "Pendulum-v1", **{**TINY, "learning_starts": 100})
     gaussian.save(tmp_path / "gaussian.zip")
-    with pytest.raises(TypeError, match="IntegerSACPolicy|not an integer SAC model"):
+    with pytest.raises(TypeError, match="export supports integer SAC models.*policy SACPolicy"):
         load_model(tmp_path / "gaussian.zip")
+    PPO("MlpPolicy", "CartPole-v1", n_steps=32, batch_size=32).save(tmp_path / "ppo.zip")
+    (tmp_path / "corrupt.zip").write_bytes(b"PK\x03\x04 not really a zip")
+    for name, message, code in (("ppo.zip", "export supports integer SAC models.*ActorCriticPolicy", 2),
+                                ("corrupt.zip", "not a readable SB3 model file", 2), ("none.zip", "no run folder", 2)):
+        result = subprocess.run([sys.executable, "-m", "sb3_intsac.export", str(tmp_path / name), "--onnx",
+                                 str(tmp_path / "x.onnx")], capture_output=True, text=True, timeout=120)
+        assert result.returncode == code and "Traceback" not in result.stderr, result.stderr
+        assert re.search(f"^error: .*{message}", result.stderr, re.MULTILINE), result.stderr
     multi_obs = IntegerSAC("MultiInputPolicy", SimpleMultiObsEnv(), **TINY)
     with pytest.raises(TypeError, match="Box observation"):
         export_onnx(multi_obs, tmp_path / "multi.onnx")

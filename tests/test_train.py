@@ -470,3 +470,26 @@ def test_nvec_in_policy_kwargs_is_kept(tmp_path: Path):
         else:
             with pytest.raises(zoo.HyperparameterError, match="nvec"):
                 manager.read_hyperparameters()
+
+
+def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on: the machine is "offline"
+        s.bind(("127.0.0.1", 0))
+        offline = f"http://127.0.0.1:{s.getsockname()[1]}/"
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache"), "SB3_INTSAC_POWERGYM_URL": offline}
+    env.pop("SB3_INTSAC_POWERGYM_DATA", None)
+    result = subprocess.run([sys.executable, "-m", "sb3_intsac.train", "--algo", "intsac", "--env", "PowerGym-13Bus-v0",
+                             "-n", "100", "-f", str(tmp_path / "logs")], cwd=tmp_path, env=env, capture_output=True,
+                            text=True, timeout=TIMEOUT)  # fmt: skip
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert "error: could not download PowerGym data" in result.stderr and "SB3_INTSAC_POWERGYM_DATA" in result.stderr
+    result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f", str(tmp_path / "none"),
+                        "--no-render", cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert "error: The " in result.stderr and "folder was not found" in result.stderr
+    (tmp_path / "empty" / "intsac").mkdir(parents=True)
+    result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f", str(tmp_path / "empty"),
+                        "--no-render", "--exp-id", "3", cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr and "Pendulum-v1_3 folder was not found" in result.stderr

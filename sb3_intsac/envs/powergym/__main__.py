@@ -1,9 +1,13 @@
-"""``python -m sb3_intsac.envs.powergym download|verify``: fetch or check PowerGym's circuit data."""
+"""``python -m sb3_intsac.envs.powergym download|verify``: fetch or check PowerGym's circuit data.
+
+Exit codes: 0 done, 1 a download or a check failed, 2 a usage or input error (a bad option, no such folder).
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from . import data
 
@@ -19,6 +23,8 @@ def main(argv=None) -> int:
     ve = sub.add_parser("verify", help="check a data folder against the manifest")
     ve.add_argument("folder", nargs="?", default=None, help=f"default: ${data.DATA_ENV_VAR}, else the user cache")
     args = parser.parse_args(argv)
+    if args.command == "verify" and args.folder is not None and not Path(args.folder).expanduser().is_dir():
+        parser.error(f"argument folder: {args.folder} is not a folder")
     if args.command == "download" and args.url is not None:
         try:
             data.check_base_url(args.url)
