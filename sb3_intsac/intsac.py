@@ -1,5 +1,6 @@
 """IntegerSAC: SB3's SAC with integer actions (aliases, on-grid warm-up, entropy target, guards)."""
 
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -37,6 +38,25 @@ MIXED_POLICY_ALIASES: dict[str, type[MixedSACPolicy]] = {
 # Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
 # Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
 DEFAULT_TARGET_ENTROPY_FRACTION = 0.1
+
+
+def warn_if_no_gradient_step(model: Any, total_timesteps: int, reset_num_timesteps: bool = True) -> bool:
+    """
+    Warn when an off-policy model's ``learn(total_timesteps)`` would end before ``learning_starts``: it would only
+    collect warm-up transitions and leave the policy untrained, which is easy to miss.
+
+    :return: whether it warned
+    """
+    learning_starts = getattr(model, "learning_starts", None)
+    if learning_starts is None:
+        return False
+    end = total_timesteps + (0 if reset_num_timesteps else model.num_timesteps)
+    if end > learning_starts:
+        return False
+    warnings.warn(f"training ends at step {end}, not past learning_starts={learning_starts}: no gradient step "
+                  "will be taken and the policy stays untrained; give more steps or a smaller learning_starts",
+                  UserWarning, stacklevel=3)
+    return True
 
 
 def own_action_space(space: spaces.Space | None) -> spaces.Space | None:
@@ -204,6 +224,7 @@ class IntegerSAC(SAC):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfIntegerSAC:
+        warn_if_no_gradient_step(self, total_timesteps, reset_num_timesteps)
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
 
     def predict(

@@ -33,7 +33,7 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, convert_offpolicy_params
 from rl_zoo3.utils import ALGOS, get_wrapper_class
 
-from sb3_intsac.intsac import IntegerSAC
+from sb3_intsac.intsac import IntegerSAC, warn_if_no_gradient_step
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
@@ -416,6 +416,9 @@ class IntegerExperimentManager(ExperimentManager):
         warm-up (``learning_starts``) continue; the replay buffer is loaded when it was saved beside the model
         (rl_zoo3's ``--save-replay-buffer``).
         """
+        if not isinstance(model, IntegerSAC):  # which warns itself
+            warn_if_no_gradient_step(model, self.n_timesteps - (model.num_timesteps if self.continue_training else 0),
+                                     reset_num_timesteps=not self.continue_training)
         if not self.continue_training:
             return super().learn(model)
         done = int(model.num_timesteps)

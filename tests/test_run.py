@@ -192,3 +192,16 @@ def test_a_nan_from_the_env_is_named_where_it_came_from(broken, message):
         model.learn(10)
     with pytest.raises(ValueError, match="the observation has NaN or infinite entries"):
         model.predict(np.array([np.inf, 0], np.float32))
+
+
+def test_a_budget_within_warm_up_warns_that_nothing_is_trained():
+    import warnings
+
+    model = IntegerSAC("MlpPolicy", identity_env(), learning_starts=100, policy_kwargs=dict(net_arch=[8]), seed=0)
+    with pytest.warns(UserWarning, match="ends at step 60, not past learning_starts=100: no gradient step"):
+        model.learn(60)
+    assert model._n_updates == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # past warm-up: no warning
+        model.learn(60, reset_num_timesteps=False)
+    assert model._n_updates > 0

@@ -493,3 +493,11 @@ def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
     result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f", str(tmp_path / "empty"),
                         "--no-render", "--exp-id", "3", cwd=tmp_path)
     assert result.returncode == 2 and "Traceback" not in result.stderr and "Pendulum-v1_3 folder was not found" in result.stderr
+
+
+@pytest.mark.parametrize("algo", ["intsac", "sac"])
+def test_launcher_warns_when_the_budget_never_leaves_warm_up(tmp_path: Path, algo: str):
+    result = train(algo, "Pendulum-v1", tmp_path / "logs", n_timesteps=100, params=["-params", "learning_starts:500",
+                                                                                  "policy_kwargs:dict(net_arch=[8])"])
+    assert_ok(result)
+    assert "not past learning_starts=500: no gradient step will be taken" in result.stderr
