@@ -54,7 +54,8 @@ def run_one(
         model.learn(eval_freq, reset_num_timesteps=False)
         mean, std = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
         curve.append(dict(timesteps=model.num_timesteps, mean=float(mean), std=float(std), wall=time.time() - start))
-    return dict(setting=setting, n_bins=n_bins, seed=seed, net_arch=net_arch, curve=curve, ent_coef_final=float(model.ent_coef_tensor)
+    return dict(setting=setting, n_bins=n_bins, seed=seed, net_arch=net_arch, curve=curve,
+                ent_coef_final=float(model.ent_coef_tensor)
                 if model.ent_coef_optimizer is None else float(model.log_ent_coef.exp().item()))
 
 

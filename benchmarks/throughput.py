@@ -86,7 +86,8 @@ def main() -> None:
         )
         if name in stgs_twin:
             rows[-1]["time_ratio_per_gradient_step_vs_stgs"] = grad_time[name] / grad_time[stgs_twin[name]]
-    header = "| model | env steps/s | gradient steps/s | time/env step vs SAC | time/gradient step vs SAC | actor params | critic params |"
+    header = ("| model | env steps/s | gradient steps/s | time/env step vs SAC | time/gradient step vs SAC | actor params "
+              "| critic params |")
     lines = [f"{args.env}, batch {args.batch_size}, {args.rounds} rounds x ({args.steps} env steps + "
              f"{args.gradient_steps} updates), {args.threads} torch thread(s)", "", header, "|---" * 7 + "|"]
     for r in rows:

@@ -5,6 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import RecordActionEnv
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3 import SAC
@@ -22,7 +23,6 @@ from sb3_intsac import (
     MixedToBox,
     VecMixedToBox,
 )
-from conftest import RecordActionEnv
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.spaces import grid_value
 

@@ -17,12 +17,11 @@ import pytest
 pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (dss-python)")
 
 import gymnasium as gym
+from conftest import powergym_data_dir
 
 import sb3_intsac.envs.powergym as pg
-from conftest import powergym_data_dir
 from sb3_intsac.envs.powergym import PowerGymEnv
 from sb3_intsac.envs.powergym.env import parse_upstream_name, profile_split, reward_weights, upstream_scale
-
 
 
 def _traces() -> list[str]:
@@ -58,7 +57,7 @@ def test_matches_reference_trace(data_dir, trace):
     assert env.nvec.tolist() == meta["action_nvec"]
     np.testing.assert_allclose(env.profiles[profile].T, ref["load_mult"], rtol=0, atol=1e-12)
 
-    for episode in range(2):  # the second episode starts from a soft reset of a used circuit
+    for _episode in range(2):  # the second episode starts from a soft reset of a used circuit
         obs, info = env.reset(options={"load_profile": profile})
         assert info["load_profile"] == profile and info["converged"]
         np.testing.assert_allclose(obs, ref["obs0"], rtol=0, atol=1e-5)
@@ -369,7 +368,8 @@ def test_missing_and_corrupt_data_files(data_dir, tmp_path):
         p.chmod(0o755 if p.is_dir() else 0o644)
     PowerGymEnv("13Bus", data_dir=copy)  # a faithful copy works
     (copy / "systems" / "13Bus" / "IEEELineCodes.dss").unlink()
-    with pytest.raises(pg.PowerGymDataError, match=r"missing: .*IEEELineCodes\.dss.*python -m sb3_intsac\.envs\.powergym download"):
+    missing = r"missing: .*IEEELineCodes\.dss.*python -m sb3_intsac\.envs\.powergym download"
+    with pytest.raises(pg.PowerGymDataError, match=missing):
         PowerGymEnv("13Bus", data_dir=copy)
     shutil.copyfile(data_dir / "systems" / "13Bus" / "IEEELineCodes.dss", copy / "systems" / "13Bus" / "IEEELineCodes.dss")
     battery = copy / "systems" / "13Bus" / "Battery.csv"
@@ -432,7 +432,7 @@ def test_dss_control_baseline(data_dir):
     env.reset(options={"load_profile": 0})
     agent.reset(options={"load_profile": 0})
     total, moved = 0.0, False
-    for k in range(24):
+    for _hour in range(24):
         obs, reward, _, _, info = env.step(None)  # the action is ignored
         total += reward
         assert obs in env.observation_space and info["converged"]

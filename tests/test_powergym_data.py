@@ -63,7 +63,9 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
 
 @pytest.fixture()
 def server(data_dir):
-    handler = lambda *a, **kw: _Handler(*a, directory=str(data_dir), **kw)
+    def handler(*a, **kw):
+        return _Handler(*a, directory=str(data_dir), **kw)
+
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     httpd.requests, httpd.corrupt, httpd.truncate, httpd.trickle = [], set(), set(), set()
     httpd.url = f"http://127.0.0.1:{httpd.server_address[1]}/"

@@ -21,8 +21,7 @@ import yaml
 from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 
-from sb3_intsac import IntegerSAC
-from sb3_intsac import zoo
+from sb3_intsac import IntegerSAC, zoo
 
 REPO = Path(__file__).resolve().parent.parent
 ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO}
@@ -492,7 +491,8 @@ def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
     (tmp_path / "empty" / "intsac").mkdir(parents=True)
     result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f", str(tmp_path / "empty"),
                         "--no-render", "--exp-id", "3", cwd=tmp_path)
-    assert result.returncode == 2 and "Traceback" not in result.stderr and "Pendulum-v1_3 folder was not found" in result.stderr
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "Pendulum-v1_3 folder was not found" in result.stderr
 
 
 @pytest.mark.parametrize("algo", ["intsac", "sac"])

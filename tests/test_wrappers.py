@@ -1,15 +1,14 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import RecordActionEnv
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 
-from conftest import RecordActionEnv
 from sb3_intsac import Discretize, IntegerBox, MultiDiscreteToBox, VecMultiDiscreteToBox
 from sb3_intsac.spaces import as_integers, grid_index, grid_value
-
 
 INTEGER_SPACES = [spaces.Discrete(5), spaces.Discrete(3, start=-1), spaces.MultiDiscrete([2, 33, 5]),
                   spaces.MultiDiscrete([4, 4], start=[1, -2])]

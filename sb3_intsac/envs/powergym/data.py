@@ -349,14 +349,15 @@ def _fetch_files(root: Path, manifest: dict[str, ManifestEntry], wanted: list[st
             _download_one(url, root / p, entry, timeout, deadline)
         except urllib.error.HTTPError as exc:
             if p in OPTIONAL_FILES:
-                warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped")
+                warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped",
+                              stacklevel=3)
                 continue
             raise PowerGymDownloadError(f"could not download {url}: HTTP {exc.code} {exc.reason}. {HOW_TO_GET}") from None
         except PowerGymDownloadError:
             raise
         except PowerGymDataError as exc:
             if p in OPTIONAL_FILES:
-                warnings.warn(f"optional PowerGym file {p} skipped: {exc}")
+                warnings.warn(f"optional PowerGym file {p} skipped: {exc}", stacklevel=3)
                 continue
             raise
         except (urllib.error.URLError, OSError, http.client.HTTPException) as exc:

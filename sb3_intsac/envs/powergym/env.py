@@ -334,7 +334,8 @@ class PowerGymEnv(gym.Env):
             raise ValueError(f"load_profile must be an integer, not {idx!r}")  # noqa: TRY004 (bad input is a ValueError)
         if not 0 <= idx < self.num_profiles:
             raise ValueError(
-                f"load_profile {idx} does not exist: {self.system} has {self.num_profiles} profiles (0..{self.num_profiles - 1})"
+                f"load_profile {idx} does not exist: {self.system} has {self.num_profiles} profiles "
+                f"(0..{self.num_profiles - 1})"
             )
         return int(idx)
 
@@ -542,7 +543,8 @@ class PowerGymEnv(gym.Env):
     def _integers(self, action, size: int, nvec: np.ndarray) -> np.ndarray:
         a = np.asarray(action)
         if a.shape != (size,):
-            raise ValueError(f"{self.system} action must have shape ({size},) (one entry per device: {self._device_list(size)}), got shape {a.shape}")
+            raise ValueError(f"{self.system} action must have shape ({size},) (one entry per device: "
+                             f"{self._device_list(size)}), got shape {a.shape}")
         if a.dtype.kind in "iu" or a.dtype.kind == "b":
             ints = a.astype(np.int64)
         elif a.dtype.kind == "f":
