@@ -2,9 +2,9 @@
 
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.intsac import IntegerSAC
-from sb3_intsac.mixed import MixedBox, MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
+from sb3_intsac.mixed import MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
-from sb3_intsac.spaces import IntegerBox
+from sb3_intsac.spaces import IntegerBox, MixedBox
 from sb3_intsac.version import __version__
 from sb3_intsac.wrappers import Discretize, MixedToBox, MultiDiscreteToBox, VecMixedToBox, VecMultiDiscreteToBox
 

@@ -47,8 +47,7 @@ from torch import nn
 
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.intsac import IntegerSAC
-from sb3_intsac.spaces import as_integers
-from sb3_intsac.wrappers import MixedLayout, integer_space_nvec
+from sb3_intsac.spaces import IntegerBox, MixedLayout, as_integers, integer_space_nvec
 
 DEFAULT_OPSET = 17
 VECNORMALIZE_FILE = "vecnormalize.pkl"
@@ -188,7 +187,7 @@ class DeterministicPolicy(nn.Module):
         self.observation_space = policy.observation_space
         self.normalize_images = policy.normalize_images
         self.actor = policy.actor
-        self.mixed = hasattr(self.actor, "continuous_dist")
+        self.mixed = self.actor.n_continuous > 0
         self.normalization = normalization
         if normalization is not None:
             self.register_buffer("obs_mean", th.as_tensor(normalization.mean, dtype=th.float64))
@@ -208,7 +207,7 @@ class DeterministicPolicy(nn.Module):
                 start = MixedLayout(env_space).start
         elif isinstance(env_space, (spaces.Discrete, spaces.MultiDiscrete)):
             _, start = integer_space_nvec(env_space)
-        elif hasattr(box, "nvec"):  # an IntegerBox: the integers are the env's actions
+        elif isinstance(box, IntegerBox):  # the integers are the env's actions
             pass
         else:
             self.integer_output = "grid"
@@ -301,7 +300,7 @@ def reference_actions(
     with th.no_grad():
         index = model.policy.actor.action_dist.block_logits(model.policy.actor.get_logits(obs_tensor)).argmax(-1)
     dist: IntegerDistribution = model.policy.actor.action_dist
-    if hasattr(model.policy.actor, "continuous_dist"):  # the flat box action, split (predict gives tuples or dicts)
+    if model.policy.actor.n_continuous:  # the flat box action, split (predict gives tuples or dicts)
         box_actions, _ = model.policy.predict(obs, deterministic=True)
         env_space = _env_action_space(model)
         start = MixedLayout(env_space).start if isinstance(env_space, (spaces.Tuple, spaces.Dict)) else 0
@@ -310,7 +309,7 @@ def reference_actions(
                 "continuous_action": box_actions[:, n_int:], "valid": np.ones(len(observations), dtype=bool)}
     actions, _ = model.predict(obs, deterministic=True)
     actions = np.asarray(actions)
-    if hasattr(model.action_space, "nvec") and not np.issubdtype(actions.dtype, np.integer):
+    if isinstance(model.action_space, IntegerBox) and not np.issubdtype(actions.dtype, np.integer):
         actions = as_integers(actions, dist.nvec)  # stock SAC on an IntegerBox: the integers its wrapper hands on
     return {"index": index.numpy(), "action": actions, "valid": np.ones(len(observations), dtype=bool)}
 

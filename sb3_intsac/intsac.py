@@ -13,11 +13,10 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_intsac.mixed import MixedBox, MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
+from sb3_intsac.mixed import MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
-from sb3_intsac.spaces import check_finite, check_finite_box, grid_index, grid_value
+from sb3_intsac.spaces import MixedBox, MixedLayout, check_finite, check_finite_box, grid_index, grid_value
 from sb3_intsac.wrappers import (
-    MixedLayout,
     MixedToBox,
     MultiDiscreteToBox,
     VecMixedToBox,
@@ -169,7 +168,7 @@ class IntegerSAC(SAC):
         auto_target = self.target_entropy == "auto"
         super()._setup_model()
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
-            n_continuous = getattr(self.actor, "n_continuous", 0)
+            n_continuous = self.actor.n_continuous
             self.target_entropy = self.target_entropy_fraction * self.actor.action_dist.max_entropy - n_continuous
 
     def _sample_action(
@@ -187,7 +186,7 @@ class IntegerSAC(SAC):
         :return: the action for the env (its units) and the grid action for the replay buffer
         """
         nvec = self.policy.nvec
-        n_continuous = getattr(self.actor, "n_continuous", 0)
+        n_continuous = self.actor.n_continuous
         if self.num_timesteps < learning_starts:
             random = self.action_space.np_random
             a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))

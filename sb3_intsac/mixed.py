@@ -24,7 +24,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 from stable_baselines3.common.torch_layers import (
-    BaseFeaturesExtractor,
     CombinedExtractor,
     NatureCNN,
 )
@@ -33,75 +32,7 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch import nn
 
 from sb3_intsac.policies import IntegerActor, IntegerSACPolicy
-from sb3_intsac.spaces import check_finite_box, check_nvec
-
-
-class MixedBox(spaces.Box):
-    """
-    A ``Box`` whose first ``K_int`` dimensions hold integers ``0..n_k - 1`` and whose other ``K_cont`` are continuous.
-
-    :param nvec: ``[n_1, ..., n_K_int]``, the number of integers of each integer dimension (each >= 2)
-    :param low: lower bounds of the continuous dimensions, shape ``(K_cont,)``, finite
-    :param high: upper bounds of the continuous dimensions, shape ``(K_cont,)``, finite
-    :param seed: seed of the space's random generator
-    """
-
-    def __init__(
-        self,
-        nvec: Sequence[int] | np.ndarray,
-        low: Sequence[float] | np.ndarray,
-        high: Sequence[float] | np.ndarray,
-        seed: int | np.random.Generator | None = None,
-    ):
-        self.nvec = check_nvec(nvec)
-        continuous_low = np.asarray(low, dtype=np.float32).reshape(-1)
-        continuous_high = np.asarray(high, dtype=np.float32).reshape(-1)
-        if continuous_low.size == 0 or continuous_low.shape != continuous_high.shape:
-            raise ValueError(f"MixedBox needs one low and one high per continuous dimension, got {low!r} and {high!r}")
-        check_finite_box(spaces.Box(continuous_low, continuous_high, dtype=np.float32))
-        if np.any(continuous_low >= continuous_high):
-            raise ValueError(f"MixedBox needs low < high for every continuous dimension, got {low!r} and {high!r}")
-        self.n_integer = len(self.nvec)
-        self.n_continuous = continuous_low.size
-        super().__init__(
-            low=np.concatenate([np.zeros(self.n_integer, np.float32), continuous_low]),
-            high=np.concatenate([(self.nvec - 1).astype(np.float32), continuous_high]),
-            dtype=np.float32,
-            seed=seed,
-        )
-
-    def sample(self, mask: Any = None, probability: Any = None) -> np.ndarray:
-        """
-        Integers uniform on their grid, continuous values uniform in ``[low, high]``.
-
-        :return: shape ``(K_int + K_cont,)``, ``float32``
-        """
-        if mask is not None or probability is not None:
-            raise NotImplementedError("MixedBox.sample does not support masks or probabilities")
-        integers = self.np_random.integers(0, self.nvec)
-        continuous = self.np_random.uniform(self.low[self.n_integer :], self.high[self.n_integer :])
-        return np.concatenate([integers, continuous]).astype(np.float32)
-
-    def contains(self, x: Any) -> bool:
-        """Whether ``x`` is in the box and its integer dimensions hold whole numbers."""
-        if not super().contains(x):
-            return False
-        integers = np.asarray(x)[: self.n_integer]
-        return bool(np.all(integers == np.round(integers)))
-
-    def __repr__(self) -> str:
-        low, high = self.low[self.n_integer :].tolist(), self.high[self.n_integer :].tolist()
-        return f"MixedBox(nvec={self.nvec.tolist()}, low={low}, high={high})"
-
-    def __eq__(self, other: Any) -> bool:
-        return (
-            isinstance(other, MixedBox)
-            and np.array_equal(self.nvec, other.nvec)
-            and np.array_equal(self.low, other.low)
-            and np.array_equal(self.high, other.high)
-        )
-
-    __hash__ = None  # type: ignore[assignment]
+from sb3_intsac.spaces import MixedBox, check_nvec
 
 
 class MixedActor(IntegerActor):
@@ -214,17 +145,10 @@ class MixedSACPolicy(IntegerSACPolicy):
             )
         return action_space.nvec
 
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> MixedActor:  # type: ignore[override]
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        for key in ("use_sde", "log_std_init", "use_expln", "clip_mean"):
-            actor_kwargs.pop(key)
-        return MixedActor(
-            **actor_kwargs,
-            nvec=self.nvec,
-            n_continuous=self.n_continuous,
-            gumbel_temperature=self.gumbel_temperature,
-            gumbel_rao_samples=self.gumbel_rao_samples,
-        ).to(self.device)
+    actor_class = MixedActor
+
+    def integer_actor_kwargs(self) -> dict[str, Any]:
+        return {**super().integer_actor_kwargs(), "n_continuous": self.n_continuous}
 
 
 class MixedCnnPolicy(MixedSACPolicy):

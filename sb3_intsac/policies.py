@@ -19,7 +19,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from sb3_intsac.distributions import IntegerDistribution
-from sb3_intsac.spaces import IntegerBox, check_finite, check_finite_box, check_nvec
+from sb3_intsac.spaces import IntegerBox, MixedBox, check_finite, check_finite_box, check_nvec
 
 # Keys of SACPolicy's actor arguments that only its Gaussian actor has.
 _GAUSSIAN_ACTOR_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
@@ -43,7 +43,7 @@ def resolve_nvec(
             f"integer SAC needs a Box action space (use sb3_intsac.MultiDiscreteToBox for discrete ones), "
             f"got {action_space}"
         )
-    if getattr(action_space, "n_continuous", 0):  # a MixedBox: integer and continuous dimensions
+    if isinstance(action_space, MixedBox):  # integer and continuous dimensions
         raise TypeError(f"{action_space} mixes integer and continuous dimensions: use sb3_intsac.MixedSACPolicy")
     if n_bins is not None and nvec is not None:
         raise ValueError("give either n_bins or nvec, not both")
@@ -88,6 +88,7 @@ class IntegerActor(BasePolicy):
     """
 
     action_space: spaces.Box
+    n_continuous = 0  # continuous dimensions after the integer ones (MixedActor: > 0)
 
     def __init__(
         self,
@@ -252,16 +253,18 @@ class IntegerSACPolicy(SACPolicy):
         check_finite(observation, "observation")  # not "training has diverged": the input is at fault
         return super()._predict(observation, deterministic)
 
+    actor_class: type[IntegerActor] = IntegerActor  # the hook a policy with another integer actor overrides
+
+    def integer_actor_kwargs(self) -> dict[str, Any]:
+        """What :attr:`actor_class` takes beyond SB3's actor arguments (the hook, with :attr:`actor_class`)."""
+        return dict(nvec=self.nvec, gumbel_temperature=self.gumbel_temperature,
+                    gumbel_rao_samples=self.gumbel_rao_samples)
+
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:  # type: ignore[override]
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         for key in _GAUSSIAN_ACTOR_KEYS:
             actor_kwargs.pop(key)
-        return IntegerActor(
-            **actor_kwargs,
-            nvec=self.nvec,
-            gumbel_temperature=self.gumbel_temperature,
-            gumbel_rao_samples=self.gumbel_rao_samples,
-        ).to(self.device)
+        return self.actor_class(**actor_kwargs, **self.integer_actor_kwargs()).to(self.device)
 
 
 class IntegerCnnPolicy(IntegerSACPolicy):

@@ -1,4 +1,9 @@
-"""The integer grid: the box space that carries ``nvec`` and the maps between integers and [-1, 1].
+"""The integer grid: the action spaces that carry ``nvec`` and the maps between integers and [-1, 1].
+
+The spaces: :class:`IntegerBox` (integers only), :class:`MixedBox` (integers, then continuous dimensions) and
+:class:`MixedLayout` (where each entry of a ``Tuple``/``Dict`` action space goes in the box). Whether an action
+space mixes in continuous dimensions has one answer: ``isinstance(space, IntegerBox | MixedBox)`` and
+``space.n_continuous > 0``.
 
 An integer action dimension ``k`` takes one of ``n_k`` values ``a_k in {0, ..., n_k - 1}``. SAC's actor and critic
 see it as one number on the endpoint grid of [-1, 1]::
@@ -120,6 +125,8 @@ class IntegerBox(spaces.Box):
     :param seed: seed of the space's random generator
     """
 
+    n_continuous = 0  # the one answer to "does this action space mix in continuous dimensions?" (MixedBox: > 0)
+
     def __init__(self, nvec: Sequence[int] | np.ndarray, seed: int | np.random.Generator | None = None):
         self.nvec = check_nvec(nvec)
         super().__init__(low=0.0, high=(self.nvec - 1).astype(np.float32), dtype=np.float32, seed=seed)
@@ -145,3 +152,196 @@ class IntegerBox(spaces.Box):
         return isinstance(other, IntegerBox) and np.array_equal(self.nvec, other.nvec)
 
     __hash__ = None  # type: ignore[assignment]
+
+
+class MixedBox(spaces.Box):
+    """
+    A ``Box`` whose first ``K_int`` dimensions hold integers ``0..n_k - 1`` and whose other ``K_cont`` are continuous.
+
+    :param nvec: ``[n_1, ..., n_K_int]``, the number of integers of each integer dimension (each >= 2)
+    :param low: lower bounds of the continuous dimensions, shape ``(K_cont,)``, finite
+    :param high: upper bounds of the continuous dimensions, shape ``(K_cont,)``, finite
+    :param seed: seed of the space's random generator
+    """
+
+    def __init__(
+        self,
+        nvec: Sequence[int] | np.ndarray,
+        low: Sequence[float] | np.ndarray,
+        high: Sequence[float] | np.ndarray,
+        seed: int | np.random.Generator | None = None,
+    ):
+        self.nvec = check_nvec(nvec)
+        continuous_low = np.asarray(low, dtype=np.float32).reshape(-1)
+        continuous_high = np.asarray(high, dtype=np.float32).reshape(-1)
+        if continuous_low.size == 0 or continuous_low.shape != continuous_high.shape:
+            raise ValueError(f"MixedBox needs one low and one high per continuous dimension, got {low!r} and {high!r}")
+        check_finite_box(spaces.Box(continuous_low, continuous_high, dtype=np.float32))
+        if np.any(continuous_low >= continuous_high):
+            raise ValueError(f"MixedBox needs low < high for every continuous dimension, got {low!r} and {high!r}")
+        self.n_integer = len(self.nvec)
+        self.n_continuous = continuous_low.size
+        super().__init__(
+            low=np.concatenate([np.zeros(self.n_integer, np.float32), continuous_low]),
+            high=np.concatenate([(self.nvec - 1).astype(np.float32), continuous_high]),
+            dtype=np.float32,
+            seed=seed,
+        )
+
+    def sample(self, mask: Any = None, probability: Any = None) -> np.ndarray:
+        """
+        Integers uniform on their grid, continuous values uniform in ``[low, high]``.
+
+        :return: shape ``(K_int + K_cont,)``, ``float32``
+        """
+        if mask is not None or probability is not None:
+            raise NotImplementedError("MixedBox.sample does not support masks or probabilities")
+        integers = self.np_random.integers(0, self.nvec)
+        continuous = self.np_random.uniform(self.low[self.n_integer :], self.high[self.n_integer :])
+        return np.concatenate([integers, continuous]).astype(np.float32)
+
+    def contains(self, x: Any) -> bool:
+        """Whether ``x`` is in the box and its integer dimensions hold whole numbers."""
+        if not super().contains(x):
+            return False
+        integers = np.asarray(x)[: self.n_integer]
+        return bool(np.all(integers == np.round(integers)))
+
+    def __repr__(self) -> str:
+        low, high = self.low[self.n_integer :].tolist(), self.high[self.n_integer :].tolist()
+        return f"MixedBox(nvec={self.nvec.tolist()}, low={low}, high={high})"
+
+    def __eq__(self, other: Any) -> bool:
+        return (
+            isinstance(other, MixedBox)
+            and np.array_equal(self.nvec, other.nvec)
+            and np.array_equal(self.low, other.low)
+            and np.array_equal(self.high, other.high)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+IntegerSpace = spaces.Discrete | spaces.MultiDiscrete
+MixedSpace = spaces.Tuple | spaces.Dict
+
+
+def integer_space_nvec(space: spaces.Space) -> tuple[np.ndarray, np.ndarray]:
+    """
+    The grid of a ``Discrete`` or flat ``MultiDiscrete`` space.
+
+    :return: ``nvec`` and ``start`` (the space's value for integer 0), both 1-D ``int64``
+    :raises TypeError: any other space
+    """
+    if isinstance(space, spaces.Discrete):
+        return check_nvec([space.n]), np.array([space.start], dtype=np.int64)
+    if isinstance(space, spaces.MultiDiscrete):
+        if space.nvec.ndim != 1:
+            raise TypeError(f"only flat (1-D) MultiDiscrete action spaces are supported, got nvec shape {space.nvec.shape}")
+        return check_nvec(space.nvec), np.asarray(space.start, dtype=np.int64)
+    raise TypeError(f"expected a Discrete or MultiDiscrete action space, got {space}")
+
+
+class MixedLayout:
+    """
+    Where each entry of a flat ``Tuple`` or ``Dict`` action space goes in the box SAC sees.
+
+    Integer entries (``Discrete``, flat ``MultiDiscrete``) come first, in the order of the space, then the
+    continuous ones (flat, bounded ``Box``), in the order of the space.
+
+    :param space: a ``Tuple`` or flat ``Dict`` of ``Discrete``, ``MultiDiscrete`` and ``Box`` spaces
+    :raises TypeError: another space, a nested one, or one without any integer entry
+    :raises ValueError: a ``Box`` entry with infinite bounds
+    """
+
+    def __init__(self, space: MixedSpace):
+        if not isinstance(space, (spaces.Tuple, spaces.Dict)):
+            raise TypeError(f"expected a Tuple or Dict action space, got {space}")
+        self.space = space
+        self.keys = list(space.spaces.keys()) if isinstance(space, spaces.Dict) else list(range(len(space.spaces)))
+        self.integer_keys, self.continuous_keys = [], []
+        nvec, start, low, high = [], [], [], []
+        for key in self.keys:
+            entry = space[key]
+            if isinstance(entry, (spaces.Discrete, spaces.MultiDiscrete)):
+                entry_nvec, entry_start = integer_space_nvec(entry)
+                self.integer_keys.append(key)
+                nvec.append(entry_nvec)
+                start.append(entry_start)
+            elif isinstance(entry, spaces.Box) and len(entry.shape) == 1:
+                check_finite_box(entry)
+                self.continuous_keys.append(key)
+                low.append(entry.low.astype(np.float32))
+                high.append(entry.high.astype(np.float32))
+            else:
+                raise TypeError(
+                    f"entry {key!r} of {space} is {entry}: a mixed action space may only hold Discrete, flat "
+                    "MultiDiscrete and flat Box entries"
+                )
+        if not nvec:
+            raise TypeError(f"{space} has no integer entry: use SB3's SAC for continuous actions")
+        self.nvec, self.start = np.concatenate(nvec), np.concatenate(start)
+        self.low = np.concatenate(low) if low else np.zeros(0, np.float32)
+        self.high = np.concatenate(high) if high else np.zeros(0, np.float32)
+        self.n_integer, self.n_continuous = len(self.nvec), len(self.low)
+        # Slices of the flat box, entry by entry
+        self.slices: dict[Any, slice] = {}
+        position = 0
+        for key in self.integer_keys + self.continuous_keys:
+            size = 1 if isinstance(space[key], spaces.Discrete) else int(space[key].shape[0])
+            self.slices[key] = slice(position, position + size)
+            position += size
+
+    def box(self) -> spaces.Box:
+        """:class:`~sb3_intsac.spaces.MixedBox` (an :class:`IntegerBox` when there is no continuous entry)."""
+        if self.n_continuous == 0:
+            return IntegerBox(self.nvec)
+        return MixedBox(self.nvec, self.low, self.high)
+
+    def to_space(self, action: np.ndarray) -> tuple | dict:
+        """
+        Map one box action (integers ``0..n_k - 1`` then continuous values, as floats) to an action of the space.
+
+        :param action: shape ``(K_int + K_cont,)``
+        :return: a tuple or dict, entry by entry, of the space's own types (``np.int64``, int arrays, float arrays)
+        :raises ValueError: an integer off the grid, a continuous value outside its bounds, a wrong shape
+        """
+        action = np.asarray(action)
+        if action.shape != (self.n_integer + self.n_continuous,):
+            size = self.n_integer + self.n_continuous
+            raise ValueError(f"action has shape {action.shape}, expected ({size},) for {self.space}")
+        integers = as_integers(action[: self.n_integer], self.nvec) + self.start
+        continuous = np.asarray(action[self.n_integer :], dtype=np.float64)
+        scale = np.maximum(1.0, np.abs(self.high.astype(np.float64)) + np.abs(self.low.astype(np.float64)))
+        outside = ~np.isfinite(continuous) | (continuous < self.low - 1e-6 * scale)
+        outside |= continuous > self.high + 1e-6 * scale
+        if np.any(outside):
+            bounds = f"[{self.low.tolist()}, {self.high.tolist()}]"
+            raise ValueError(f"continuous action {continuous.tolist()} is outside {bounds}")
+        entries = {}
+        for key in self.integer_keys:
+            entry, values = self.space[key], integers[self.slices[key]]
+            # a Discrete entry as the space's own scalar (np.int64, as Discrete.sample() gives it)
+            discrete = isinstance(entry, spaces.Discrete)
+            entries[key] = entry.dtype.type(values[0]) if discrete else values.astype(entry.dtype)
+        for key in self.continuous_keys:
+            entry, values = self.space[key], action[self.slices[key]]
+            entries[key] = np.clip(values, entry.low, entry.high).astype(entry.dtype)  # float32 rounding only
+        if isinstance(self.space, spaces.Dict):
+            return {key: entries[key] for key in self.keys}
+        return tuple(entries[key] for key in self.keys)
+
+    def to_box(self, action: tuple | dict) -> np.ndarray:
+        """
+        The inverse of :meth:`to_space`: the box action of an action of the space.
+
+        :param action: a tuple or dict with one entry per entry of the space
+        :return: shape ``(K_int + K_cont,)``, ``float32``
+        """
+        flat = np.zeros(self.n_integer + self.n_continuous, np.float32)
+        for key in self.integer_keys:
+            part = self.slices[key]
+            flat[part] = np.atleast_1d(action[key]) - self.start[part]
+        for key in self.continuous_keys:
+            flat[self.slices[key]] = np.asarray(action[key], np.float32)
+        return flat
