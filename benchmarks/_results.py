@@ -8,10 +8,12 @@ A run's file is ``<results>/<env id>/<algorithm>/seed_<k>.json``. It holds ``"fo
 parsed, lacks a key or is not finished is *invalid*: the runner redoes that run, the report leaves it out.
 """
 
+import contextlib
 import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,27 +39,43 @@ def result_path(results_dir: Path, env_id: str, algo: str, seed: int) -> Path:
     return Path(results_dir) / env_id.replace("/", "__") / algo / f"seed_{seed}.json"
 
 
-def write_atomic(path: Path, data: dict[str, Any]) -> None:
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
     """
-    Write ``data`` as JSON to ``path`` so that a reader sees either the old file or the whole new one.
+    A temporary path beside ``path`` to write to; when the block ends without an error, it is flushed to disk and
+    renamed over ``path``, so that a reader sees either the old file or the whole new one (on an error it is
+    removed). The one atomic writer of the benchmarks: results, reports, figures, tables.
 
-    The text goes to a temporary file in the same folder, is flushed to disk, then renamed over ``path``.
-
-    :param path: the destination
-    :param data: a JSON-serializable dict (other objects are written as their ``str()``)
+    :param path: the destination (its folder is created)
     """
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(data, indent=1, default=str, allow_nan=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as file:
-            file.write(text + "\n")
-            file.flush()
+        yield Path(tmp)
+        with open(tmp, "rb") as file:
             os.fsync(file.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through :func:`atomic_path`."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_atomic(path: Path, data: dict[str, Any]) -> None:
+    """
+    Write ``data`` as JSON to ``path`` atomically (:func:`atomic_path`).
+
+    :param path: the destination
+    :param data: a JSON-serializable dict (other objects are written as their ``str()``)
+    """
+    write_text_atomic(path, json.dumps(data, indent=1, default=str, allow_nan=True) + "\n")
 
 
 def read_result(path: Path) -> dict[str, Any]:

@@ -11,12 +11,13 @@ evaluates the deterministic policy every ``--eval-freq`` steps on a separate env
 import argparse
 import itertools
 import json
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
+
+from benchmarks._results import write_text_atomic
 
 SETTINGS = {
     "fixed 0.02": dict(ent_coef=0.02),
@@ -60,9 +61,7 @@ def run_one(
 
 
 def write_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=1))
 
 
 def table(out: Path) -> str:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks import _checkpoint
-from benchmarks._results import read_results
+from benchmarks._results import atomic_path, read_results
 from benchmarks.compare import checkpoint_spec
 
 V_LOW, V_HIGH = 0.95, 1.05
@@ -127,11 +127,9 @@ def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], pa
     voltage_axis.legend(fontsize=7)
     figure.suptitle(title, fontsize=9)
     figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp.png")
-    figure.savefig(temporary, dpi=110)
+    with atomic_path(path) as temporary:
+        figure.savefig(temporary, dpi=110, format="png")
     plt.close(figure)
-    temporary.replace(path)
 
 
 def write_csv(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], path: Path) -> None:
@@ -139,8 +137,7 @@ def write_csv(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], p
     first = policy[0]
     columns = ([f"tap {n}" for n in first["regulator_names"]] + [f"capacitor {n}" for n in first["capacitor_names"]]
                + [f"battery kW {n}" for n in first["battery_names"]] + ["v min", "v max"])
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "w", newline="") as file:
+    with atomic_path(path) as temporary, open(temporary, "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["controller", "hour", *columns])
         for name, states in (("policy", policy), ("opendss", controllers)):
@@ -148,7 +145,6 @@ def write_csv(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], p
                 writer.writerow([name, s["hour"], *s["taps"].tolist(), *s["capacitors"].tolist(),
                                  *[f"{v:.3f}" for v in s["battery_kw"]], f"{s['voltages'].min():.5f}",
                                  f"{s['voltages'].max():.5f}"])
-    temporary.replace(path)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._results import read_results
-from benchmarks.compare import BASELINES, PRESETS, gumbel_rao_twin
+from benchmarks._algos import BASELINES, PRESETS, gumbel_rao_twin, parse_algo
+from benchmarks._results import atomic_path, read_results, write_text_atomic
 
 STYLE = {  # algorithm: (colour, line style)
     "sac": ("tab:blue", "-"),
@@ -59,10 +59,14 @@ TIME_COLUMNS = ("env", "algorithm", "target", "target return", "seeds that reach
 
 def label(algo: str) -> str:
     """The legend's name of a benchmark algorithm, e.g. ``integer SAC d17, Gumbel-Rao R=8`` for ``intsac-d17-gr8``."""
-    twin = gumbel_rao_twin(algo)
-    if twin is not None:
-        return f"{label(twin[0])}, Gumbel-Rao R={twin[1]}"
-    return LABELS.get(algo, algo.replace("intsac-d", "integer SAC d"))
+    if algo in LABELS:
+        return LABELS[algo]
+    try:
+        parsed = parse_algo(algo)
+    except ValueError:  # a folder of some other runner: its own name
+        return algo
+    name = LABELS.get(parsed.zoo or algo, algo) + (f" d{parsed.n_bins}" if parsed.n_bins else "")
+    return name + (f", Gumbel-Rao R={parsed.gumbel_rao_samples}" if parsed.gumbel_rao_samples else "")
 
 
 def style(algo: str) -> tuple[str | None, str]:
@@ -245,10 +249,9 @@ def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: st
     figure.suptitle(title)
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    figure.savefig(tmp, dpi=110)
+    with atomic_path(path) as tmp:
+        figure.savefig(tmp, dpi=110, format="png")
     plt.close(figure)
-    tmp.replace(path)
 
 
 def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
@@ -392,8 +395,7 @@ def parse_table(text: str, columns: tuple[str, ...] = COLUMNS) -> list[dict[str,
 
 def write_csv(results: list[dict[str, Any]], path: Path) -> None:
     """Every learning curve, one row per (run, evaluation); written to a temporary file, then renamed."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as file:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["preset", "env", "algo", "seed", "timesteps", "mean_return", "std_return", "wall_time_s"])
         for result in sorted(results, key=lambda r: (r.get("preset", ""), r["run"]["env"], r["run"]["algo"],
@@ -402,7 +404,6 @@ def write_csv(results: list[dict[str, Any]], path: Path) -> None:
             for point in result["curve"]:
                 writer.writerow([result.get("preset", ""), run["env"], run["algo"], run["seed"], point["timesteps"],
                                  repr(point["mean"]), repr(point["std"]), f"{point['wall']:.2f}"])
-    tmp.replace(path)
 
 
 def write_report(results_dir: Path, dest: Path | None = None) -> str:
@@ -448,9 +449,7 @@ def write_report(results_dir: Path, dest: Path | None = None) -> str:
                 + markdown_table(time_rows, TIME_COLUMNS) + "\n"
             )
     text = "\n".join(sections)
-    tmp = dest / ".table.md.tmp"
-    tmp.write_text(text)
-    tmp.replace(dest / "table.md")
+    write_text_atomic(dest / "table.md", text)
     write_csv(results, dest / "curves.csv")
     return text
 

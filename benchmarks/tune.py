@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from benchmarks._results import atomic_path, write_text_atomic
+
 DEFAULT_STORAGE_DIR = Path("logs") / "tuning"
 
 
@@ -100,10 +102,8 @@ def write_study(out: Path, storage_path: Path, name: str) -> dict[str, Any]:
 
     rows = trials_table(storage_path, name)
     out.mkdir(parents=True, exist_ok=True)
-    frame = pd.DataFrame(rows)
-    temporary = out / f".{name}.csv.tmp"
-    frame.to_csv(temporary, index=False)
-    os.replace(temporary, out / f"{name}.csv")
+    with atomic_path(out / f"{name}.csv") as temporary:
+        pd.DataFrame(rows).to_csv(temporary, index=False)
     complete = [row for row in rows if row["state"] == "COMPLETE"]
     best = max(complete, key=lambda row: row["value"]) if complete else None
     return dict(name=name, finished=len(rows), complete=len(complete), best=best,
@@ -124,9 +124,7 @@ def write_summary(out: Path, summaries: list[dict[str, Any]], command: list[str]
                      f"{summary['minutes']:.0f} | {'-' if best is None else best['number']} | "
                      f"{'-' if best is None else format(best['value'], '.3f')} | {params} |")
     path = out / "summary.md"
-    temporary = out / ".summary.md.tmp"
-    temporary.write_text("\n".join(lines) + "\n")
-    os.replace(temporary, path)
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path
 
 

@@ -1,0 +1,132 @@
+"""
+The benchmark's vocabulary, shared by the runner (``benchmarks.compare``) and the report (``benchmarks.report``):
+the algorithm names and their grammar, the presets, and the env settings of a run.
+
+Algorithm names: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, ``ppo``,
+``ppo-d<N>``, and the baselines that do not learn, ``random`` and ``dss``.
+"""
+
+import dataclasses
+import re
+from typing import Any, NamedTuple
+
+BASELINES = ("random", "dss")
+SAC_ALGOS = ("sac", "intsac")  # the SAC variants whose update-to-data ratio --update-to-data sets
+_ALGO_PATTERN = re.compile(r"^(?P<zoo>sac|intsac|ppo)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?$")
+_GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)$")
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """Some envs, the algorithms run on each, and the default budget of one run."""
+
+    envs: tuple[str, ...]
+    algos: tuple[str, ...]
+    timesteps: int
+    eval_freq: int
+    eval_episodes: int
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """A named grid of runs."""
+
+    description: str
+    groups: tuple[Group, ...]
+    seeds: int
+
+
+BULLET_ENVS = ("ReacherBulletEnv-v0", "HopperBulletEnv-v0", "HalfCheetahBulletEnv-v0", "Walker2DBulletEnv-v0")
+POWERGYM_ENVS = ("PowerGym-13Bus-v0", "PowerGym-34Bus-v0", "PowerGym-123Bus-v0", "PowerGym-8500Node-v0")
+PRESETS = {
+    "bullet": Preset(
+        "PyBullet locomotion: continuous SAC against integer SAC on 9- and 17-point grids (reference budget 1e6 steps)",
+        (Group(BULLET_ENVS, ("sac", "intsac-d9", "intsac-d17"), 1_000_000, 10_000, 10),),
+        seeds=3,
+    ),
+    "powergym": Preset(
+        "PowerGym Volt-Var control: integer SAC against PPO, uniform random actions and OpenDSS's own controllers",
+        (Group(POWERGYM_ENVS, ("intsac", "ppo", "random", "dss"), 100_000, 5_000, 20),),
+        seeds=3,
+    ),
+    "quick": Preset(
+        "A small grid that runs in minutes: Pendulum-v1 (SAC, integer SAC d9/d17) and PowerGym 13Bus",
+        (
+            Group(("Pendulum-v1",), ("sac", "intsac-d9", "intsac-d17", "random"), 5_000, 1_000, 5),
+            Group(("PowerGym-13Bus-v0",), ("intsac", "ppo", "random", "dss"), 5_000, 1_000, 10),
+        ),
+        seeds=5,
+    ),
+    "gumbel-rao": Preset(
+        "Gumbel-Rao (R=8 Gumbel draws per straight-through gradient) against plain STGS (R=1): Pendulum-v1 on a "
+        "17-point grid and PowerGym 13Bus",
+        (
+            Group(("Pendulum-v1",), ("intsac-d17", "intsac-d17-gr8"), 5_000, 1_000, 5),
+            Group(("PowerGym-13Bus-v0",), ("intsac", "intsac-gr8"), 5_000, 1_000, 10),
+        ),
+        seeds=8,
+    ),
+}
+
+
+def env_settings(env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    The env keyword arguments of training and evaluation for an env id.
+
+    PowerGym envs are trained on the training split of their load profiles and evaluated on the test split
+    (``load_profiles="test"``); 8500Node uses the substitute load shape (its daily shape is not in every data
+    copy, see docs/powergym.md).
+
+    :param env_id: gymnasium id
+    :return: ``(env_kwargs, eval_env_kwargs)``
+    """
+    if not env_id.startswith("PowerGym-"):
+        return {}, {}
+    env_kwargs = {"substitute_load_shape": True} if env_id == "PowerGym-8500Node-v0" else {}
+    return env_kwargs, {**env_kwargs, "load_profiles": "test"}
+
+
+class Algo(NamedTuple):
+    """A benchmark algorithm name, split into the launcher's settings."""
+
+    zoo: str | None  # the launcher's --algo; None for the baselines that do not learn
+    n_bins: int | None  # the launcher's --n-bins, None for the entry's
+    gumbel_rao_samples: int | None  # integer SAC's Gumbel-Rao samples, None for the entry's
+
+
+def parse_algo(name: str) -> Algo:
+    """
+    Split a benchmark algorithm name into the launcher's ``--algo``, ``--n-bins`` and the Gumbel-Rao samples.
+
+    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, ``ppo``,
+        ``ppo-d<N>``, ``random`` or ``dss``
+    :return: the :class:`Algo`; all None for the baselines that do not learn
+    :raise ValueError: for any other name, ``sac-d<N>``, ``-gr<R>`` on anything but integer SAC, ``N < 2`` or
+        ``R < 1``
+    """
+    if name in BASELINES:
+        return Algo(None, None, None)
+    match = _ALGO_PATTERN.match(name)
+    if match is None or (match["zoo"] == "sac" and match["n_bins"]):
+        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, ppo, "
+                         "ppo-d<N>, random or dss")
+    if match["rao"] is not None and match["zoo"] != "intsac":
+        raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of integer SAC only")
+    n_bins = None if match["n_bins"] is None else int(match["n_bins"])
+    if n_bins is not None and n_bins < 2:
+        raise ValueError(f"algorithm {name!r}: a grid needs at least 2 points")
+    rao = None if match["rao"] is None else int(match["rao"])
+    if rao is not None and rao < 1:
+        raise ValueError(f"algorithm {name!r}: Gumbel-Rao needs at least 1 sample")
+    return Algo(match["zoo"], n_bins, rao)
+
+
+def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
+    """
+    The plain STGS algorithm a Gumbel-Rao variant is compared with.
+
+    :param name: a benchmark algorithm name
+    :return: ``(name without "-gr<R>", R)`` for ``...-gr<R>``, else None
+    """
+    match = _GUMBEL_RAO_SUFFIX.search(name)
+    return None if match is None else (name[:match.start()], int(match["rao"]))
