@@ -231,8 +231,10 @@ def test_vec_env_and_evaluate_policy():
     model = IntegerSAC("MlpPolicy", venv, **TINY)
     assert isinstance(model.get_env(), VecMixedToBox) or isinstance(model.get_env().venv, VecMixedToBox)
     model.learn(200)
-    mean, _ = evaluate_policy(model, gym.wrappers.TimeLimit(MixedTargetEnv(), 10), n_eval_episodes=2, warn=False)
-    assert np.isfinite(mean)
+    returns, lengths = evaluate_policy(model, gym.wrappers.TimeLimit(MixedTargetEnv(), 10), n_eval_episodes=2,
+                                       warn=False, return_episode_rewards=True)
+    # The raw Tuple env took 10 actions per episode; each step pays between -2 (worst) and 2 (the optimum)
+    assert lengths == [10, 10] and all(-20 <= r <= 20 for r in returns)
 
 
 @pytest.mark.slow

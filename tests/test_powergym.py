@@ -316,7 +316,8 @@ def test_vec_envs_and_eval_callback(data_dir):
     callback = EvalCallback(eval_env, n_eval_episodes=1, eval_freq=64, verbose=0)
     model = PPO("MlpPolicy", dummy, n_steps=32, batch_size=32, n_epochs=1, policy_kwargs={"net_arch": [32]}, seed=0)
     model.learn(128, callback=callback)
-    assert callback.last_mean_reward < 0 and np.isfinite(callback.last_mean_reward)
+    # evaluated on the eval env (it starts at -inf): a day's return, costs only and bounded
+    assert -200 < callback.last_mean_reward < 0
 
 
 # ---------------------------------------------------------------------------------------------- errors

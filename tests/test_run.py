@@ -52,7 +52,9 @@ def test_train_on_grid(kind, env_name, ent_coef):
     actions = model.replay_buffer.actions[: model.replay_buffer.pos, 0]
     assert len(actions) == 300
     assert on_grid(actions, nvec)  # warm-up and policy actions alike, from the first step
-    assert model.logger.name_to_value["train/critic_loss"] != 0 or model._n_updates > 0
+    # One gradient step per env step after warm-up, and a real TD loss
+    assert model._n_updates == 300 - model.learning_starts
+    assert model.logger.name_to_value["train/critic_loss"] > 0
     # The critic sees K grid values, exactly the action size of continuous SAC (not sum(n_k) one-hot entries).
     first_layer = model.critic.qf0[0]
     assert first_layer.in_features == model.critic.features_extractor.features_dim + len(nvec)
@@ -78,8 +80,10 @@ def test_discrete_env_predict_answers_in_env_space(n_envs):
     assert actions.shape == (n_envs,) and np.issubdtype(actions.dtype, np.integer)
     single, _ = model.predict(np.zeros(4, np.float32))
     assert gym.spaces.Discrete(2).contains(int(single))
-    mean, _ = evaluate_policy(model, gym.make("CartPole-v1"), n_eval_episodes=2, warn=False)
-    assert mean > 0
+    # The raw env takes predict's actions: every step of every episode (CartPole pays 1 per step taken)
+    returns, lengths = evaluate_policy(model, gym.make("CartPole-v1"), n_eval_episodes=2, warn=False,
+                                       return_episode_rewards=True)
+    assert returns == [float(length) for length in lengths] and min(lengths) >= 8
 
 
 def test_auto_target_entropy_is_fraction_of_max_entropy():
