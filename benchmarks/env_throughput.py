@@ -1,6 +1,6 @@
 """Throughput of the PowerGym envs: env steps/s, reset ms and the bare OpenDSS solve, beside upstream's.
 
-Measured as in SPEC section 14.1 (upstream's numbers are quoted from there, same kind of machine):
+Measured the way upstream's own numbers were measured, on the same kind of machine (docs/powergym.md, Speed):
 
 - reset: median of 20 resets (8500Node: 5);
 - steps/s: 24 / wall time of 24 random steps (reset excluded), median over 10 episodes (8500Node: 3);
@@ -25,7 +25,7 @@ import numpy as np
 from sb3_intsac.envs.powergym import PowerGymEnv
 from sb3_intsac.envs.powergym.circuit import REG_MAX_TAP, REG_MIN_TAP, REG_NUM_TAPS
 
-#: upstream PowerGym (SPEC 14.1): steps/s, reset ms, solve-after-changes ms
+#: upstream PowerGym's own measurement (docs/powergym.md, Speed): steps/s, reset ms, solve-after-changes ms
 UPSTREAM = {
     "13Bus": (1192, 21.9, 0.11),
     "34Bus": (720, 59.7, 0.29),

@@ -1,7 +1,7 @@
 """One OpenDSS engine context per environment: compile, device access, solve, read-back.
 
 PowerGym drives the module-level singleton engine and lets ``compile`` change the process's working
-directory (SPEC section 3). Here every :class:`Circuit` owns its own DSS C-API context
+directory (docs/powergym.md, Parallel envs). Here every :class:`Circuit` owns its own DSS C-API context
 (``DSS.NewContext()``) with ``AllowChangeDir`` off, so several circuits live in one process and the
 working directory never changes.
 
@@ -31,7 +31,7 @@ except ImportError:  # pragma: no cover - exercised only without the extra
         """Placeholder so that ``except DSSException`` works without dss-python."""
 
 
-#: The commands PowerGym issues after ``compile <master>`` on every reset (SPEC section 4).
+#: The commands PowerGym issues after ``compile <master>`` on every reset (docs/powergym.md, Faithfulness).
 _AFTER_COMPILE = (
     "Set Maxiterations=50",
     "Set Maxcontroliter=100",
@@ -42,7 +42,7 @@ _AFTER_COMPILE = (
 REG_MIN_TAP = 0.9
 REG_MAX_TAP = 1.1
 REG_NUM_TAPS = 32
-#: PowerGym's tap step, computed with its exact float expression (SPEC 5.2).
+#: PowerGym's tap step, computed with its exact float expression (docs/powergym.md, Spaces).
 REG_TAP_STEP = (REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS
 
 _REDIRECT_LOADSHAPE = re.compile(r"^\s*redirect\s+loadshape\.dss\b", re.IGNORECASE)
@@ -57,7 +57,7 @@ def new_context():
     ctx = _DSS_ROOT.NewContext()
     ctx.AllowChangeDir = False
     ctx.AllowForms = False
-    ctx.AdvancedTypes = False  # keep Losses/TotalPower as real arrays (SPEC 12.2)
+    ctx.AdvancedTypes = False  # keep Losses/TotalPower as real arrays (not complex numbers)
     return ctx
 
 
@@ -142,7 +142,7 @@ class Circuit:
         self.compile()
 
         c = self.dss.ActiveCircuit
-        # devices in the order OpenDSS enumerates them (SPEC 1.1)
+        # devices in the order OpenDSS enumerates them, as upstream (docs/powergym.md, Spaces)
         self.cap_names = list(c.Capacitors.AllNames) if c.Capacitors.Count else []
         regulated = set()
         i = c.RegControls.First
@@ -164,7 +164,7 @@ class Circuit:
         self._reg_wdg = []
         for k in self._reg_idx:
             c.Transformers.idx = k
-            self._reg_wdg.append(c.Transformers.Wdg)  # the active winding after definition (SPEC 5.2)
+            self._reg_wdg.append(c.Transformers.Wdg)  # the active winding after definition, as upstream reads it
 
         # loadshapes by load, in load-name order
         shape_names = {n.lower(): k for k, n in enumerate(c.LoadShapes.AllNames)}
@@ -173,7 +173,7 @@ class Circuit:
             raise ValueError(f"{self.master_path}: no loadshape for loads {missing[:5]}")
         self._shape_idx = [shape_names[f"loadshape_{n}".lower()] + 1 for n in self.load_names]
 
-        # bus / node layout of the voltage block (SPEC 9): buses in AllBusNames order, nodes sorted
+        # bus / node layout of the voltage block (docs/powergym.md, Spaces): buses in AllBusNames order, nodes sorted
         self.bus_names = list(c.AllBusNames)
         bus_pos = {b: k for k, b in enumerate(self.bus_names)}
         node_names = list(c.AllNodeNames)

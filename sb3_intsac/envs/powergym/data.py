@@ -44,7 +44,7 @@ DATA_ENV_VAR = "SB3_INTSAC_POWERGYM_DATA"
 #: Environment variable overriding the download base URL (a mirror, or a local server in tests).
 URL_ENV_VAR = "SB3_INTSAC_POWERGYM_URL"
 
-#: Files that may be missing without the data being broken (SPEC 6.5, B16): 8500-Node's load shape
+#: Files that may be missing without the data being broken (docs/powergym.md, 8500Node): 8500-Node's load shape
 #: is not in every copy of upstream's data; the 8500Node env then needs ``substitute_load_shape=True``.
 OPTIONAL_FILES = frozenset({"systems/8500-Node/loadshape/bic_loadshape.csv"})
 

@@ -39,7 +39,7 @@ OBS_DIS_BOUNDS = (-10.0, 10.0)
 
 @dataclass(frozen=True)
 class SystemInfo:
-    """Upstream's ``_SYS_INFO`` and reward weights for one feeder (SPEC 1 and 2)."""
+    """Upstream's ``_SYS_INFO`` and reward weights for one feeder (docs/powergym.md, Reward weights)."""
 
     name: str
     folder: str
@@ -61,7 +61,7 @@ SYSTEMS = {
     )
 }
 
-#: Files of the 8500Node substitute load shape (SPEC 6.5): 35040 hourly rows, one 24-h profile.
+#: Files of the 8500Node substitute load shape (docs/powergym.md, 8500Node): 35040 hourly rows, one 24-h profile.
 SUBSTITUTE_LOADSHAPE_FILES = (
     "systems/13Bus/loadshape/LoadShape1.CSV",
     "systems/13Bus/loadshape/LoadShape2.CSV",
@@ -168,7 +168,7 @@ class PowerGymEnv(gym.Env):
     :param load_profiles: the profiles ``reset()`` draws from when none is given: a split of
         :func:`profile_split` (``"train"``, ``"test"``, ``"fit"``, ``"validation"``, ``"all"``) or a sequence of
         indices
-    :param substitute_load_shape: 8500Node only: use the one-profile substitute of SPEC 6.5 when
+    :param substitute_load_shape: 8500Node only: use the one-profile substitute (docs/powergym.md, 8500Node) when
         ``bic_loadshape.csv`` is absent
     :param dss_control: baseline: OpenDSS's own RegControls/CapControls act, the action is ignored and
         batteries stay idle (upstream's ``dss_act``); same reward accounting
@@ -566,7 +566,10 @@ class PowerGymEnv(gym.Env):
         return ", ".join(names) if len(names) <= 8 else f"{', '.join(names[:4])}, ..., {names[-1]}"
 
     def _battery_command(self, bat):
-        """Commanded kW per battery (> 0 discharge) and discharge errors, with upstream's energy limits (SPEC 5.3)."""
+        """
+        Commanded kW per battery (> 0 discharge) and discharge errors, with upstream's energy limits
+        (docs/powergym.md, Spaces).
+        """
         kw, dis_err = [], []
         duration = self.bat_duration
         if self.continuous_battery:

@@ -1,4 +1,5 @@
-"""Daily load profiles, built in memory the way PowerGym's ``loadprofile.py`` builds them (SPEC 6).
+"""Daily load profiles, built in memory the way PowerGym's ``loadprofile.py`` builds them
+(docs/powergym.md, Episodes, load profiles, split).
 
 PowerGym concatenates the system's loadshape CSVs into one hourly series and cuts it into blocks:
 load ``j`` owns rows ``[j*24*E, (j+1)*24*E)`` and its profile ``e`` is the 24 rows starting at
@@ -35,7 +36,9 @@ def _load_names_in(path: Path) -> list[str]:
 
 
 def find_load_names(master_path: Path) -> list[str]:
-    """The daily loads of a PowerGym master, in file order, with their case as written (SPEC 6.1)."""
+    """The daily loads of a PowerGym master, in file order, with their case as written
+    (docs/powergym.md, Episodes, load profiles, split).
+    """
     master_path = Path(master_path)
     names = _load_names_in(master_path)
     if names:
@@ -51,7 +54,9 @@ def find_load_names(master_path: Path) -> list[str]:
 
 
 def is_loadshape_csv(name: str) -> bool:
-    """Whether PowerGym reads a file of this name as a load shape: ``loadshape`` in it and ``.csv`` (SPEC 6.2, B8)."""
+    """Whether PowerGym reads a file of this name as a load shape: ``loadshape`` in it and ``.csv``, in any case
+    (docs/powergym.md, Faithfulness, B8).
+    """
     return "loadshape" in name.lower() and name.lower().endswith(".csv")
 
 
