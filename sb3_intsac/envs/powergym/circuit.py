@@ -13,7 +13,6 @@ the chosen profile are written through the API (``LoadShapes.Pmult``).
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -187,7 +186,6 @@ class Circuit:
         self.bus_nnodes = np.bincount(self.node_bus, minlength=len(self.bus_names))
         self.bus_first_node = np.concatenate([[0], np.cumsum(self.bus_nnodes)[:-1]]).astype(np.intp)
         self.num_nodes = len(node_names)
-        self.loadshape_set = False
 
     @staticmethod
     def _index(collection, name: str) -> int:
@@ -205,7 +203,6 @@ class Circuit:
                 self.dss.Text.Command = "Set ControlMode = off"
         except DSSException as exc:
             raise RuntimeError(f"OpenDSS could not compile {self.master_path}: {exc}") from exc
-        self.loadshape_set = False
 
     def set_load_profile(self, mult: np.ndarray) -> None:
         """Write one profile's multipliers, shape (n_loads, 24), into the loads' daily loadshapes."""
@@ -214,7 +211,6 @@ class Circuit:
         for j, k in enumerate(self._shape_idx):
             shapes.idx = k
             shapes.Pmult = mult[j]
-        self.loadshape_set = True
 
     def reset_regulators(self) -> None:
         """All taps to 1.1 (tap number 32) with PowerGym's tap range, on the active winding."""
@@ -375,8 +371,3 @@ class Circuit:
             self.dss.ClearAll()
         except DSSException:  # pragma: no cover
             pass
-
-
-def kvar_from_pf(kw: float, pf: float) -> float:
-    """The physically meant reactive power for a power factor (used by the corrected physics)."""
-    return kw * math.tan(math.acos(pf))

@@ -218,6 +218,7 @@ class PowerGymEnv(gym.Env):
         self.physics = physics
         self.reset_mode = "compile" if dss_control else reset_mode
         self.render_mode = render_mode
+        self._feeder_layout: Any = None  # render()'s picture of the circuit, made on first use
         self.weights = reward_weights(system, soc_penalty, scale)
         self.power_w = self.weights["power_w"]
         self.cap_w, self.reg_w = self.weights["cap_w"], self.weights["reg_w"]
@@ -479,9 +480,11 @@ class PowerGymEnv(gym.Env):
             return None
         if self.circuit is None:
             raise RuntimeError("the env is closed: render() needs an open env")
-        from .render import render_feeder
+        from .render import feeder_layout, render_feeder
 
-        return render_feeder(self)
+        if self._feeder_layout is None:  # depends on the circuit only
+            self._feeder_layout = feeder_layout(self.circuit)
+        return render_feeder(self.device_state(), self._feeder_layout, self.system)
 
     def device_state(self) -> dict[str, Any]:
         """

@@ -9,12 +9,13 @@ tap number, batteries diamonds labelled with the state of charge.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .env import PowerGymEnv
+    from .circuit import Circuit
 
 WIDTH, HEIGHT = 720, 600
 MARGIN = 30
@@ -34,12 +35,18 @@ def voltage_colour(v: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(x, xs, cs[:, k]) for k in range(3)], axis=-1).astype(np.uint8)
 
 
-def _layout(env: PowerGymEnv) -> np.ndarray:
-    """(n_buses, 2) plot coordinates, cached on the env."""
-    cached = getattr(env, "_render_layout", None)
-    if cached is not None:
-        return cached
-    circuit = env.circuit
+@dataclass(frozen=True)
+class FeederLayout:
+    """Where a feeder is drawn: what depends on the circuit only, computed once per env."""
+
+    points: np.ndarray  # (n_buses, 2) pixel coordinates
+    edges: list[tuple[int, int]]  # bus index pairs
+    devices: dict[str, list[int | None]]  # "cap", "reg", "bat": the bus of each device (None: not drawn)
+    bus_first_node: np.ndarray  # index of each bus's first node in the voltage vector
+
+
+def feeder_layout(circuit: Circuit) -> FeederLayout:
+    """The :class:`FeederLayout` of a circuit."""
     x, y = circuit.bus_coordinates()
     xy = np.stack([x, y], axis=1)
     edges = circuit.edges()
@@ -84,30 +91,33 @@ def _layout(env: PowerGymEnv) -> np.ndarray:
     s = min(w / span[0], h / span[1])
     px = MARGIN + (xy[:, 0] - lo[0]) * s + (w - span[0] * s) / 2
     py = MARGIN + 30 + h - ((xy[:, 1] - lo[1]) * s + (h - span[1] * s) / 2)
-    layout = np.stack([px, py], axis=1)
-    env._render_layout = layout
-    env._render_edges = edges
-    env._render_devices = {
+    devices = {
         "cap": [circuit.element_bus(f"Capacitor.{n}") for n in circuit.cap_names],
         "reg": [circuit.element_bus(f"Transformer.{n}", terminal=1) for n in circuit.reg_names],
         "bat": [circuit.element_bus(f"Generator.{n}") for n in circuit.bat_names],
     }
-    return layout
+    return FeederLayout(np.stack([px, py], axis=1), list(edges), devices, np.asarray(circuit.bus_first_node))
 
 
-def render_feeder(env: PowerGymEnv) -> np.ndarray:
-    """The current state of ``env`` as an (HEIGHT, WIDTH, 3) uint8 image."""
+def render_feeder(state: dict[str, Any], layout: FeederLayout, system: str) -> np.ndarray:
+    """
+    A picture of the feeder as an (HEIGHT, WIDTH, 3) uint8 image.
+
+    :param state: the env's :meth:`~sb3_intsac.envs.powergym.PowerGymEnv.device_state`
+    :param layout: the circuit's :func:`feeder_layout`
+    :param system: the feeder's name, for the title
+    """
     from PIL import Image, ImageDraw
 
-    xy = _layout(env)
+    xy = layout.points
     image = Image.new("RGB", (WIDTH, HEIGHT), BACKGROUND)
     draw = ImageDraw.Draw(image)
     many = len(xy) > 500
-    for a, b in env._render_edges:
+    for a, b in layout.edges:
         draw.line([tuple(xy[a]), tuple(xy[b])], fill=EDGE, width=1 if many else 2)
 
-    voltages = env.circuit.node_voltages_pu()
-    first = env.circuit.bus_first_node
+    voltages = state["voltages"]
+    first = layout.bus_first_node
     vmax = np.maximum.reduceat(voltages, first)
     vmin = np.minimum.reduceat(voltages, first)
     worst = np.where(np.abs(vmax - 1.0) >= np.abs(vmin - 1.0), vmax, vmin)
@@ -118,7 +128,7 @@ def render_feeder(env: PowerGymEnv) -> np.ndarray:
         x, y = xy[k]
         draw.ellipse([x - r, y - r, x + r, y + r], fill=tuple(int(c) for c in colours[k]))
 
-    devices = env._render_devices
+    devices = layout.devices
     d = 6
     stacked: dict[tuple, int] = {}
 
@@ -132,20 +142,20 @@ def render_feeder(env: PowerGymEnv) -> np.ndarray:
         if bus is None:
             continue
         x, y = place("cap", bus, (8, -8))
-        closed = bool(env.cap_status[k])
+        closed = bool(state["capacitors"][k])
         draw.rectangle([x - d, y - d, x + d, y + d], outline=TEXT, fill=TEXT if closed else BACKGROUND, width=2)
     for k, bus in enumerate(devices["reg"]):
         if bus is None:
             continue
         x, y = place("reg", bus, (-8, -8))
         draw.polygon([(x, y - d - 1), (x - d, y + d), (x + d, y + d)], outline=TEXT, fill=(250, 230, 90))
-        draw.text((x - d - 2, y + d + 1), str(int(env.reg_tap_number[k])), fill=TEXT)
+        draw.text((x - d - 2, y + d + 1), str(int(state["taps"][k])), fill=TEXT)
     for k, bus in enumerate(devices["bat"]):
         if bus is None:
             continue
         x, y = place("bat", bus, (8, 8))
         draw.polygon([(x, y - d - 2), (x + d + 2, y), (x, y + d + 2), (x - d - 2, y)], outline=TEXT, fill=(150, 90, 200))
-        draw.text((x + d + 3, y - 5), f"{env.bat_soc[k]:.2f}", fill=TEXT)
+        draw.text((x + d + 3, y - 5), f"{state['battery_soc'][k]:.2f}", fill=TEXT)
 
     # colour bar with the 0.95..1.05 band
     bx0, by0, by1 = WIDTH - BAR_W + 10, MARGIN + 40, HEIGHT - MARGIN - 20
@@ -162,7 +172,7 @@ def render_feeder(env: PowerGymEnv) -> np.ndarray:
     draw.text((bx0 - 6, by0 - 16), "V (pu)", fill=TEXT)
 
     in_band = np.mean((vmax <= 1.05) & (vmin >= 0.95))
-    title = (f"PowerGym {env.system}  hour {env.t}  profile {env.load_profile}  "
+    title = (f"PowerGym {system}  hour {state['hour']}  profile {state['load_profile']}  "
              f"buses in 0.95-1.05 pu: {100 * in_band:.0f}%")
     draw.text((MARGIN, 10), title, fill=TEXT)
     legend = "square: capacitor (filled = closed)   triangle: regulator (tap 0-32)   diamond: battery (SOC)"
