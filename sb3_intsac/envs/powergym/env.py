@@ -404,49 +404,14 @@ class PowerGymEnv(gym.Env):
     def step(self, action):
         if self.load_profile is None or self.circuit is None:
             raise RuntimeError("call reset() before step()" if self.circuit is not None else "the env is closed")
-        c = self.circuit
-        n_bat = self.n_bat
         if self.dss_control:
-            # baseline (upstream's dss_step): OpenDSS's controllers act, the action is ignored
-            prev_caps, prev_taps = c.capacitor_states(), self._tap_numbers(c.regulator_taps())
-            kw, dis_err = [0.0] * n_bat, [0.0] * n_bat
-            self.bat_state = np.full(n_bat, BAT_MODE_NUM, dtype=np.int64)
+            cap_diff, reg_diff, dis_err, converged = self._step_opendss_controls()
         else:
-            caps, taps, bat = self._parse_action(action)
-            cap_list, tap_list = caps.tolist(), taps.tolist()
-            cap_diff = sum(abs(p - a) for p, a in zip(self.cap_status.tolist(), cap_list))
-            ratios = [n * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP for n in tap_list]
-            reg_diff = sum(abs((p - r) / REG_TAP_STEP) for p, r in zip(self.reg_tap.tolist(), ratios))
-            self.cap_status, self.reg_tap_number, self.reg_tap = caps, taps, np.array(ratios)
-            c.set_capacitors(cap_list)
-            c.set_regulators(tap_list, ratios)
-            kw, dis_err = self._battery_command(bat)
-            if self._corrected:
-                kvar = [p * q for p, q in zip(kw, self._bat_tan_phi)]
-            else:
-                kvar = [p / pf for p, pf in zip(kw, self._bat_pf_list)]  # B5
-            c.set_generators(kw, kvar)
-        self.bat_cmd_kw = np.array(kw)
-        converged = c.solve()
-        if self.dss_control:
-            self.cap_status = c.capacitor_states()
-            self.reg_tap = c.regulator_taps()
-            self.reg_tap_number = self._tap_numbers(self.reg_tap)
-            cap_diff = float(np.abs(prev_caps - self.cap_status).sum())
-            reg_diff = float(np.abs(prev_taps - self.reg_tap_number).sum())
-
-        # batteries: energy from the actual power, errors from the commanded one
-        actual = c.generator_powers_kw()
-        if n_bat and not np.isfinite(actual).all():
-            actual, converged = np.nan_to_num(actual), False
-        self.bat_actual_kw = actual
-        kwh = np.minimum(np.maximum(self.bat_kwh + actual * self.bat_duration, 0.0), self.bat_max_kwh)
-        self.bat_kwh = kwh if self._corrected else np.rint(kwh)  # B7: Python round(), ties to even
-        self.bat_soc = self.bat_kwh / self.bat_max_kwh
-        soc_err = float(np.abs(self.bat_soc - self.bat_initial_soc).sum()) if n_bat else 0.0
-        dis_err = sum(dis_err)
+            cap_diff, reg_diff, dis_err, converged = self._step_agent_action(action)
+        soc_err, converged = self._update_batteries(converged)
         self.t += 1
 
+        c = self.circuit
         voltages = c.node_voltages_pu()
         loss_ratio = -c.losses_kw() / c.total_power_kw()
         if not (math.isfinite(loss_ratio) and np.isfinite(voltages).all()):
@@ -461,6 +426,7 @@ class PowerGymEnv(gym.Env):
         soc_term = self.soc_w * soc_err if self.t == self.horizon else 0.0
         ctrl_reward = -(self.cap_w * cap_diff + self.reg_w * reg_diff + soc_term + self.dis_w * dis_err)
         reward = -self.power_w * loss_ratio + vol_reward + ctrl_reward
+        n_bat = self.n_bat
         info = {
             "power_loss_ratio": loss_ratio,
             "vol_reward": vol_reward,
@@ -474,6 +440,66 @@ class PowerGymEnv(gym.Env):
         }
         obs = self._observation(voltages)
         return obs, float(reward), False, self.t >= self.horizon, info
+
+    def _step_agent_action(self, action) -> tuple[float, float, float, bool]:
+        """
+        Apply the agent's action to the devices and solve the circuit.
+
+        :return: capacitor switchings, tap moves, the batteries' discharge error, whether the solution converged
+        """
+        c = self.circuit
+        caps, taps, bat = self._parse_action(action)
+        cap_list, tap_list = caps.tolist(), taps.tolist()
+        cap_diff = sum(abs(p - a) for p, a in zip(self.cap_status.tolist(), cap_list))
+        ratios = [n * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP for n in tap_list]
+        reg_diff = sum(abs((p - r) / REG_TAP_STEP) for p, r in zip(self.reg_tap.tolist(), ratios))
+        self.cap_status, self.reg_tap_number, self.reg_tap = caps, taps, np.array(ratios)
+        c.set_capacitors(cap_list)
+        c.set_regulators(tap_list, ratios)
+        kw, dis_err = self._battery_command(bat)
+        if self._corrected:
+            kvar = [p * q for p, q in zip(kw, self._bat_tan_phi)]
+        else:
+            kvar = [p / pf for p, pf in zip(kw, self._bat_pf_list)]  # B5
+        c.set_generators(kw, kvar)
+        self.bat_cmd_kw = np.array(kw)
+        return cap_diff, reg_diff, sum(dis_err), c.solve()
+
+    def _step_opendss_controls(self) -> tuple[float, float, float, bool]:
+        """
+        The baseline (upstream's ``dss_step``): OpenDSS's controllers act during the solution, the batteries stay
+        idle; the switchings and tap moves are read back from OpenDSS.
+
+        :return: as :meth:`_step_agent_action`
+        """
+        c = self.circuit
+        prev_caps, prev_taps = c.capacitor_states(), self._tap_numbers(c.regulator_taps())
+        self.bat_state = np.full(self.n_bat, BAT_MODE_NUM, dtype=np.int64)
+        self.bat_cmd_kw = np.zeros(self.n_bat)
+        converged = c.solve()
+        self.cap_status = c.capacitor_states()
+        self.reg_tap = c.regulator_taps()
+        self.reg_tap_number = self._tap_numbers(self.reg_tap)
+        cap_diff = float(np.abs(prev_caps - self.cap_status).sum())
+        reg_diff = float(np.abs(prev_taps - self.reg_tap_number).sum())
+        return cap_diff, reg_diff, 0.0, converged
+
+    def _update_batteries(self, converged: bool) -> tuple[float, bool]:
+        """
+        The stored energy after the hour, from the power the batteries actually delivered.
+
+        :return: the state-of-charge error (distance from the initial charge) and ``converged`` (False when the
+            batteries' power is not finite)
+        """
+        actual = self.circuit.generator_powers_kw()
+        if self.n_bat and not np.isfinite(actual).all():
+            actual, converged = np.nan_to_num(actual), False
+        self.bat_actual_kw = actual
+        kwh = np.minimum(np.maximum(self.bat_kwh + actual * self.bat_duration, 0.0), self.bat_max_kwh)
+        self.bat_kwh = kwh if self._corrected else np.rint(kwh)  # B7: Python round(), ties to even
+        self.bat_soc = self.bat_kwh / self.bat_max_kwh
+        soc_err = float(np.abs(self.bat_soc - self.bat_initial_soc).sum()) if self.n_bat else 0.0
+        return soc_err, converged
 
     def render(self):
         if self.render_mode != "rgb_array":
