@@ -249,6 +249,19 @@ class PowerGymEnv(gym.Env):
         if self._corrected:
             self._rate_delta_batteries()
 
+        self._set_up_batteries()
+        self._set_up_spaces()
+
+        self._bus_first_node = c.bus_first_node
+        self._needs_compile = False  # the constructor just compiled
+        self.t = 0
+        self.load_profile: int | None = None
+        self._reset_state()
+
+    # ------------------------------------------------------------------ construction helpers
+    def _set_up_batteries(self) -> None:
+        """The batteries' ratings, initial charge and the power of each of their 33 levels (docs/powergym.md)."""
+        c = self.circuit
         bats = c.batteries
         self.bat_max_kw = np.array([b.max_kw for b in bats])
         self.bat_pf = np.array([b.pf for b in bats])
@@ -267,7 +280,9 @@ class PowerGymEnv(gym.Env):
         self._bat_pf_list = self.bat_pf.tolist()
         self._bat_tan_phi = [math.tan(math.acos(pf)) for pf in self._bat_pf_list]
 
-        # ---- spaces
+    def _set_up_spaces(self) -> None:
+        """The action space (one integer per device, or the continuous-battery Tuple) and the observation space."""
+        c = self.circuit
         self.nvec = np.array([2] * self.n_cap + [REG_ACT_NUM] * self.n_reg + [BAT_ACT_NUM] * self.n_bat, dtype=np.int64)
         if self.continuous_battery:
             self.action_space = spaces.Tuple(
@@ -294,13 +309,6 @@ class PowerGymEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.obs_dim = len(low)
 
-        self._bus_first_node = c.bus_first_node
-        self._needs_compile = False  # the constructor just compiled
-        self.t = 0
-        self.load_profile: int | None = None
-        self._reset_state()
-
-    # ------------------------------------------------------------------ construction helpers
     def _loadshape_files(self, substitute: bool) -> list[Path]:
         folder = self.system_dir / "loadshape"
         files = loadshape_files(folder, data.folder_files(f"systems/{self.system_info.folder}/loadshape"))
