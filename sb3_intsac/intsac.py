@@ -125,6 +125,20 @@ class IntegerSAC(SAC):
         super().__init__(policy, env, **kwargs)  # type: ignore[arg-type]
 
     @staticmethod
+    def wrap_eval_env(env: GymEnv) -> VecEnv:
+        """
+        An evaluation env wrapped the way :class:`IntegerSAC` wraps its training env.
+
+        SB3's ``EvalCallback`` copies ``VecNormalize`` statistics from the training env to the evaluation env
+        wrapper by wrapper, and warns when their types differ: give it an evaluation env wrapped by this. It takes
+        :meth:`predict`'s actions (in the env's own space) as they are.
+
+        :param env: the evaluation env (a gym env or a ``VecEnv``), with the training env's action space
+        :return: the wrapped ``VecEnv``
+        """
+        return IntegerSAC._wrap_env(env, monitor_wrapper=False)
+
+    @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         space = env.action_space
         if isinstance(space, _INTEGER_SPACES):

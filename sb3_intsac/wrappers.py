@@ -73,6 +73,11 @@ class VecMultiDiscreteToBox(VecEnvWrapper):
     """
     :class:`MultiDiscreteToBox` for a ``VecEnv`` whose action space is ``Discrete`` or ``MultiDiscrete``.
 
+    Actions of the :class:`IntegerBox` (floats, what SAC's policy gives) are mapped to the env's own actions.
+    Actions of an integer dtype are taken to be the env's own actions already (what
+    :meth:`sb3_intsac.IntegerSAC.predict` returns, so that an evaluation env wrapped the way the training env is
+    takes them) and are passed on after a check against the env's space.
+
     :param venv: the vectorized env
     """
 
@@ -81,7 +86,15 @@ class VecMultiDiscreteToBox(VecEnvWrapper):
         super().__init__(venv, action_space=IntegerBox(nvec))
 
     def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(box_to_integer_action(np.asarray(actions).reshape(self.num_envs, -1), self.venv.action_space))
+        actions = np.asarray(actions)
+        if np.issubdtype(actions.dtype, np.integer):  # the env's own actions (IntegerSAC.predict)
+            space = self.venv.action_space
+            own = actions.reshape(self.num_envs, *space.shape)
+            if not all(space.contains(action) for action in own):
+                raise ValueError(f"integer actions {actions.tolist()} are not actions of the env's space {space}")
+            self.venv.step_async(own)
+            return
+        self.venv.step_async(box_to_integer_action(actions.reshape(self.num_envs, -1), self.venv.action_space))
 
     def step_wait(self) -> VecEnvStepReturn:
         return self.venv.step_wait()
@@ -156,6 +169,9 @@ class VecMixedToBox(VecEnvWrapper):
     """
     :class:`MixedToBox` for a ``VecEnv``: each env receives its own tuple or dict.
 
+    A list of tuples or dicts (what :meth:`sb3_intsac.IntegerSAC.predict` returns) is taken to be the env's own
+    actions already and passed on after a check against the env's space.
+
     :param venv: the vectorized env with a ``Tuple`` or flat ``Dict`` action space
     """
 
@@ -164,6 +180,11 @@ class VecMixedToBox(VecEnvWrapper):
         super().__init__(venv, action_space=self.layout.box())
 
     def step_async(self, actions: np.ndarray) -> None:
+        if isinstance(actions, (list, tuple)) and actions and isinstance(actions[0], (tuple, dict)):
+            if len(actions) != self.num_envs or not all(self.venv.action_space.contains(a) for a in actions):
+                raise ValueError(f"{actions} are not {self.num_envs} actions of the env's space {self.venv.action_space}")
+            self.venv.step_async(list(actions))  # type: ignore[arg-type]
+            return
         actions = np.asarray(actions).reshape(self.num_envs, -1)
         self.venv.step_async([self.layout.to_space(action) for action in actions])  # type: ignore[arg-type]
 

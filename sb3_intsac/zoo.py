@@ -303,6 +303,15 @@ class IntegerExperimentManager(ExperimentManager):
         super().__init__(args, algo, env_id, *args_and_kwargs, **kwargs)
         self.n_bins_argument: int | None = getattr(args, "n_bins", None)
 
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+        """
+        rl_zoo3's envs; for ``intsac`` the evaluation env is wrapped the way the model wraps its training env
+        (:meth:`IntegerSAC.wrap_eval_env`), so that ``EvalCallback`` can copy the ``VecNormalize`` statistics
+        (and has no reason to warn that the two envs differ).
+        """
+        env = super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        return IntegerSAC.wrap_eval_env(env) if eval_env and self.algo == "intsac" else env
+
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         is_yaml = self.config.endswith((".yml", ".yaml"))
         if is_yaml:

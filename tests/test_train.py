@@ -501,3 +501,14 @@ def test_launcher_warns_when_the_budget_never_leaves_warm_up(tmp_path: Path, alg
                                                                                   "policy_kwargs:dict(net_arch=[8])"])
     assert_ok(result)
     assert "not past learning_starts=500: no gradient step will be taken" in result.stderr
+
+
+def test_intsac_with_vecnormalize_is_evaluated_on_an_env_wrapped_like_its_training_env(tmp_path: Path):
+    """A Discrete env with VecNormalize: EvalCallback copies the statistics (it crashed before) and does not warn."""
+    result = train("intsac", "CartPole-v1", tmp_path / "logs", "--eval-freq", "100", "--eval-episodes", "2",
+                   n_timesteps=300, params=["-params", "learning_starts:100", "normalize:True",
+                                            "policy_kwargs:dict(net_arch=[8])"])
+    assert_ok(result)
+    assert "not of the same type" not in result.stderr
+    evaluations = np.load(run_dir(tmp_path / "logs", "intsac", "CartPole-v1") / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [100, 200, 300]

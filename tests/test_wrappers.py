@@ -143,3 +143,19 @@ def test_vec_wrapper_maps_batches(env_id):
     venv.step(np.array([[0.0], [1.0], [1.0]], np.float32))
     with pytest.raises(ValueError, match="not on the integer grid"):
         venv.step(np.array([[0.0], [0.4], [1.0]], np.float32))
+
+
+def test_vec_wrapper_takes_the_envs_own_integer_actions_too():
+    """Floats are IntegerBox actions; integers are the env's own actions (predict's), passed on after a check."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    space = spaces.MultiDiscrete([3, 4], start=[10, -2])
+    inner = RecordActionEnv(space)
+    venv = VecMultiDiscreteToBox(DummyVecEnv([lambda: inner]))
+    venv.reset()
+    venv.step(np.array([[2.0, 0.0]], dtype=np.float32))  # box values: + start
+    venv.step(np.array([[12, -2]], dtype=np.int64))  # own actions: as they are
+    assert [a.tolist() for a in inner.received] == [[12, -2], [12, -2]]
+    with pytest.raises(ValueError, match="not actions of the env's space"):
+        venv.step(np.array([[2, 0]], dtype=np.int64))  # 2 is not in 10..12
+    assert len(inner.received) == 2
