@@ -1,11 +1,16 @@
-"""Sweep the entropy setting of IntegerSAC on Pendulum-v1: fixed temperatures against auto targets.
+"""Sweep settings of IntegerSAC on Pendulum-v1: the entropy (fixed temperatures against auto targets), the Gumbel
+temperature and the learning rate, on 9- and 17-point grids.
 
 Each run trains IntegerSAC with Pendulum's rl-zoo SAC settings (learning_rate 1e-3, the rest SB3 defaults, but
-hidden layers [64, 64] instead of [256, 256] by default, to fit a 2-core machine) and
-evaluates the deterministic policy every ``--eval-freq`` steps on a separate env. One JSON file per run under
-``--out`` (written atomically; finished runs are skipped on a re-run), then a markdown table of the final returns.
+hidden layers [64, 64] instead of [256, 256] by default, to fit a 2-core machine) and evaluates every
+``--eval-freq`` steps on a separate env, both the deterministic policy (the argmax, what the benchmarks report)
+and the stochastic one. One JSON file per run under ``--out`` (written atomically; finished runs are skipped on a
+re-run), then a markdown table: the deterministic return per evaluation, the final stochastic return, and the
+seeds that end below ``--fallback`` (a run that "falls back").
 
     python -m benchmarks.entropy_sweep --out docs/benchmarks/entropy_sweep
+    python -m benchmarks.entropy_sweep --settings "auto 0.1" "auto 0.25" "gumbel 0.5" "gumbel 2" "lr 3e-4" \
+        --n-bins 9 17 --seeds 10 --timesteps 5000 --eval-freq 1000 --net-arch 256 256 --out results/d17  # d17 study
 """
 
 import argparse
@@ -26,7 +31,12 @@ SETTINGS = {
     "auto 0.1": dict(ent_coef="auto", target_entropy_fraction=0.1),
     "auto 0.25": dict(ent_coef="auto", target_entropy_fraction=0.25),
     "auto 0.5": dict(ent_coef="auto", target_entropy_fraction=0.5),
+    # the default entropy target (auto 0.1) with another Gumbel temperature or learning rate
+    "gumbel 0.5": dict(ent_coef="auto", target_entropy_fraction=0.1, gumbel_temperature=0.5),
+    "gumbel 2": dict(ent_coef="auto", target_entropy_fraction=0.1, gumbel_temperature=2.0),
+    "lr 3e-4": dict(ent_coef="auto", target_entropy_fraction=0.1, learning_rate=3e-4),
 }
+FALLBACK = -400.0  # Pendulum: a policy that ends below this has not learned to swing up and hold
 
 
 def run_one(
@@ -40,22 +50,22 @@ def run_one(
     from sb3_intsac import IntegerSAC
 
     torch.set_num_threads(1)
-    model = IntegerSAC(
-        "MlpPolicy",
-        "Pendulum-v1",
-        learning_rate=1e-3,
-        policy_kwargs=dict(n_bins=n_bins, net_arch=net_arch),
-        seed=seed,
-        **SETTINGS[setting],  # type: ignore[arg-type]
-    )
+    kwargs = {"learning_rate": 1e-3, **SETTINGS[setting]}
+    policy_kwargs = dict(n_bins=n_bins, net_arch=net_arch)
+    if "gumbel_temperature" in kwargs:
+        policy_kwargs["gumbel_temperature"] = kwargs.pop("gumbel_temperature")
+    model = IntegerSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=policy_kwargs, seed=seed, **kwargs)  # type: ignore[arg-type]
     eval_env = gym.make("Pendulum-v1")
     eval_env.reset(seed=10_000 + seed)
     curve, start = [], time.time()
     while model.num_timesteps < timesteps:
         model.learn(eval_freq, reset_num_timesteps=False)
         mean, std = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
-        curve.append(dict(timesteps=model.num_timesteps, mean=float(mean), std=float(std), wall=time.time() - start))
+        stochastic, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=False)
+        curve.append(dict(timesteps=model.num_timesteps, mean=float(mean), std=float(std),
+                          mean_stochastic=float(stochastic), wall=time.time() - start))
     return dict(setting=setting, n_bins=n_bins, seed=seed, net_arch=net_arch, curve=curve,
+                gumbel_temperature=model.policy.gumbel_temperature, learning_rate=model.learning_rate,
                 ent_coef_final=float(model.ent_coef_tensor)
                 if model.ent_coef_optimizer is None else float(model.log_ent_coef.exp().item()))
 
@@ -70,9 +80,11 @@ def table(out: Path) -> str:
     lines = []
     for n_bins in sorted({r["n_bins"] for r in runs}):
         steps = sorted({c["timesteps"] for r in runs if r["n_bins"] == n_bins for c in r["curve"]})
-        lines += [f"\n**{n_bins} bins** (mean +- std over seeds of the evaluation return)\n",
-                  "| setting | seeds | " + " | ".join(f"{s} steps" for s in steps) + " | final alpha |",
-                  "|---|---|" + "---|" * len(steps) + "---|"]
+        lines += [f"\n**{n_bins} bins** (mean +- std over seeds of the deterministic evaluation return; the final "
+                  f"stochastic return; seeds ending below {FALLBACK:g})\n",
+                  "| setting | seeds | " + " | ".join(f"{s} steps" for s in steps)
+                  + " | final, stochastic | fall back | final alpha |",
+                  "|---|---|" + "---|" * len(steps) + "---|---|---|"]
         for setting in SETTINGS:
             group = [r for r in runs if r["n_bins"] == n_bins and r["setting"] == setting]
             if not group:
@@ -82,7 +94,12 @@ def table(out: Path) -> str:
                 values = [c["mean"] for r in group for c in r["curve"] if c["timesteps"] == s]
                 cells.append(f"{np.mean(values):.0f} +- {np.std(values):.0f}" if values else "")
             alpha = np.mean([r["ent_coef_final"] for r in group])
-            lines.append(f"| {setting} | {len(group)} | " + " | ".join(cells) + f" | {alpha:.3g} |")
+            stochastic = [r["curve"][-1].get("mean_stochastic") for r in group]
+            stochastic_cell = (f"{np.mean(stochastic):.0f} +- {np.std(stochastic):.0f}"
+                               if None not in stochastic else "-")  # runs made before it was recorded
+            fallbacks = sum(r["curve"][-1]["mean"] < FALLBACK for r in group)
+            lines.append(f"| {setting} | {len(group)} | " + " | ".join(cells)
+                         + f" | {stochastic_cell} | {fallbacks}/{len(group)} | {alpha:.3g} |")
     return "\n".join(lines)
 
 
@@ -116,7 +133,7 @@ def main() -> None:
             print(f"[{done}/{len(todo)}] {futures[future].name}: final {result['curve'][-1]['mean']:.0f} "
                   f"(ETA {elapsed / done * (len(todo) - done):.0f} s)", flush=True)
     text = table(args.out)
-    (args.out / "table.md").write_text(text + "\n")
+    write_text_atomic(args.out / "table.md", text + "\n")
     print(text)
 
 

@@ -530,3 +530,18 @@ def test_report_command_on_an_empty_folder(tmp_path):
     result = subprocess.run([sys.executable, "-m", "benchmarks.report", str(tmp_path)], cwd=REPO,
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "no finished result file" in result.stderr
+
+
+def test_settings_sweep_reaches_the_model_and_counts_fallbacks(tmp_path):
+    from benchmarks import entropy_sweep
+
+    result = entropy_sweep.run_one("gumbel 0.5", 5, 0, timesteps=200, eval_freq=100, eval_episodes=1, net_arch=[8])
+    assert result["gumbel_temperature"] == 0.5 and result["learning_rate"] == 1e-3
+    assert [point["timesteps"] for point in result["curve"]] == [100, 200]
+    assert all("mean_stochastic" in point for point in result["curve"])
+    for seed, final in enumerate([-150.0, -700.0, -900.0]):  # two of three end below the fallback line
+        curve = [dict(timesteps=200, mean=final, std=0.0, mean_stochastic=final - 10, wall=1.0)]
+        entropy_sweep.write_atomic(tmp_path / f"gumbel_0.5_d5_s{seed}.json", {**result, "seed": seed, "curve": curve})
+    row = next(line for line in entropy_sweep.table(tmp_path).splitlines() if line.startswith("| gumbel 0.5 |"))
+    # the deterministic final -583 +- 317 over the three seeds, the stochastic one 10 lower, 2 of 3 fell back
+    assert row.startswith("| gumbel 0.5 | 3 | -583 +- 317 | -593 +- 317 | 2/3 |")
