@@ -143,6 +143,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
                         help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
     parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")
+    parser.add_argument("--report-only", action="store_true",
+                        help="write the tables of the studies as they are (finished or not), run no trial")
     args = parser.parse_args(argv)
     for name in ("trials", "timesteps", "evaluations", "eval_episodes"):
         if getattr(args, name) < 1:
@@ -157,19 +159,26 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     command = ["python", "-m", "benchmarks.tune", *(sys.argv[1:] if argv is None else argv)]
     args.storage_dir.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        command = [*command[:3], *(a for a in command[3:] if a != "--report-only")]  # the command that runs them
     summaries = []
     for env_id in args.envs:
         for algo in args.algos:
             name = study_name(env_id, algo)
             storage_path = args.storage_dir / f"{name}.log"
-            stale = fail_stale_trials(storage_path, name)
-            if stale:
-                print(f"{name}: {stale} trial(s) interrupted earlier, marked failed and redone", flush=True)
-            print(f"{name}: up to {args.trials} trials of {args.timesteps} steps", flush=True)
-            result = subprocess.run(optimize_command(args, env_id, algo), env={**os.environ, "OMP_NUM_THREADS": "1"})
-            if result.returncode != 0:
-                print(f"error: study {name} failed (exit {result.returncode}); re-run to continue it", file=sys.stderr)
-                sys.exit(1)
+            if args.report_only:
+                if not storage_path.exists():
+                    continue
+            else:
+                stale = fail_stale_trials(storage_path, name)
+                if stale:
+                    print(f"{name}: {stale} trial(s) interrupted earlier, marked failed and redone", flush=True)
+                print(f"{name}: up to {args.trials} trials of {args.timesteps} steps", flush=True)
+                result = subprocess.run(optimize_command(args, env_id, algo), env={**os.environ, "OMP_NUM_THREADS": "1"})
+                if result.returncode != 0:
+                    print(f"error: study {name} failed (exit {result.returncode}); re-run to continue it",
+                          file=sys.stderr)
+                    sys.exit(1)
             summaries.append(write_study(args.out, storage_path, name))
             write_summary(args.out, summaries, command)
             best = summaries[-1]["best"]

@@ -545,3 +545,36 @@ def test_settings_sweep_reaches_the_model_and_counts_fallbacks(tmp_path):
     row = next(line for line in entropy_sweep.table(tmp_path).splitlines() if line.startswith("| gumbel 0.5 |"))
     # the deterministic final -583 +- 317 over the three seeds, the stochastic one 10 lower, 2 of 3 fell back
     assert row.startswith("| gumbel 0.5 | 3 | -583 +- 317 | -593 +- 317 | 2/3 |")
+
+
+def test_tuning_studies_score_on_validation_days_and_resume(tmp_path):
+    import optuna
+
+    from benchmarks import tune
+
+    args = tune.parse_args(["--envs", "PowerGym-13Bus-v0", "--trials", "3", "--storage-dir", str(tmp_path / "st"),
+                            "--out", str(tmp_path / "out")])
+    command = tune.optimize_command(args, "PowerGym-13Bus-v0", "intsac")
+    # trials train on the fit days and are scored on the validation days: never on the test days
+    assert command[command.index("--env-kwargs") + 1] == "load_profiles:'fit'"
+    assert command[command.index("--eval-env-kwargs") + 1] == "load_profiles:'validation'"
+    assert command[command.index("--max-total-trials") + 1] == "3" and "-optimize" in command
+    assert tune.optimize_command(args, "PowerGym-13Bus-v0", "ppo")[4] == "ppo"  # the same budget for every algorithm
+
+    # A study cut off by a kill: its running trial is marked failed (so it is replaced), the finished ones kept
+    path = tmp_path / "st" / "intsac-PowerGym-13Bus-v0.log"
+    path.parent.mkdir(parents=True)
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
+    study = optuna.create_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage, direction="maximize")
+    for value in (-9.0, -6.0):
+        trial = study.ask()
+        trial.suggest_float("learning_rate", 1e-4, 1e-3, log=True)
+        study.tell(trial, value)
+    study.ask().suggest_float("learning_rate", 1e-4, 1e-3, log=True)  # left running
+    assert tune.fail_stale_trials(path, "intsac-PowerGym-13Bus-v0") == 1
+    states = [t.state for t in optuna.load_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage).trials]
+    assert states.count(optuna.trial.TrialState.COMPLETE) == 2 and states[-1] == optuna.trial.TrialState.FAIL
+    summary = tune.write_study(tmp_path / "out", path, "intsac-PowerGym-13Bus-v0")
+    assert summary["finished"] == 2 and summary["best"]["value"] == -6.0
+    rows = (tmp_path / "out" / "intsac-PowerGym-13Bus-v0.csv").read_text().splitlines()
+    assert rows[0].startswith("number,state,value,minutes,learning_rate") and len(rows) == 3
