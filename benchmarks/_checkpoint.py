@@ -1,9 +1,9 @@
 """
 Checkpoints of one ``benchmarks.compare`` run, so that a killed run continues where it was.
 
-A run's checkpoints live in ``<checkpoint dir>/<sweep>/<env id>/<algorithm>/seed_<k>/step_<N>/``, where
-``<sweep>`` names the results folder (a hash of its absolute path, so two sweeps never share a checkpoint).
-One checkpoint is a folder holding
+A run's checkpoints live in ``<checkpoint dir>/<env id>/<algorithm>/seed_<k>-<hash>/step_<N>/``, where the
+hash is that of the run's specification without its budget (:func:`run_checkpoint_dir`). One checkpoint is a
+folder holding
 
 * ``model.zip``: the model as SB3 saves it (parameters, optimizer states, ``num_timesteps``, the learning-rate
   schedule's progress, the entropy coefficient);
@@ -44,20 +44,20 @@ def default_checkpoint_dir() -> Path:
     return user_cache_dir("benchmarks", "checkpoints")
 
 
-def run_checkpoint_dir(root: Path, results_dir: Path, env_id: str, algo: str, seed: int) -> Path:
+def run_checkpoint_dir(root: Path, spec: dict[str, Any]) -> Path:
     """
-    The folder of one run's checkpoints.
+    The folder of one run's checkpoints: ``root / <env id> / <algorithm> / seed_<k>-<hash of the specification>``.
+
+    It is found from the run's specification without its budget (``benchmarks.compare.checkpoint_spec``), not
+    from the results folder: the same run continues wherever its results go (another ``--out``), and a larger
+    budget continues from the smaller one's end.
 
     :param root: the checkpoint folder (``--checkpoint-dir``)
-    :param results_dir: the sweep's results folder (``--out``)
-    :param env_id: gymnasium id
-    :param algo: benchmark algorithm name
-    :param seed: the run's seed
-    :return: ``root / <sweep> / env_id / algo / seed_<seed>``
+    :param spec: the run's specification without its budget
+    :return: the folder
     """
-    resolved = str(Path(results_dir).resolve())
-    sweep = f"{Path(resolved).name}-{hashlib.sha256(resolved.encode()).hexdigest()[:12]}"
-    return Path(root) / sweep / env_id.replace("/", "__") / algo / f"seed_{seed}"
+    digest = hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return Path(root) / str(spec["env"]).replace("/", "__") / str(spec["algo"]) / f"seed_{spec['seed']}-{digest}"
 
 
 class InvalidCheckpoint(ValueError):

@@ -518,8 +518,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     for run in todo:
         run["checkpoint"] = None if not args.checkpoint_every else dict(
             every=args.checkpoint_every,
-            run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, args.out, run["env"], run["algo"],
-                                                       run["seed"])))
+            run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
           f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
     failed = 0

@@ -44,7 +44,7 @@ def best_run(results_dir: Path, env_id: str, algo: str, seed: int | None = None)
     return max(found, key=lambda result: result["curve"][-1]["mean"])
 
 
-def load_policy(result: dict[str, Any], results_dir: Path, checkpoint_dir: Path) -> tuple[Any, Any]:
+def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]:
     """
     The model of a run's final checkpoint, and its ``VecNormalize`` statistics (None if it has none).
 
@@ -53,7 +53,7 @@ def load_policy(result: dict[str, Any], results_dir: Path, checkpoint_dir: Path)
     from sb3_intsac import IntegerSAC
 
     run = result["run"]
-    run_dir = _checkpoint.run_checkpoint_dir(checkpoint_dir, results_dir, run["env"], run["algo"], run["seed"])
+    run_dir = _checkpoint.run_checkpoint_dir(checkpoint_dir, checkpoint_spec(run))
     found = _checkpoint.latest(run_dir, checkpoint_spec(run), run["timesteps"], log=print)
     if found is None or found.num_timesteps < result["curve"][-1]["timesteps"]:
         raise ValueError(f"no final checkpoint of {run['env']} {run['algo']} seed {run['seed']} in {run_dir} "
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> None:
     zoo.import_env_packages()
     try:
         result = best_run(args.results, args.env, args.algo, args.seed)
-        model, statistics = load_policy(result, args.results, args.checkpoint_dir)
+        model, statistics = load_policy(result, args.checkpoint_dir)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

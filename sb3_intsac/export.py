@@ -133,8 +133,7 @@ def find_run_files(path: str | Path, best: bool = False) -> tuple[Path, Path | N
         raise FileNotFoundError(f"no run folder or model file at {path}")
     candidates = [path.parent / VECNORMALIZE_FILE] + [d / VECNORMALIZE_FILE for d in sorted(path.parent.glob("*/"))
                                                       if (d / "config.yml").is_file()]
-    stats = next((c for c in candidates if c.is_file()), None)
-    return path, stats
+    return path, next((c for c in candidates if c.is_file()), None)
 
 
 def load_model(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
@@ -178,6 +177,15 @@ class DeterministicPolicy(nn.Module):
     :param model: an integer SAC model (IntegerSAC, or SAC with an integer policy, or a mixed policy)
     :param normalization: observation statistics of the run's ``VecNormalize``, or ``None``
     """
+
+    actor: Any  # the policy's IntegerActor or MixedActor (typed loosely: nn.Module's attributes are not)
+    # buffers, registered in __init__
+    obs_mean: th.Tensor
+    obs_std: th.Tensor
+    n: th.Tensor
+    start: th.Tensor
+    low: th.Tensor
+    high: th.Tensor
 
     def __init__(self, model: BaseAlgorithm, normalization: ObservationNormalization | None = None):
         super().__init__()
@@ -225,8 +233,8 @@ class DeterministicPolicy(nn.Module):
         if self.normalization is not None:  # VecNormalize.normalize_obs, in float64 as SB3 does it
             clip = self.normalization.clip_obs
             obs = th.clamp((obs.double() - self.obs_mean) / self.obs_std, -clip, clip).float()
-        obs = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
-        latent = self.actor.latent_pi(self.actor.features_extractor(obs))
+        features = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
+        latent = self.actor.latent_pi(self.actor.features_extractor(features))
         dist: IntegerDistribution = self.actor.action_dist
         index = dist.block_logits(self.actor.logits(latent)).argmax(dim=-1)  # (batch, K): the mode
         index = th.where(valid[:, None], index, th.full_like(index, -1))
@@ -273,7 +281,7 @@ def export_onnx(
         th.onnx.export(
             graph,
             (example,),
-            buffer,
+            buffer,  # type: ignore[arg-type]  # torch takes a file-like object too
             input_names=["observation"],
             output_names=names,
             dynamic_axes={"observation": {0: "batch"}, **{name: {0: "batch"} for name in names}},
@@ -297,10 +305,11 @@ def reference_actions(
     """
     obs = normalization(observations) if normalization is not None else observations.astype(np.float32)
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    actor: Any = model.policy.actor  # an IntegerActor or a MixedActor
     with th.no_grad():
-        index = model.policy.actor.action_dist.block_logits(model.policy.actor.get_logits(obs_tensor)).argmax(-1)
-    dist: IntegerDistribution = model.policy.actor.action_dist
-    if model.policy.actor.n_continuous:  # the flat box action, split (predict gives tuples or dicts)
+        index = actor.action_dist.block_logits(actor.get_logits(obs_tensor)).argmax(-1)
+    dist: IntegerDistribution = actor.action_dist
+    if actor.n_continuous:  # the flat box action, split (predict gives tuples or dicts)
         box_actions, _ = model.policy.predict(obs, deterministic=True)
         env_space = _env_action_space(model)
         start = MixedLayout(env_space).start if isinstance(env_space, (spaces.Tuple, spaces.Dict)) else 0
@@ -355,8 +364,7 @@ def check_onnx(
             mismatches |= (got != want).reshape(n_observations, -1).any(axis=1)
         else:
             error = max(error, float(np.abs(got.astype(np.float64) - want).max()))
-    mismatches = int(mismatches.sum())
-    report = {"n_observations": n_observations, "integer_mismatches": mismatches, "max_float_error": error}
+    report = {"n_observations": n_observations, "integer_mismatches": int(mismatches.sum()), "max_float_error": error}
     broken = np.repeat(observations[:1], 3, axis=0)  # one NaN, one +inf, one -inf entry
     for row, value in enumerate((np.nan, np.inf, -np.inf)):
         broken[row].reshape(-1)[row % broken[row].size] = value
@@ -366,9 +374,9 @@ def check_onnx(
                         if name in flagged and np.issubdtype(flagged[name].dtype, np.floating)))
     if unflagged:
         raise AssertionError(f"the graph does not flag non-finite observations: {flagged}")
-    if mismatches:
+    if report["integer_mismatches"]:
         raise AssertionError(
-            f"onnxruntime and PyTorch disagree on {mismatches} of {n_observations} observations: {report}"
+            f"onnxruntime and PyTorch disagree on {report['integer_mismatches']} of {n_observations} observations: {report}"
         )
     return report
 

@@ -113,7 +113,7 @@ class IntegerSAC(SAC):
             raise ValueError(f"target_entropy_fraction must be in (0, 1], got {target_entropy_fraction}")
         if isinstance(policy, type) and not issubclass(policy, IntegerSACPolicy):
             raise TypeError(f"IntegerSAC needs an IntegerSACPolicy (or a subclass), got {policy.__name__}")
-        env = maybe_make_env(env, kwargs.get("verbose", 0))
+        env = maybe_make_env(env, kwargs.get("verbose", 0)) if env is not None else None
         self.target_entropy_fraction = target_entropy_fraction
         space = getattr(env, "action_space", None)
         # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
@@ -182,8 +182,9 @@ class IntegerSAC(SAC):
         auto_target = self.target_entropy == "auto"
         super()._setup_model()
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
-            n_continuous = self.actor.n_continuous
-            self.target_entropy = self.target_entropy_fraction * self.actor.action_dist.max_entropy - n_continuous
+            n_continuous = int(self.policy.actor.n_continuous)
+            max_entropy = float(self.policy.actor.action_dist.max_entropy)
+            self.target_entropy = self.target_entropy_fraction * max_entropy - n_continuous
 
     def _sample_action(
         self,
@@ -200,7 +201,7 @@ class IntegerSAC(SAC):
         :return: the action for the env (its units) and the grid action for the replay buffer
         """
         nvec = self.policy.nvec
-        n_continuous = self.actor.n_continuous
+        n_continuous = int(self.policy.actor.n_continuous)
         if self.num_timesteps < learning_starts:
             random = self.action_space.np_random
             a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))
@@ -259,6 +260,6 @@ class IntegerSAC(SAC):
                 return layout.to_space(actions), state  # type: ignore[return-value]
             return [layout.to_space(action) for action in actions], state  # type: ignore[return-value]
         if self.env_action_space is not None:
-            actions = np.asarray(box_to_integer_action(actions, self.env_action_space))
+            actions = np.asarray(box_to_integer_action(actions, self.env_action_space))  # type: ignore[arg-type]
         return actions, state
 

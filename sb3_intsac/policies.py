@@ -62,10 +62,10 @@ def resolve_nvec(
             "(or nvec=[...]), or wrap the env with sb3_intsac.MultiDiscreteToBox"
         )
     check_finite_box(action_space)
-    nvec = check_nvec(nvec)
-    if len(nvec) != n_dims:
-        raise ValueError(f"nvec has {len(nvec)} entries but the action space has {n_dims} dimensions")
-    return nvec
+    checked = check_nvec(nvec)
+    if len(checked) != n_dims:
+        raise ValueError(f"nvec has {len(checked)} entries but the action space has {n_dims} dimensions")
+    return checked
 
 
 class IntegerActor(BasePolicy):
@@ -186,7 +186,7 @@ class IntegerSACPolicy(SACPolicy):
     :param share_features_extractor: Whether to share or not the features extractor between the actor and the critic
     """
 
-    actor: IntegerActor
+    actor: IntegerActor  # type: ignore[assignment]  # SB3's SACPolicy types it as its Gaussian Actor
 
     def __init__(
         self,
@@ -271,11 +271,11 @@ class IntegerCnnPolicy(IntegerSACPolicy):
     """:class:`IntegerSACPolicy` with SB3's ``NatureCNN`` features extractor, for image observations."""
 
     def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)  # type: ignore[misc]
 
 
 class IntegerMultiInputPolicy(IntegerSACPolicy):
     """:class:`IntegerSACPolicy` with SB3's ``CombinedExtractor``, for ``Dict`` observations."""
 
     def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)  # type: ignore[misc]

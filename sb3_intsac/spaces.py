@@ -73,7 +73,7 @@ def grid_value(a_int: ArrayLike, nvec: ArrayLike) -> ArrayLike:
     :param nvec: ``n_k``, shape ``(K,)``
     :return: grid values, shape ``(..., K)``
     """
-    return 2 * (a_int / (nvec - 1)) - 1  # type: ignore[operator]
+    return 2 * (a_int / (nvec - 1)) - 1  # type: ignore[operator,return-value]
 
 
 def as_integers(values: np.ndarray, nvec: np.ndarray, what: str = "action") -> np.ndarray:
@@ -257,9 +257,10 @@ class MixedLayout:
     def __init__(self, space: MixedSpace):
         if not isinstance(space, (spaces.Tuple, spaces.Dict)):
             raise TypeError(f"expected a Tuple or Dict action space, got {space}")
-        self.space = space
-        self.keys = list(space.spaces.keys()) if isinstance(space, spaces.Dict) else list(range(len(space.spaces)))
-        self.integer_keys, self.continuous_keys = [], []
+        self.space: Any = space  # indexed by its keys: ints (Tuple) or strings (Dict)
+        self.keys: list[Any] = list(space.spaces) if isinstance(space, spaces.Dict) else list(range(len(space.spaces)))
+        self.integer_keys: list[Any] = []
+        self.continuous_keys: list[Any] = []
         nvec, start, low, high = [], [], [], []
         for key in self.keys:
             entry = space[key]
@@ -288,7 +289,8 @@ class MixedLayout:
         self.slices: dict[Any, slice] = {}
         position = 0
         for key in self.integer_keys + self.continuous_keys:
-            size = 1 if isinstance(space[key], spaces.Discrete) else int(space[key].shape[0])
+            entry = space[key]
+            size = 1 if isinstance(entry, spaces.Discrete) else int(np.prod(entry.shape or ()))
             self.slices[key] = slice(position, position + size)
             position += size
 
@@ -331,7 +333,7 @@ class MixedLayout:
             return {key: entries[key] for key in self.keys}
         return tuple(entries[key] for key in self.keys)
 
-    def to_box(self, action: tuple | dict) -> np.ndarray:
+    def to_box(self, action: Any) -> np.ndarray:
         """
         The inverse of :meth:`to_space`: the box action of an action of the space.
 

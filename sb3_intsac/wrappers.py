@@ -66,7 +66,7 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if np.shape(action) != self.action_space.shape:  # a batch belongs to VecMultiDiscreteToBox
             raise ValueError(f"action has shape {np.shape(action)}, expected {self.action_space.shape} (one action "
                              "of this env; for a batch of envs wrap the VecEnv with VecMultiDiscreteToBox)")
-        return box_to_integer_action(action, self.env.action_space)
+        return box_to_integer_action(action, self.env.action_space)  # type: ignore[arg-type]  # checked in __init__
 
 
 class VecMultiDiscreteToBox(VecEnvWrapper):
@@ -89,12 +89,13 @@ class VecMultiDiscreteToBox(VecEnvWrapper):
         actions = np.asarray(actions)
         if np.issubdtype(actions.dtype, np.integer):  # the env's own actions (IntegerSAC.predict)
             space = self.venv.action_space
-            own = actions.reshape(self.num_envs, *space.shape)
+            own = actions.reshape(self.num_envs, *(space.shape or ()))
             if not all(space.contains(action) for action in own):
                 raise ValueError(f"integer actions {actions.tolist()} are not actions of the env's space {space}")
             self.venv.step_async(own)
             return
-        self.venv.step_async(box_to_integer_action(actions.reshape(self.num_envs, -1), self.venv.action_space))
+        own_actions = box_to_integer_action(actions.reshape(self.num_envs, -1), self.venv.action_space)  # type: ignore[arg-type]
+        self.venv.step_async(np.asarray(own_actions))
 
     def step_wait(self) -> VecEnvStepReturn:
         return self.venv.step_wait()
@@ -121,7 +122,7 @@ class Discretize(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if not isinstance(box, spaces.Box) or len(box.shape) != 1:
             raise TypeError(f"Discretize needs a flat Box action space, got {box}")
         check_finite_box(box)
-        nvec = check_nvec(np.broadcast_to(n_bins, box.shape) if np.ndim(n_bins) == 0 else n_bins)
+        nvec = check_nvec(np.broadcast_to(n_bins, box.shape) if np.ndim(n_bins) == 0 else n_bins)  # type: ignore[arg-type]
         if nvec.shape != box.shape:
             raise ValueError(f"n_bins has {len(nvec)} entries but the action space has {box.shape[0]} dimensions")
         self.n_bins = nvec
@@ -132,6 +133,7 @@ class Discretize(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if not self.action_space.contains(a_int.astype(self.action_space.dtype)) or np.any(a_int != np.round(a_int)):
             raise ValueError(f"action {a_int.tolist()} is not in {self.action_space}")
         box = self.env.action_space
+        assert isinstance(box, spaces.Box)  # checked in __init__
         low, high = box.low.astype(np.float64), box.high.astype(np.float64)
         value = low + (high - low) * (a_int / (self.n_bins - 1))
         return np.clip(value, low, high).astype(box.dtype)
@@ -158,7 +160,7 @@ class MixedToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env):
         gym.utils.RecordConstructorArgs.__init__(self)
         gym.ActionWrapper.__init__(self, env)
-        self.layout = MixedLayout(env.action_space)
+        self.layout = MixedLayout(env.action_space)  # type: ignore[arg-type]  # it checks the space
         self.action_space = self.layout.box()
 
     def action(self, action: np.ndarray) -> tuple | dict:
@@ -176,7 +178,7 @@ class VecMixedToBox(VecEnvWrapper):
     """
 
     def __init__(self, venv: VecEnv):
-        self.layout = MixedLayout(venv.action_space)
+        self.layout = MixedLayout(venv.action_space)  # type: ignore[arg-type]  # it checks the space
         super().__init__(venv, action_space=self.layout.box())
 
     def step_async(self, actions: np.ndarray) -> None:

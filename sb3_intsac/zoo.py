@@ -141,8 +141,8 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     else:
         sampled["target_entropy_fraction"] = trial.suggest_float("target_entropy_fraction", 0.05, 1.0)
 
-    trial.set_user_attr("gamma", 1 - sampled["one_minus_gamma"])
-    trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
+    trial.set_user_attr("gamma", 1 - float(sampled["one_minus_gamma"]))  # type: ignore[arg-type]
+    trial.set_user_attr("batch_size", 2 ** int(sampled["batch_size_pow"]))  # type: ignore[call-overload]
     return convert_intsac_params(sampled)
 
 
@@ -184,7 +184,7 @@ def _constructor_parameters(algo_class: type) -> set[str]:
     for klass in algo_class.__mro__:
         if "__init__" not in vars(klass):
             continue
-        parameters = inspect.signature(klass.__init__).parameters.values()
+        parameters = inspect.signature(vars(klass)["__init__"]).parameters.values()
         names |= {p.name for p in parameters if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
         if not any(p.kind == p.VAR_KEYWORD for p in parameters):
             break
@@ -600,7 +600,7 @@ def run(command: str) -> None:
     module = importlib.import_module(f"rl_zoo3.{command}")
     argparse_module = types.SimpleNamespace(**vars(argparse))
     argparse_module.ArgumentParser = make_parser_class(command)
-    patches = {"argparse": argparse_module}
+    patches: dict[str, Any] = {"argparse": argparse_module}
     if command == "train":
         patches["ExperimentManager"] = IntegerExperimentManager
     else:

@@ -215,7 +215,8 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     out = tmp_path / "killed"
     args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", "--timesteps", "400",
             "--eval-freq", "200", "--eval-episodes", "2", "--checkpoint-every", "200"]
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "killed-checkpoints", out, "Pendulum-v1", "intsac-d9", 0)
+    spec = compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0])
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "killed-checkpoints", spec)
     runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + TIMEOUT

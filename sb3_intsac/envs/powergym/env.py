@@ -180,7 +180,7 @@ class PowerGymEnv(gym.Env):
     :param render_mode: ``None`` or ``"rgb_array"``
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}  # type: ignore[misc]
 
     def __init__(
         self,

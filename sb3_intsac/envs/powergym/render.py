@@ -75,12 +75,12 @@ def feeder_layout(circuit: Circuit) -> FeederLayout:
         if len(missing) == 0:
             break
         progress = False
-        for u in missing:
-            placed = [w for w in neighbours[u] if known[w]]
+        for bus in missing:
+            placed = [w for w in neighbours[bus] if known[w]]
             if placed:
                 jitter = 0.02 * (np.nanmax(xy[:, 0]) - np.nanmin(xy[:, 0]) + 1.0)
-                xy[u] = xy[placed].mean(axis=0) + (jitter, jitter)
-                known[u] = True
+                xy[bus] = xy[placed].mean(axis=0) + (jitter, jitter)
+                known[bus] = True
                 progress = True
         if not progress:
             xy[~known] = np.nanmin(xy[known], axis=0)
@@ -159,14 +159,14 @@ def render_feeder(state: dict[str, Any], layout: FeederLayout, system: str) -> n
 
     # colour bar with the 0.95..1.05 band
     bx0, by0, by1 = WIDTH - BAR_W + 10, MARGIN + 40, HEIGHT - MARGIN - 20
-    for yy in range(by0, by1 + 1):
-        v = V_MAX - (yy - by0) / (by1 - by0) * (V_MAX - V_MIN)
-        draw.line([(bx0, yy), (bx0 + 16, yy)], fill=tuple(int(c) for c in voltage_colour(v)))
+    for row in range(by0, by1 + 1):
+        v = V_MAX - (row - by0) / (by1 - by0) * (V_MAX - V_MIN)
+        draw.line([(bx0, row), (bx0 + 16, row)], fill=tuple(int(c) for c in voltage_colour(np.asarray(v))))
     for v in (V_MIN, 0.95, 1.0, 1.05, V_MAX):
-        yy = by0 + (V_MAX - v) / (V_MAX - V_MIN) * (by1 - by0)
+        tick = by0 + (V_MAX - v) / (V_MAX - V_MIN) * (by1 - by0)
         width = 2 if v in (0.95, 1.05) else 1
-        draw.line([(bx0 - 3, yy), (bx0 + 19, yy)], fill=TEXT, width=width)
-        draw.text((bx0 + 22, yy - 6), f"{v:.2f}", fill=TEXT)
+        draw.line([(bx0 - 3, tick), (bx0 + 19, tick)], fill=TEXT, width=width)
+        draw.text((bx0 + 22, tick - 6), f"{v:.2f}", fill=TEXT)
     draw.rectangle([bx0, by0 + (V_MAX - 1.05) / (V_MAX - V_MIN) * (by1 - by0),
                     bx0 + 16, by0 + (V_MAX - 0.95) / (V_MAX - V_MIN) * (by1 - by0)], outline=TEXT, width=2)
     draw.text((bx0 - 6, by0 - 16), "V (pu)", fill=TEXT)
