@@ -579,3 +579,15 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path):
     assert summary["finished"] == 2 and summary["best"]["value"] == -6.0
     rows = (tmp_path / "out" / "intsac-PowerGym-13Bus-v0.csv").read_text().splitlines()
     assert rows[0].startswith("number,state,value,minutes,learning_rate") and len(rows) == 3
+
+
+def test_threads_table_gives_the_ratio_per_condition():
+    from benchmarks import threads
+
+    rows = [dict(condition="alone", threads="1 thread", seconds=100.0), dict(condition="alone", threads="default",
+            seconds=150.0), dict(condition="beside a busy process", threads="1 thread", seconds=120.0),
+            dict(condition="beside a busy process", threads="default", seconds=600.0)]
+    lines = threads.table(rows).splitlines()
+    assert lines[2] == "| alone | 100 s | 150 s | 1.50 |"
+    assert lines[3] == "| beside a busy process | 120 s | 600 s | 5.00 |"
+    assert threads.THREADS["1 thread"] == ["--num-threads", "1"]  # rl_zoo3's flag; -1 is torch's default
