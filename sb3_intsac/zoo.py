@@ -540,6 +540,9 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
     class LauncherArgumentParser(argparse.ArgumentParser):
         def parse_args(self, args=None, namespace=None):  # type: ignore[override]
             if command == "train":
+                # One torch thread unless asked otherwise: as fast alone as PyTorch's one per core for SAC's small
+                # matrices, and several times faster beside any other process (docs/training.md, Threads)
+                self.set_defaults(num_threads=1)
                 self.add_argument(
                     "--n-bins",
                     type=int,

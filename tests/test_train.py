@@ -512,3 +512,18 @@ def test_intsac_with_vecnormalize_is_evaluated_on_an_env_wrapped_like_its_traini
     assert "not of the same type" not in result.stderr
     evaluations = np.load(run_dir(tmp_path / "logs", "intsac", "CartPole-v1") / "evaluations.npz")
     assert evaluations["timesteps"].tolist() == [100, 200, 300]
+
+
+def test_the_launcher_trains_with_one_torch_thread_unless_asked(tmp_path: Path):
+    args = ["--algo", "ppo", "--env", "CartPole-v1", "-n", "64", "-f", str(tmp_path / "logs"), "--eval-freq", "-1",
+            *TINY["ppo"]]
+    assert_ok(run_module("sb3_intsac.train", *args, cwd=tmp_path))
+    assert run_args(tmp_path / "logs", "num_threads") == 1
+    assert_ok(run_module("sb3_intsac.train", *args, "--num-threads", "2", cwd=tmp_path))
+    assert run_args(tmp_path / "logs", "num_threads", run_id=2) == 2
+
+
+def run_args(log_folder: Path, key: str, run_id: int = 1):
+    """A value of the run's args.yml (rl_zoo3 records the parsed command line there)."""
+    with open(run_dir(log_folder, "ppo", "CartPole-v1", run_id) / "CartPole-v1" / "args.yml") as file:
+        return dict(yaml.load(file, Loader=yaml.UnsafeLoader))[key]
