@@ -113,7 +113,43 @@ class MixedActor(IntegerActor):
         return th.cat([x_int, x_cont], dim=-1), log_prob_int + log_prob_cont
 
 
-class MixedSACPolicy(IntegerSACPolicy):
+class MixedPolicyMixin:
+    """
+    What makes an integer policy (:class:`~sb3_intsac.policies.IntegerPolicyMixin`) mixed: the grid and the number
+    of continuous dimensions come from the :class:`MixedBox`, and the actor is a :class:`MixedActor`.
+
+    :param observation_space: Observation space
+    :param action_space: the :class:`MixedBox`
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param kwargs: every other parameter of the integer policy (``n_bins`` and ``nvec`` must agree with the space,
+        which carries the grid)
+    """
+
+    actor_class: type[IntegerActor] = MixedActor
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, lr_schedule: Schedule, **kwargs: Any):
+        if not isinstance(action_space, MixedBox):
+            raise TypeError(
+                f"{type(self).__name__} needs a MixedBox action space (wrap a Tuple or Dict env with "
+                f"sb3_intsac.MixedToBox), got {action_space}"
+            )
+        self.n_continuous = action_space.n_continuous
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)  # type: ignore[call-arg]
+
+    @staticmethod
+    def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
+        assert isinstance(action_space, MixedBox)
+        if n_bins is not None or (nvec is not None and not np.array_equal(check_nvec(nvec), action_space.nvec)):
+            raise ValueError(
+                f"the action space carries nvec={action_space.nvec.tolist()}: do not pass n_bins or another nvec"
+            )
+        return action_space.nvec
+
+    def integer_actor_kwargs(self) -> dict[str, Any]:
+        return {**super().integer_actor_kwargs(), "n_continuous": self.n_continuous}  # type: ignore[misc]
+
+
+class MixedSACPolicy(MixedPolicyMixin, IntegerSACPolicy):  # type: ignore[misc]  # as IntegerSACPolicy
     """
     SAC policy for a :class:`MixedBox` (what :class:`~sb3_intsac.wrappers.MixedToBox` exposes): a
     :class:`MixedActor` and SB3's ``ContinuousCritic``, whose action input is the flat ``K_int + K_cont`` vector.
@@ -126,29 +162,6 @@ class MixedSACPolicy(IntegerSACPolicy):
     """
 
     actor: MixedActor
-
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, lr_schedule: Schedule, **kwargs: Any):
-        if not isinstance(action_space, MixedBox):
-            raise TypeError(
-                f"MixedSACPolicy needs a MixedBox action space (wrap a Tuple or Dict env with "
-                f"sb3_intsac.MixedToBox), got {action_space}"
-            )
-        self.n_continuous = action_space.n_continuous
-        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
-
-    @staticmethod
-    def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
-        assert isinstance(action_space, MixedBox)
-        if n_bins is not None or (nvec is not None and not np.array_equal(check_nvec(nvec), action_space.nvec)):
-            raise ValueError(
-                f"the action space carries nvec={action_space.nvec.tolist()}: do not pass n_bins or another nvec"
-            )
-        return action_space.nvec
-
-    actor_class = MixedActor
-
-    def integer_actor_kwargs(self) -> dict[str, Any]:
-        return {**super().integer_actor_kwargs(), "n_continuous": self.n_continuous}
 
 
 class MixedCnnPolicy(MixedSACPolicy):

@@ -10,7 +10,6 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import (
     BaseFeaturesExtractor,
     CombinedExtractor,
-    FlattenExtractor,
     NatureCNN,
     create_mlp,
 )
@@ -44,7 +43,8 @@ def resolve_nvec(
             f"got {action_space}"
         )
     if isinstance(action_space, MixedBox):  # integer and continuous dimensions
-        raise TypeError(f"{action_space} mixes integer and continuous dimensions: use sb3_intsac.MixedSACPolicy")
+        raise TypeError(f"{action_space} mixes integer and continuous dimensions: use a mixed policy "
+                        "(sb3_intsac.MixedSACPolicy, MixedTQCPolicy or MixedCrossQPolicy)")
     if n_bins is not None and nvec is not None:
         raise ValueError("give either n_bins or nvec, not both")
     n_dims = int(np.prod(action_space.shape))
@@ -117,7 +117,7 @@ class IntegerActor(BasePolicy):
         self.gumbel_temperature = gumbel_temperature
         self.gumbel_rao_samples = gumbel_rao_samples
 
-        self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
+        self.latent_pi = nn.Sequential(*self._trunk(features_dim, net_arch, activation_fn))
         last_layer_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
         self.action_dist = IntegerDistribution(self.nvec, gumbel_temperature, gumbel_rao_samples)
         self.logits = self.action_dist.proba_distribution_net(last_layer_dim)
@@ -137,6 +137,10 @@ class IntegerActor(BasePolicy):
         )
         return data
 
+    def _trunk(self, features_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> list[nn.Module]:
+        """The layers from the features to the heads: SB3's MLP (the hook CrossQ's batch-renormalized actor uses)."""
+        return create_mlp(features_dim, -1, net_arch, activation_fn)
+
     def get_logits(self, obs: PyTorchObs) -> th.Tensor:
         """
         :param obs: observations
@@ -155,7 +159,90 @@ class IntegerActor(BasePolicy):
         return self(observation, deterministic)
 
 
-class IntegerSACPolicy(SACPolicy):
+class IntegerPolicyMixin:
+    """
+    What makes an actor-critic policy of the SAC family integer: the grid, an integer actor, the refusal of gSDE.
+
+    Combined with the parent policy (``class IntegerSACPolicy(IntegerPolicyMixin, SACPolicy)``; TQC's and
+    CrossQ's the same way), which keeps its critics and optimizers unchanged: only ``make_actor`` builds
+    :attr:`actor_class` instead of the Gaussian actor, without the Gaussian's arguments.
+
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param use_sde: must be False: gSDE is a Gaussian exploration scheme and has no meaning for integer actions
+    :param n_bins: number of integers of every dimension of a Box action space
+    :param nvec: number of integers of each dimension
+    :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient (default 1.0)
+    :param gumbel_rao_samples: number of Gumbel draws, given the sampled integers, that the straight-through
+        gradient is averaged over (Gumbel-Rao, Paulus et al. 2021); 1 (default) is plain STGS
+    :param kwargs: every other parameter of the parent policy
+    """
+
+    actor_class: type[IntegerActor] = IntegerActor  # the hook a policy with another integer actor overrides
+    actor_kwargs: dict[str, Any]
+    device: th.device
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        use_sde: bool = False,
+        n_bins: int | None = None,
+        nvec: Sequence[int] | None = None,
+        gumbel_temperature: float = 1.0,
+        gumbel_rao_samples: int = 1,
+        **kwargs: Any,
+    ):
+        if use_sde:
+            raise ValueError(
+                f"use_sde=True is not supported by {type(self).__name__}: gSDE perturbs a Gaussian mean and integer "
+                "actions have none; exploration comes from the categorical policy itself"
+            )
+        gaussian = [key for key in _GAUSSIAN_ACTOR_KEYS[1:] if key in kwargs]
+        if gaussian:
+            raise TypeError(f"{type(self).__name__} got an unexpected keyword argument {gaussian[0]!r}: it is a "
+                            "parameter of the Gaussian actor, and the integer actor has none")
+        # Set before the parent's __init__, which builds the actor through make_actor().
+        self.nvec = self._resolve_nvec(action_space, n_bins, nvec)
+        self.gumbel_temperature = gumbel_temperature
+        self.gumbel_rao_samples = gumbel_rao_samples
+        super().__init__(observation_space, action_space, lr_schedule, use_sde=False, **kwargs)  # type: ignore[call-arg]
+
+    @staticmethod
+    def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
+        """The grid of the integer dimensions (:func:`resolve_nvec`; the mixed policy reads it from its space)."""
+        return resolve_nvec(action_space, n_bins, nvec)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        for key in _GAUSSIAN_ACTOR_KEYS[1:]:
+            data.pop(key, None)
+        data.update(
+            nvec=self.nvec.tolist(),
+            gumbel_temperature=self.gumbel_temperature,
+            gumbel_rao_samples=self.gumbel_rao_samples,
+        )
+        return data
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        check_finite(observation, "observation")  # not "training has diverged": the input is at fault
+        return super()._predict(observation, deterministic)  # type: ignore[misc]
+
+    def integer_actor_kwargs(self) -> dict[str, Any]:
+        """What :attr:`actor_class` takes beyond the parent's actor arguments (the hook, with :attr:`actor_class`)."""
+        return dict(nvec=self.nvec, gumbel_temperature=self.gumbel_temperature,
+                    gumbel_rao_samples=self.gumbel_rao_samples)
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)  # type: ignore[attr-defined]
+        for key in _GAUSSIAN_ACTOR_KEYS:
+            actor_kwargs.pop(key, None)
+        return self.actor_class(**actor_kwargs, **self.integer_actor_kwargs()).to(self.device)
+
+
+class IntegerSACPolicy(IntegerPolicyMixin, SACPolicy):  # type: ignore[misc]  # make_actor returns the integer actor
     """
     SAC policy with an :class:`IntegerActor`; the critics are SB3's ``ContinuousCritic``, unchanged.
 
@@ -169,102 +256,15 @@ class IntegerSACPolicy(SACPolicy):
     :param observation_space: Observation space
     :param action_space: Action space
     :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks.
-    :param activation_fn: Activation function
-    :param use_sde: must be False: gSDE is a Gaussian exploration scheme and has no meaning for integer actions
     :param n_bins: number of integers of every dimension of a Box action space
     :param nvec: number of integers of each dimension
     :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient (default 1.0)
-    :param gumbel_rao_samples: number of Gumbel draws, given the sampled integers, that the straight-through
-        gradient is averaged over (Gumbel-Rao, Paulus et al. 2021); 1 (default) is plain STGS
-    :param features_extractor_class: Features extractor to use.
-    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
-    :param normalize_images: Whether to normalize images or not, dividing by 255.0
-    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
-    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
-    :param n_critics: Number of critic networks to create.
-    :param share_features_extractor: Whether to share or not the features extractor between the actor and the critic
+    :param gumbel_rao_samples: Gumbel draws the straight-through gradient is averaged over (1, the default, is STGS)
+    :param kwargs: every other parameter of SB3's ``SACPolicy`` (``net_arch``, ``activation_fn``,
+        ``features_extractor_class``, ``optimizer_class``, ``n_critics``, ...); ``use_sde`` must be False
     """
 
     actor: IntegerActor  # type: ignore[assignment]  # SB3's SACPolicy types it as its Gaussian Actor
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        use_sde: bool = False,
-        n_bins: int | None = None,
-        nvec: Sequence[int] | None = None,
-        gumbel_temperature: float = 1.0,
-        gumbel_rao_samples: int = 1,
-        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        n_critics: int = 2,
-        share_features_extractor: bool = False,
-    ):
-        if use_sde:
-            raise ValueError(
-                "use_sde=True is not supported by IntegerSACPolicy: gSDE perturbs a Gaussian mean and integer "
-                "actions have none; exploration comes from the categorical policy itself"
-            )
-        # Set before SACPolicy.__init__, which builds the actor through make_actor().
-        self.nvec = self._resolve_nvec(action_space, n_bins, nvec)
-        self.gumbel_temperature = gumbel_temperature
-        self.gumbel_rao_samples = gumbel_rao_samples
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch=net_arch,
-            activation_fn=activation_fn,
-            use_sde=False,
-            features_extractor_class=features_extractor_class,
-            features_extractor_kwargs=features_extractor_kwargs,
-            normalize_images=normalize_images,
-            optimizer_class=optimizer_class,
-            optimizer_kwargs=optimizer_kwargs,
-            n_critics=n_critics,
-            share_features_extractor=share_features_extractor,
-        )
-
-    @staticmethod
-    def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
-        """The grid of the integer dimensions (:func:`resolve_nvec`; the mixed policy reads it from its space)."""
-        return resolve_nvec(action_space, n_bins, nvec)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        for key in _GAUSSIAN_ACTOR_KEYS[1:]:
-            data.pop(key)
-        data.update(
-            nvec=self.nvec.tolist(),
-            gumbel_temperature=self.gumbel_temperature,
-            gumbel_rao_samples=self.gumbel_rao_samples,
-        )
-        return data
-
-    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        check_finite(observation, "observation")  # not "training has diverged": the input is at fault
-        return super()._predict(observation, deterministic)
-
-    actor_class: type[IntegerActor] = IntegerActor  # the hook a policy with another integer actor overrides
-
-    def integer_actor_kwargs(self) -> dict[str, Any]:
-        """What :attr:`actor_class` takes beyond SB3's actor arguments (the hook, with :attr:`actor_class`)."""
-        return dict(nvec=self.nvec, gumbel_temperature=self.gumbel_temperature,
-                    gumbel_rao_samples=self.gumbel_rao_samples)
-
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:  # type: ignore[override]
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        for key in _GAUSSIAN_ACTOR_KEYS:
-            actor_kwargs.pop(key)
-        return self.actor_class(**actor_kwargs, **self.integer_actor_kwargs()).to(self.device)
 
 
 class IntegerCnnPolicy(IntegerSACPolicy):

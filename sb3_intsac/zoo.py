@@ -33,7 +33,8 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, convert_offpolicy_params
 from rl_zoo3.utils import ALGOS, get_wrapper_class
 
-from sb3_intsac.intsac import IntegerSAC, warn_if_no_gradient_step
+from sb3_intsac.common import warn_if_no_gradient_step
+from sb3_intsac.intsac import IntegerSAC
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)

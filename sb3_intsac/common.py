@@ -1,0 +1,266 @@
+"""The integer extras of the SAC family, in one piece that IntegerSAC, IntegerTQC and IntegerCrossQ combine with
+their parent (SB3's SAC, sb3-contrib's TQC and CrossQ): aliases, env wrapping, on-grid warm-up, entropy target,
+guards, and ``predict`` in the env's own action space."""
+
+import warnings
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_intsac.policies import IntegerPolicyMixin
+from sb3_intsac.spaces import MixedBox, MixedLayout, check_finite, check_finite_box, grid_index, grid_value
+from sb3_intsac.wrappers import (
+    MixedToBox,
+    MultiDiscreteToBox,
+    VecMixedToBox,
+    VecMultiDiscreteToBox,
+    box_to_integer_action,
+)
+
+SelfIntegerAlgorithm = TypeVar("SelfIntegerAlgorithm", bound="IntegerActionsMixin")
+_INTEGER_SPACES = (spaces.Discrete, spaces.MultiDiscrete)
+_MIXED_SPACES = (spaces.Tuple, spaces.Dict)
+
+# Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
+# Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
+DEFAULT_TARGET_ENTROPY_FRACTION = 0.1
+
+
+def warn_if_no_gradient_step(model: Any, total_timesteps: int, reset_num_timesteps: bool = True) -> bool:
+    """
+    Warn when an off-policy model's ``learn(total_timesteps)`` would end before ``learning_starts``: it would only
+    collect warm-up transitions and leave the policy untrained, which is easy to miss.
+
+    :return: whether it warned
+    """
+    learning_starts = getattr(model, "learning_starts", None)
+    if learning_starts is None:
+        return False
+    end = total_timesteps + (0 if reset_num_timesteps else model.num_timesteps)
+    if end > learning_starts:
+        return False
+    warnings.warn(f"training ends at step {end}, not past learning_starts={learning_starts}: no gradient step "
+                  "will be taken and the policy stays untrained; give more steps or a smaller learning_starts",
+                  UserWarning, stacklevel=3)
+    return True
+
+
+def own_action_space(space: spaces.Space | None) -> spaces.Space | None:
+    """The action space an integer algorithm's ``predict`` answers in: the env's, when it is integer or mixed, else None."""
+    return space if isinstance(space, _INTEGER_SPACES + _MIXED_SPACES) else None
+
+
+class IntegerActionsMixin:
+    """
+    The integer extras of an algorithm of the SAC family; combine it with the parent, first:
+    ``class IntegerSAC(IntegerActionsMixin, SAC)``. Everything is the parent's except:
+
+    - the policy aliases (the subclass's :attr:`policy_aliases`, and :attr:`mixed_policy_aliases` for a mixed
+      integer and continuous action space) mean the integer policies; a policy class must subclass
+      :attr:`integer_policy`;
+    - ``Discrete`` and ``MultiDiscrete`` envs are wrapped with :class:`~sb3_intsac.wrappers.MultiDiscreteToBox`
+      for you, and :meth:`predict` returns actions of the env's own space; a ``Box`` env needs
+      ``policy_kwargs=dict(n_bins=N)`` (N points per dimension on its endpoint grid);
+    - ``Tuple`` and ``Dict`` envs of integer and continuous entries are wrapped with
+      :class:`~sb3_intsac.wrappers.MixedToBox` and get the mixed policy (:mod:`sb3_intsac.mixed`);
+      :meth:`predict` returns their tuples or dicts (a list of them for a batch);
+    - warm-up actions (before ``learning_starts``) are uniform on the integer grid, and the replay buffer only
+      ever holds grid values;
+    - ``target_entropy="auto"`` means ``target_entropy_fraction * sum_k log(n_k)`` (the categorical policy's
+      entropy is positive, so SB3's ``-K`` would only drive the temperature to 0), minus 1 per continuous
+      dimension of a mixed action (SB3's own target for its squashed Gaussian);
+    - ``action_noise`` and gSDE are rejected: exploration comes from the categorical policy;
+    - a NaN the env returns is named where it came from, and ``learn`` warns when it would take no gradient step.
+
+    :param policy: the policy model to use (an alias or a subclass of :attr:`integer_policy`)
+    :param env: the environment to learn from (if registered in Gym, can be str)
+    :param target_entropy_fraction: target entropy of ``ent_coef="auto"`` as a fraction of the maximum entropy
+    :param kwargs: every other parameter of the parent algorithm
+    """
+
+    integer_policy: ClassVar[type[IntegerPolicyMixin]]  # the policies this algorithm takes (and subclasses)
+    mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]]  # what the aliases mean for a mixed action space
+    # what the parent algorithm provides, as the mixin uses it
+    policy: Any
+    actor: Any
+    action_space: spaces.Space
+    num_timesteps: int
+    _last_obs: Any
+    target_entropy: Any
+
+    def __init__(
+        self,
+        policy: str | type[BasePolicy],
+        env: GymEnv | str | None,
+        target_entropy_fraction: float = DEFAULT_TARGET_ENTROPY_FRACTION,
+        **kwargs: Any,
+    ):
+        name = type(self).__name__
+        if kwargs.get("action_noise") is not None:
+            raise ValueError(f"{name} does not take action_noise: integer actions cannot be perturbed by noise")
+        if kwargs.get("use_sde"):
+            raise ValueError(f"{name} does not support gSDE (use_sde=True): it is a Gaussian exploration scheme")
+        if not 0 < target_entropy_fraction <= 1:
+            raise ValueError(f"target_entropy_fraction must be in (0, 1], got {target_entropy_fraction}")
+        if isinstance(policy, type) and not issubclass(policy, self.integer_policy):
+            raise TypeError(f"{name} needs an {self.integer_policy.__name__} (or a subclass), got {policy.__name__}")
+        env = maybe_make_env(env, kwargs.get("verbose", 0)) if env is not None else None
+        self.target_entropy_fraction = target_entropy_fraction
+        space = getattr(env, "action_space", None)
+        # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
+        self.env_action_space = own_action_space(space)
+        if isinstance(policy, str) and policy in self.mixed_policy_aliases and (
+            isinstance(space, MixedBox) or (isinstance(space, _MIXED_SPACES) and MixedLayout(space).n_continuous)
+        ):
+            policy = self.mixed_policy_aliases[policy]
+        super().__init__(policy, env, **kwargs)  # type: ignore[call-arg]
+
+    @classmethod
+    def wrap_eval_env(cls, env: GymEnv) -> VecEnv:
+        """
+        An evaluation env wrapped the way the algorithm wraps its training env.
+
+        SB3's ``EvalCallback`` copies ``VecNormalize`` statistics from the training env to the evaluation env
+        wrapper by wrapper, and warns when their types differ: give it an evaluation env wrapped by this. It takes
+        :meth:`predict`'s actions (in the env's own space) as they are.
+
+        :param env: the evaluation env (a gym env or a ``VecEnv``), with the training env's action space
+        :return: the wrapped ``VecEnv``
+        """
+        return cls._wrap_env(env, monitor_wrapper=False)
+
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        space = env.action_space
+        if isinstance(space, _INTEGER_SPACES):
+            env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
+        elif isinstance(space, _MIXED_SPACES):
+            env = VecMixedToBox(env) if isinstance(env, VecEnv) else MixedToBox(env)
+        elif isinstance(space, spaces.Box):
+            check_finite_box(space)
+        else:
+            raise TypeError(
+                f"integer actions support Box (with n_bins), MultiDiscrete, Discrete and Tuple/Dict (of those) action "
+                f"spaces; {type(space).__name__} action spaces ({space}) are not supported yet"
+            )
+        return BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """
+        SB3's ``set_env``; :meth:`predict` then answers in the new env's own action space (its ``start`` offsets).
+
+        :raise ValueError: the new env's integers are not the model's (SB3's check of the spaces)
+        """
+        space = own_action_space(env.action_space)
+        super().set_env(env, force_reset)  # type: ignore[misc]  # SB3 refuses another grid (the IntegerBoxes differ)
+        if space is not None:
+            self.env_action_space = space
+
+    @classmethod
+    def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:
+        """
+        SB3's ``load``; with ``env``, :meth:`predict` answers in that env's own action space, not the saved one.
+
+        :raise ValueError: the env's integers are not the model's (SB3's check of the spaces)
+        """
+        model = super().load(path, env, *args, **kwargs)  # type: ignore[misc]  # SB3 refuses another grid (the IntegerBoxes differ)
+        space = None if env is None else own_action_space(env.action_space)
+        if space is not None:
+            model.env_action_space = space
+        return model
+
+    def _setup_model(self) -> None:
+        auto_target = self.target_entropy == "auto"
+        super()._setup_model()  # type: ignore[misc]
+        if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
+            n_continuous = int(self.policy.actor.n_continuous)
+            max_entropy = float(self.policy.actor.action_dist.max_entropy)
+            self.target_entropy = self.target_entropy_fraction * max_entropy - n_continuous
+
+    def _sample_action(
+        self,
+        learning_starts: int,
+        action_noise: ActionNoise | None = None,
+        n_envs: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Integers uniform on the grid during warm-up, then the actor's STGS sample.
+
+        A mixed action's continuous part is uniform in [-1, 1] during warm-up (SB3's warm-up, scaled), then the
+        actor's squashed Gaussian sample.
+
+        :return: the action for the env (its units) and the grid action for the replay buffer
+        """
+        nvec = self.policy.nvec
+        n_continuous = int(self.policy.actor.n_continuous)
+        if self.num_timesteps < learning_starts:
+            random = self.action_space.np_random
+            a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))
+            continuous = random.uniform(-1, 1, size=(n_envs, n_continuous)).astype(np.float32) if n_continuous else None
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            with th.no_grad():
+                observation, _ = self.policy.obs_to_tensor(self._last_obs)
+                actor_action = self.actor(observation).cpu().numpy()
+            a_int = grid_index(actor_action[:, : len(nvec)], nvec)
+            continuous = actor_action[:, len(nvec) :]
+        buffer_action = grid_value(a_int.astype(np.float32), nvec.astype(np.float32))
+        if n_continuous:
+            buffer_action = np.concatenate([buffer_action, continuous], axis=1)
+        return self.policy.unscale_action(buffer_action), buffer_action
+
+    def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray, new_obs: Any, reward: np.ndarray,
+                          dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """SB3's, after checking what the env returned: a NaN is named where it came from, not at the actor."""
+        step = f"at step {self.num_timesteps}"
+        check_finite(reward, f"reward the env returned {step}")
+        check_finite(new_obs, f"observation the env returned {step}")
+        for info in infos:
+            if "terminal_observation" in info:
+                check_finite(info["terminal_observation"], f"final observation of the episode ending {step}")
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
+
+    def learn(
+        self: SelfIntegerAlgorithm,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfIntegerAlgorithm:
+        """The parent's ``learn`` (``tb_log_name`` defaults to the class name), warning when it takes no gradient step."""
+        warn_if_no_gradient_step(self, total_timesteps, reset_num_timesteps)
+        return super().learn(  # type: ignore[misc]
+            total_timesteps, callback, log_interval, tb_log_name or type(self).__name__, reset_num_timesteps, progress_bar
+        )
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """
+        Like the parent's ``predict``, with actions in the env's own space: integers for a ``Discrete``/``MultiDiscrete``
+        env; for a ``Tuple``/``Dict`` env, one tuple or dict (a list of them, one per env, for a batch of
+        observations, which is what a ``DummyVecEnv`` of such envs takes).
+        """
+        actions, state = super().predict(observation, state, episode_start, deterministic)  # type: ignore[misc]
+        if isinstance(self.env_action_space, _MIXED_SPACES):
+            layout = MixedLayout(self.env_action_space)
+            if actions.ndim == 1:
+                return layout.to_space(actions), state  # type: ignore[return-value]
+            return [layout.to_space(action) for action in actions], state  # type: ignore[return-value]
+        if self.env_action_space is not None:
+            actions = np.asarray(box_to_integer_action(actions, self.env_action_space))  # type: ignore[arg-type]
+        return actions, state
+
