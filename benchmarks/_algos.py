@@ -2,17 +2,21 @@
 The benchmark's vocabulary, shared by the runner (``benchmarks.compare``) and the report (``benchmarks.report``):
 the algorithm names and their grammar, the presets, and the env settings of a run.
 
-Algorithm names: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, ``ppo``,
-``ppo-d<N>``, and the baselines that do not learn, ``random`` and ``dss``.
+Algorithm names: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, the same for TQC
+(``tqc``, ``inttqc``, ``inttqc-d<N>``, ...) and CrossQ (``crossq``, ``intcrossq``, ...), ``ppo``, ``ppo-d<N>``, and
+the baselines that do not learn, ``random`` and ``dss``.
 """
 
 import dataclasses
 import re
 from typing import Any, NamedTuple
 
+from sb3_intsac.family import CONTINUOUS_PARENT, INTEGER_ALGORITHMS
+
 BASELINES = ("random", "dss")
-SAC_ALGOS = ("sac", "intsac")  # the SAC variants whose update-to-data ratio --update-to-data sets
-_ALGO_PATTERN = re.compile(r"^(?P<zoo>sac|intsac|ppo)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?$")
+# the SAC family, integer and continuous: the algorithms whose update-to-data ratio --update-to-data sets
+SAC_ALGOS = (*INTEGER_ALGORITHMS, *CONTINUOUS_PARENT.values())
+_ALGO_PATTERN = re.compile(rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?$")
 _GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)$")
 
 
@@ -91,27 +95,27 @@ class Algo(NamedTuple):
 
     zoo: str | None  # the launcher's --algo; None for the baselines that do not learn
     n_bins: int | None  # the launcher's --n-bins, None for the entry's
-    gumbel_rao_samples: int | None  # integer SAC's Gumbel-Rao samples, None for the entry's
+    gumbel_rao_samples: int | None  # an integer algorithm's Gumbel-Rao samples, None for the entry's
 
 
 def parse_algo(name: str) -> Algo:
     """
     Split a benchmark algorithm name into the launcher's ``--algo``, ``--n-bins`` and the Gumbel-Rao samples.
 
-    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, ``ppo``,
-        ``ppo-d<N>``, ``random`` or ``dss``
+    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>`` (and the same with
+        ``tqc``/``inttqc`` and ``crossq``/``intcrossq``), ``ppo``, ``ppo-d<N>``, ``random`` or ``dss``
     :return: the :class:`Algo`; all None for the baselines that do not learn
-    :raise ValueError: for any other name, ``sac-d<N>``, ``-gr<R>`` on anything but integer SAC, ``N < 2`` or
-        ``R < 1``
+    :raise ValueError: for any other name, ``sac-d<N>`` (a continuous algorithm has no grid), ``-gr<R>`` on
+        anything but an integer algorithm, ``N < 2`` or ``R < 1``
     """
     if name in BASELINES:
         return Algo(None, None, None)
     match = _ALGO_PATTERN.match(name)
-    if match is None or (match["zoo"] == "sac" and match["n_bins"]):
-        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, ppo, "
-                         "ppo-d<N>, random or dss")
-    if match["rao"] is not None and match["zoo"] != "intsac":
-        raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of integer SAC only")
+    if match is None or (match["zoo"] in CONTINUOUS_PARENT.values() and match["n_bins"]):
+        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R> (or "
+                         "the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, random or dss")
+    if match["rao"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
+        raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of the integer algorithms only")
     n_bins = None if match["n_bins"] is None else int(match["n_bins"])
     if n_bins is not None and n_bins < 2:
         raise ValueError(f"algorithm {name!r}: a grid needs at least 2 points")

@@ -7,6 +7,8 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
+from benchmarks._algos import SAC_ALGOS
+from sb3_intsac.family import INTEGER_ALGORITHMS
 from sb3_intsac.zoo import IntegerExperimentManager
 
 
@@ -47,31 +49,32 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
     After the YAML entry is read (and checked, and ``n_bins`` applied, exactly as ``python -m
     sb3_intsac.train`` does):
 
-    * ``train_freq`` and ``gradient_steps`` of SAC and integer SAC are replaced by :func:`scaled_update_schedule`
+    * ``train_freq`` and ``gradient_steps`` of the SAC family (SAC, TQC, CrossQ and their integer versions) are
+      replaced by :func:`scaled_update_schedule`
       (the old and new ratios are kept in :attr:`record`);
-    * integer SAC's ``policy_kwargs`` get ``gumbel_rao_samples`` (the straight-through gradient averaged over that
+    * an integer algorithm's ``policy_kwargs`` get ``gumbel_rao_samples`` (the straight-through gradient averaged over that
       many Gumbel draws given the sampled integers; 1 is plain STGS), also kept in :attr:`record`.
 
     :param update_to_data: gradient steps per env step, or None to keep the entry's
     :param gumbel_rao_samples: Gumbel-Rao samples of integer SAC, or None to keep the entry's
     :param args: as for :class:`~sb3_intsac.zoo.IntegerExperimentManager`
     :param kwargs: as for :class:`~sb3_intsac.zoo.IntegerExperimentManager`
-    :raise ValueError: ``gumbel_rao_samples`` for an algorithm other than ``intsac``
+    :raise ValueError: ``gumbel_rao_samples`` for an algorithm that is not integer
     """
 
     def __init__(
         self, *args, update_to_data: float | None = None, gumbel_rao_samples: int | None = None, **kwargs
     ) -> None:
         super().__init__(*args, **kwargs)
-        if gumbel_rao_samples is not None and self.algo != "intsac":
-            raise ValueError(f"gumbel_rao_samples is a setting of integer SAC, not of {self.algo!r}")
+        if gumbel_rao_samples is not None and self.algo not in INTEGER_ALGORITHMS:
+            raise ValueError(f"gumbel_rao_samples is a setting of the integer algorithms, not of {self.algo!r}")
         self.update_to_data = update_to_data
         self.gumbel_rao_samples = gumbel_rao_samples
         self.record: dict[str, Any] = {}
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         hyperparams, saved_hyperparams = super().read_hyperparameters()
-        if self.algo in ("sac", "intsac"):
+        if self.algo in SAC_ALGOS:
             # SB3's defaults: train_freq=1, gradient_steps=1
             train_freq, gradient_steps = hyperparams.get("train_freq", 1), hyperparams.get("gradient_steps", 1)
             self.record["entry_update_to_data"] = update_to_data(train_freq, gradient_steps)

@@ -22,9 +22,11 @@ table, CSV) is written into the results folder and the table printed.
 Algorithms: ``sac`` (continuous SAC), ``intsac`` (integer SAC; on a Box env the grid of the YAML entry, else
 17), ``intsac-d<N>`` (integer SAC on an N-point grid), ``intsac-gr<R>`` / ``intsac-d<N>-gr<R>`` (integer SAC
 whose straight-through gradient is averaged over R Gumbel draws given the sampled integers, Gumbel-Rao; R=1 is
-plain STGS), ``ppo`` / ``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``random`` (uniform random
-actions) and ``dss`` (PowerGym only: OpenDSS's own controllers, ``dss_control=True``). ``random`` and ``dss``
-do not learn: they are evaluated once, at step 0.
+plain STGS); the same names for TQC and CrossQ, sb3-contrib's SAC descendants (``tqc`` and ``crossq``
+continuous, ``inttqc``, ``inttqc-d<N>``, ``intcrossq``, ``intcrossq-d<N>``, ... integer); ``ppo`` /
+``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``random`` (uniform random actions) and ``dss``
+(PowerGym only: OpenDSS's own controllers, ``dss_control=True``). ``random`` and ``dss`` do not learn: they are
+evaluated once, at step 0.
 
 Runs in parallel: a local process pool of ``--workers`` processes (default: the number of cores), one torch
 thread each; with ``--ray-address ADDR`` (``auto`` for the cluster this machine belongs to, ``local`` for a

@@ -37,18 +37,26 @@ import numpy as np
 
 from benchmarks._algos import BASELINES, PRESETS, gumbel_rao_twin, parse_algo
 from benchmarks._results import atomic_path, read_results, write_text_atomic
+from sb3_intsac.family import CONTINUOUS_PARENT
 
 STYLE = {  # algorithm: (colour, line style)
     "sac": ("tab:blue", "-"),
     "intsac-d9": ("tab:orange", "-"),
     "intsac-d17": ("tab:green", "-"),
     "intsac": ("tab:green", "-"),
+    "tqc": ("tab:purple", "--"),
+    "inttqc": ("tab:purple", "-"),
+    "inttqc-d17": ("tab:purple", "-"),
+    "crossq": ("tab:brown", "--"),
+    "intcrossq": ("tab:brown", "-"),
+    "intcrossq-d17": ("tab:brown", "-"),
     "ppo": ("tab:red", "-"),
     "random": ("tab:gray", "--"),
     "dss": ("black", ":"),
 }
 LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers", "ppo": "PPO",
-          "intsac": "integer SAC"}
+          "intsac": "integer SAC", "tqc": "TQC (continuous)", "inttqc": "integer TQC", "crossq": "CrossQ (continuous)",
+          "intcrossq": "integer CrossQ"}
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
 BOOTSTRAP_SAMPLES = 10_000
@@ -141,21 +149,27 @@ def bootstrap_ci(
 
 def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str, str] | None:
     """
-    The baseline integer SAC ``algo`` is compared with, and how.
+    The baseline an integer algorithm ``algo`` is compared with, and how.
 
     :param algo: an algorithm of the env
     :param groups: the env's results by algorithm
-    :return: ``(baseline, "ratio" | "difference")``, or None when ``algo`` is not integer SAC or has no baseline:
-        for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, else continuous SAC (for both: a ratio
+    :return: ``(baseline, "ratio" | "difference")``, or None when ``algo`` is not an integer algorithm or has no
+        baseline: for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, else its continuous parent
+        (``sac`` for ``intsac-*``, ``tqc`` for ``inttqc-*``, ``crossq`` for ``intcrossq-*``; for both: a ratio
         where the baseline's mean final return is positive, else a difference), else PPO (a difference)
     """
-    if not algo.startswith("intsac"):
+    try:
+        zoo = parse_algo(algo).zoo
+    except ValueError:  # a folder of some other runner
+        return None
+    if zoo not in CONTINUOUS_PARENT:
         return None
     twin = gumbel_rao_twin(algo)
     if twin is not None and twin[0] in groups:
         return twin[0], "ratio" if final_returns(groups[twin[0]]).mean() > 0 else "difference"
-    if "sac" in groups:
-        return "sac", "ratio" if final_returns(groups["sac"]).mean() > 0 else "difference"
+    parent = CONTINUOUS_PARENT[zoo]
+    if parent in groups:
+        return parent, "ratio" if final_returns(groups[parent]).mean() > 0 else "difference"
     if "ppo" in groups:
         return "ppo", "difference"
     return None

@@ -1,10 +1,12 @@
 """sb3-intsac: Soft Actor-Critic with integer actions for Stable-Baselines3."""
 
+from sb3_intsac.crossq import IntegerCrossQ, IntegerCrossQPolicy, MixedCrossQPolicy
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.intsac import IntegerSAC
 from sb3_intsac.mixed import MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
 from sb3_intsac.spaces import IntegerBox, MixedBox
+from sb3_intsac.tqc import IntegerTQC, IntegerTQCCnnPolicy, IntegerTQCMultiInputPolicy, IntegerTQCPolicy, MixedTQCPolicy
 from sb3_intsac.version import __version__
 from sb3_intsac.wrappers import Discretize, MixedToBox, MultiDiscreteToBox, VecMixedToBox, VecMultiDiscreteToBox
 
@@ -12,14 +14,22 @@ __all__ = [
     "Discretize",
     "IntegerBox",
     "IntegerCnnPolicy",
+    "IntegerCrossQ",
+    "IntegerCrossQPolicy",
     "IntegerDistribution",
     "IntegerMultiInputPolicy",
     "IntegerSAC",
     "IntegerSACPolicy",
+    "IntegerTQC",
+    "IntegerTQCCnnPolicy",
+    "IntegerTQCMultiInputPolicy",
+    "IntegerTQCPolicy",
     "MixedBox",
     "MixedCnnPolicy",
+    "MixedCrossQPolicy",
     "MixedMultiInputPolicy",
     "MixedSACPolicy",
+    "MixedTQCPolicy",
     "MixedToBox",
     "MultiDiscreteToBox",
     "VecMixedToBox",

@@ -46,7 +46,6 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
 from sb3_intsac.distributions import IntegerDistribution
-from sb3_intsac.intsac import IntegerSAC
 from sb3_intsac.spaces import IntegerBox, MixedLayout, as_integers, integer_space_nvec
 
 DEFAULT_OPSET = 17
@@ -138,31 +137,33 @@ def find_run_files(path: str | Path, best: bool = False) -> tuple[Path, Path | N
 
 def load_model(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
     """
-    Load a model saved by :class:`~sb3_intsac.IntegerSAC` or by stock SAC with an integer policy.
+    Load a model saved by an integer algorithm (:class:`~sb3_intsac.IntegerSAC`, :class:`~sb3_intsac.IntegerTQC`,
+    :class:`~sb3_intsac.IntegerCrossQ`) or by its stock parent with an integer policy.
 
-    :raises TypeError: the model is not an integer SAC model (a PPO or Gaussian SAC model, say)
+    :raises TypeError: the model is not an integer model (a PPO or Gaussian SAC model, say)
     :raises ValueError: the file is not a readable SB3 model (corrupt or of another kind)
     """
     import zipfile
 
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    from sb3_intsac.policies import IntegerSACPolicy
+    from sb3_intsac.family import algorithm_for_policy
 
     try:
         data, _, _ = load_from_zip_file(path, device=device, load_data=True)
     except (zipfile.BadZipFile, ValueError, KeyError, EOFError) as error:
         raise ValueError(f"{path} is not a readable SB3 model file ({error})") from error
     policy_class = (data or {}).get("policy_class")
-    if not (isinstance(policy_class, type) and issubclass(policy_class, IntegerSACPolicy)):
+    algorithm = algorithm_for_policy(policy_class)
+    if algorithm is None:
         name = getattr(policy_class, "__name__", policy_class)
-        raise TypeError(f"export supports integer SAC models (IntegerSAC, or SAC with IntegerSACPolicy); {path} "
-                        f"holds a model with the policy {name}")
-    model = IntegerSAC.load(path, device=device)
+        raise TypeError(f"export supports integer models (IntegerSAC, IntegerTQC, IntegerCrossQ, or SAC/TQC/CrossQ "
+                        f"with an integer policy); {path} holds a model with the policy {name}")
+    model = algorithm.load(path, device=device)
     actor = getattr(model.policy, "actor", None)
     if not isinstance(getattr(actor, "action_dist", None), IntegerDistribution):
-        raise TypeError(f"{path} is not an integer SAC model (its actor is {type(actor).__name__})")
-    return model
+        raise TypeError(f"{path} is not an integer model (its actor is {type(actor).__name__})")
+    return model  # type: ignore[return-value]
 
 
 def _env_action_space(model: BaseAlgorithm) -> spaces.Space:

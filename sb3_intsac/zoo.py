@@ -3,11 +3,13 @@ The RL Zoo glue behind ``python -m sb3_intsac.train`` and ``python -m sb3_intsac
 
 rl_zoo3 does the work (argument parsing, env creation, callbacks, saving, Optuna); this module only
 
-* registers ``intsac`` (:class:`~sb3_intsac.IntegerSAC`) next to rl_zoo3's algorithms, with an Optuna sampler
-  and converter,
+* registers ``intsac``, ``inttqc`` and ``intcrossq`` (:class:`~sb3_intsac.IntegerSAC`,
+  :class:`~sb3_intsac.IntegerTQC`, :class:`~sb3_intsac.IntegerCrossQ`) next to rl_zoo3's algorithms, with
+  Optuna samplers and a converter,
 * imports the env registrations (PyBullet, PowerGym) when they are installed,
-* points ``intsac``, ``sac`` and ``ppo`` at the YAML files shipped in ``sb3_intsac/hyperparams``,
-* adds ``--n-bins`` (the grid of a Box action space, for ``intsac`` and the discretized ``ppo`` baseline),
+* points the integer algorithms, ``sac`` and ``ppo`` at the YAML files shipped in ``sb3_intsac/hyperparams``,
+* adds ``--n-bins`` (the grid of a Box action space, for the integer algorithms and the discretized ``ppo``
+  baseline),
 * checks ``--env`` and the YAML entry up front, so that a mistake names the env, the file and the key.
 """
 
@@ -33,14 +35,14 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, convert_offpolicy_params
 from rl_zoo3.utils import ALGOS, get_wrapper_class
 
-from sb3_intsac.common import warn_if_no_gradient_step
-from sb3_intsac.intsac import IntegerSAC
+from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
+from sb3_intsac.family import INTEGER_ALGORITHMS
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
-OWN_ALGOS = ("intsac", "sac", "ppo")
+OWN_ALGOS = (*INTEGER_ALGORITHMS, "sac", "ppo")
 # Algorithms for which ``--n-bins`` discretizes a Box action space
-DISCRETIZING_ALGOS = ("intsac", "ppo")
+DISCRETIZING_ALGOS = (*INTEGER_ALGORITHMS, "ppo")
 DEFAULT_N_BINS = 17
 DISCRETIZE_WRAPPER = "sb3_intsac.wrappers.Discretize"
 
@@ -123,6 +125,37 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     :param additional_args: rl_zoo3's extra arguments (unused: no HER for integer actions)
     :return: keyword arguments for ``IntegerSAC``
     """
+    return convert_intsac_params(_sample_integer(trial))
+
+
+def sample_inttqc_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Sampler for IntegerTQC: :func:`sample_intsac_params`'s space plus TQC's quantiles, as rl_zoo3 samples them
+    for TQC (``n_quantiles`` 5..50, ``top_quantiles_to_drop_per_net`` 0..min(n_quantiles - 1, 5)).
+
+    :return: keyword arguments for ``IntegerTQC``
+    """
+    sampled = _sample_integer(trial)
+    sampled["n_quantiles"] = trial.suggest_int("n_quantiles", 5, 50)
+    sampled["top_quantiles_to_drop_per_net"] = trial.suggest_int(
+        "top_quantiles_to_drop_per_net", 0, min(sampled["n_quantiles"] - 1, 5))
+    return convert_intsac_params(sampled)
+
+
+def sample_intcrossq_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Sampler for IntegerCrossQ: :func:`sample_intsac_params`'s space without ``tau`` (CrossQ has no target
+    networks) and with CrossQ's ``policy_delay`` (1 or 3, CrossQ's default; rl_zoo3 has no CrossQ sampler).
+
+    :return: keyword arguments for ``IntegerCrossQ``
+    """
+    sampled = _sample_integer(trial, tau=False)
+    sampled["policy_delay"] = trial.suggest_categorical("policy_delay", [1, 3])
+    return convert_intsac_params(sampled)
+
+
+def _sample_integer(trial: optuna.Trial, tau: bool = True) -> dict[str, Any]:
+    """The raw values of the integer algorithms' common space (see :func:`sample_intsac_params`)."""
     sampled = {
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True),
         "learning_rate": trial.suggest_float("learning_rate", 1e-5, 0.002, log=True),
@@ -131,7 +164,7 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
         "buffer_size": trial.suggest_categorical("buffer_size", [10_000, 100_000, 1_000_000]),
         "train_freq": trial.suggest_int("train_freq", 1, 10),
         "learning_starts": trial.suggest_categorical("learning_starts", [100, 500, 2000]),
-        "tau": trial.suggest_float("tau", 0.001, 0.08, log=True),
+        **({"tau": trial.suggest_float("tau", 0.001, 0.08, log=True)} if tau else {}),
         "net_arch": trial.suggest_categorical("net_arch", ["small", "medium", "big"]),
         "ent_coef_mode": trial.suggest_categorical("ent_coef_mode", ["fixed", "auto"]),
         "gumbel_temperature": trial.suggest_float("gumbel_temperature", 0.1, 2.0, log=True),
@@ -144,7 +177,7 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
 
     trial.set_user_attr("gamma", 1 - float(sampled["one_minus_gamma"]))  # type: ignore[arg-type]
     trial.set_user_attr("batch_size", 2 ** int(sampled["batch_size_pow"]))  # type: ignore[call-overload]
-    return convert_intsac_params(sampled)
+    return sampled
 
 
 # Observation normalization, searched in every study whose entry does not set ``normalize`` (any algorithm):
@@ -154,10 +187,11 @@ NORMALIZE_CHOICES = (False, "dict(norm_obs=True, norm_reward=False)", True)
 
 def convert_intsac_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    Turn the raw values of an Optuna trial (see :func:`sample_intsac_params`) into ``IntegerSAC`` arguments.
+    Turn the raw values of an Optuna trial (see :func:`sample_intsac_params` and its TQC / CrossQ variants) into
+    the integer algorithm's arguments.
 
     :param sampled_params: ``trial.params``
-    :return: keyword arguments for ``IntegerSAC``
+    :return: keyword arguments for ``IntegerSAC`` (``IntegerTQC``, ``IntegerCrossQ``)
     """
     params = dict(sampled_params)
     if params.pop("ent_coef_mode", "fixed") == "auto":
@@ -168,11 +202,15 @@ def convert_intsac_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     return hyperparams
 
 
+SAMPLERS = {"intsac": sample_intsac_params, "inttqc": sample_inttqc_params, "intcrossq": sample_intcrossq_params}
+
+
 def register_algorithm() -> None:
-    """Add ``intsac`` to rl_zoo3's algorithms, samplers and converters (idempotent)."""
-    ALGOS["intsac"] = IntegerSAC
-    HYPERPARAMS_SAMPLER["intsac"] = sample_intsac_params
-    HYPERPARAMS_CONVERTER["intsac"] = convert_intsac_params
+    """Add the integer algorithms to rl_zoo3's algorithms, samplers and converters (idempotent)."""
+    for name, algorithm in INTEGER_ALGORITHMS.items():
+        ALGOS[name] = algorithm  # type: ignore[assignment]  # an IntegerActionsMixin with its parent
+        HYPERPARAMS_SAMPLER[name] = SAMPLERS[name]
+        HYPERPARAMS_CONVERTER[name] = convert_intsac_params
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -286,10 +324,10 @@ class IntegerExperimentManager(ExperimentManager):
     """
     rl_zoo3's ``ExperimentManager`` with the project's defaults.
 
-    * Without ``-conf``, ``intsac``, ``sac`` and ``ppo`` read ``sb3_intsac/hyperparams/<algo>.yml``.
+    * Without ``-conf``, the integer algorithms, ``sac`` and ``ppo`` read ``sb3_intsac/hyperparams/<algo>.yml``.
     * The YAML entry is checked first; an error names the file, the entry and the key.
     * For a Box action space, ``n_bins`` (``--n-bins``, else the entry's ``n_bins``, else 17) sets
-      ``policy_kwargs["n_bins"]`` of ``intsac`` and wraps the env of ``ppo`` in
+      ``policy_kwargs["n_bins"]`` of an integer algorithm and wraps the env of ``ppo`` in
       :class:`~sb3_intsac.wrappers.Discretize`; it is recorded as ``n_bins`` in the run's ``config.yml``.
 
     :param args: the parsed command line (with ``n_bins``)
@@ -306,12 +344,14 @@ class IntegerExperimentManager(ExperimentManager):
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
         """
-        rl_zoo3's envs; for ``intsac`` the evaluation env is wrapped the way the model wraps its training env
-        (:meth:`IntegerSAC.wrap_eval_env`), so that ``EvalCallback`` can copy the ``VecNormalize`` statistics
-        (and has no reason to warn that the two envs differ).
+        rl_zoo3's envs; for an integer algorithm the evaluation env is wrapped the way the model wraps its
+        training env (:meth:`~sb3_intsac.common.IntegerActionsMixin.wrap_eval_env`), so that ``EvalCallback``
+        can copy the ``VecNormalize`` statistics (and has no reason to warn that the two envs differ).
         """
         env = super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
-        return IntegerSAC.wrap_eval_env(env) if eval_env and self.algo == "intsac" else env
+        if eval_env and self.algo in INTEGER_ALGORITHMS:
+            return INTEGER_ALGORITHMS[self.algo].wrap_eval_env(env)
+        return env
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         is_yaml = self.config.endswith((".yml", ".yaml"))
@@ -349,16 +389,16 @@ class IntegerExperimentManager(ExperimentManager):
         # n_bins is the launcher's key, never a constructor argument
         entry_n_bins = hyperparams.pop("n_bins", None)
         saved_hyperparams.pop("n_bins", None)
-        if self.algo == "intsac":
-            self._apply_n_bins_intsac(hyperparams, saved_hyperparams, entry_n_bins)
+        if self.algo in INTEGER_ALGORITHMS:
+            self._apply_n_bins_integer(hyperparams, saved_hyperparams, entry_n_bins)
         elif self.algo == "ppo":
             self._apply_n_bins_ppo(hyperparams, saved_hyperparams, entry_n_bins)
         else:
             self._n_bins_ignored("it has no discrete policy")
 
-    def _apply_n_bins_intsac(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any],
-                             entry_n_bins: int | None) -> None:
-        """Integer SAC on a Box: the grid goes into ``policy_kwargs["n_bins"]`` (an entry's ``nvec`` is kept)."""
+    def _apply_n_bins_integer(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any],
+                              entry_n_bins: int | None) -> None:
+        """An integer algorithm on a Box: the grid goes into ``policy_kwargs["n_bins"]`` (an entry's ``nvec`` is kept)."""
         policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
         if "nvec" in policy_kwargs:
             if self.n_bins_argument is not None:
@@ -426,7 +466,7 @@ class IntegerExperimentManager(ExperimentManager):
         warm-up (``learning_starts``) continue; the replay buffer is loaded when it was saved beside the model
         (rl_zoo3's ``--save-replay-buffer``).
         """
-        if not isinstance(model, IntegerSAC):  # which warns itself
+        if not isinstance(model, IntegerActionsMixin):  # which warns itself
             warn_if_no_gradient_step(model, self.n_timesteps - (model.num_timesteps if self.continue_training else 0),
                                      reset_num_timesteps=not self.continue_training)
         if not self.continue_training:
@@ -452,7 +492,7 @@ class IntegerExperimentManager(ExperimentManager):
         * Unless the entry sets ``normalize``, the trial also chooses the observation normalization
           (``normalize`` among :data:`NORMALIZE_CHOICES`, rl_zoo3's own values, so that ``--trial-id`` and a YAML
           entry written from the trial use it as they would the entry's), for every algorithm alike.
-        * For ``intsac``, ``policy_kwargs`` that the sampler does not touch (``n_bins``) are kept: rl_zoo3
+        * For an integer algorithm, ``policy_kwargs`` that the sampler does not touch (``n_bins``) are kept: rl_zoo3
           replaces the entry's ``policy_kwargs`` by the sampled ones.
         """
         with _patched(HYPERPARAMS_SAMPLER, {self.algo: self._sampler()}, item=True):
@@ -461,7 +501,8 @@ class IntegerExperimentManager(ExperimentManager):
     def _sampler(self) -> Callable[..., dict[str, Any]]:
         """The algorithm's Optuna sampler with the additions of :meth:`hyperparameters_optimization`."""
         sample = HYPERPARAMS_SAMPLER[self.algo]
-        fixed_policy_kwargs = dict(self._hyperparams.get("policy_kwargs") or {}) if self.algo == "intsac" else {}
+        integer = self.algo in INTEGER_ALGORITHMS
+        fixed_policy_kwargs = dict(self._hyperparams.get("policy_kwargs") or {}) if integer else {}
         search_normalize = not self.normalize
 
         def sample_with_task_params(trial: optuna.Trial, *args: Any) -> dict[str, Any]:
@@ -481,16 +522,16 @@ class IntegerExperimentManager(ExperimentManager):
 
 def trained_n_bins(path: str, algo: str) -> int | None:
     """
-    The grid of a saved model on a Box env: integer SAC's ``policy_kwargs["n_bins"]``, or the (uniform)
+    The grid of a saved model on a Box env: an integer algorithm's ``policy_kwargs["n_bins"]``, or the (uniform)
     ``nvec`` of PPO's discretized action space; None when it has none.
 
     :param path: a model ``.zip``
-    :param algo: ``intsac`` or ``ppo``
+    :param algo: an integer algorithm's name or ``ppo``
     """
     from stable_baselines3.common.save_util import load_from_zip_file
 
     data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    if algo == "intsac":
+    if algo in INTEGER_ALGORITHMS:
         return (data or {}).get("policy_kwargs", {}).get("n_bins")
     space = (data or {}).get("action_space")
     nvec = getattr(space, "nvec", None)
@@ -548,7 +589,7 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
                     "--n-bins",
                     type=int,
                     default=None,
-                    help="Grid points per dimension of a Box action space for intsac and ppo "
+                    help="Grid points per dimension of a Box action space for intsac, inttqc, intcrossq and ppo "
                     f"(default: the entry's n_bins, else {DEFAULT_N_BINS})",
                 )
             else:
@@ -579,23 +620,27 @@ def _patched(target: Any, values: dict[str, Any], item: bool = False) -> Iterato
             put(name, value)
 
 
-class EnjoyIntegerSAC(IntegerSAC):
-    """What ``enjoy`` loads for ``intsac``: an :class:`IntegerSAC` without the memory of a replay buffer.
+class EnjoyLoader:
+    """What ``enjoy`` loads an integer algorithm with: its ``load`` without the memory of a replay buffer.
 
     rl_zoo3's ``enjoy`` loads its own off-policy algorithms with ``buffer_size=1`` (evaluating needs no replay
-    buffer); its list of them is local to ``enjoy()``, so ``intsac`` gets the same through this class.
+    buffer); its list of them is local to ``enjoy()``, so the integer algorithms get the same through this.
+
+    :param algorithm: the integer algorithm class
     """
 
-    @classmethod
-    def load(cls, path: Any, *args: Any, **kwargs: Any) -> IntegerSAC:  # type: ignore[override]
-        """:meth:`IntegerSAC.load` with ``buffer_size=1`` unless given; returns an :class:`IntegerSAC`."""
+    def __init__(self, algorithm: type[IntegerActionsMixin]):
+        self.algorithm = algorithm
+
+    def load(self, path: Any, *args: Any, **kwargs: Any) -> Any:
+        """The algorithm's ``load`` with ``buffer_size=1`` unless given; returns a model of that algorithm."""
         kwargs.setdefault("buffer_size", 1)
-        return IntegerSAC.load(path, *args, **kwargs)
+        return self.algorithm.load(path, *args, **kwargs)
 
 
 def run(command: str) -> None:
     """
-    Run rl_zoo3's ``train()`` or ``enjoy()`` with ``intsac`` registered and the launcher's defaults.
+    Run rl_zoo3's ``train()`` or ``enjoy()`` with the integer algorithms registered and the launcher's defaults.
 
     :param command: ``"train"`` or ``"enjoy"``
     """
@@ -608,7 +653,7 @@ def run(command: str) -> None:
     if command == "train":
         patches["ExperimentManager"] = IntegerExperimentManager
     else:
-        patches["ALGOS"] = {**ALGOS, "intsac": EnjoyIntegerSAC}
+        patches["ALGOS"] = {**ALGOS, **{name: EnjoyLoader(algorithm) for name, algorithm in INTEGER_ALGORITHMS.items()}}
     try:
         from sb3_intsac.envs.powergym import PowerGymDataError, PowerGymDownloadError
 

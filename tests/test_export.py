@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 pytest.importorskip("onnxruntime", reason="the export extra (onnx, onnxruntime) is not installed")
 
-from sb3_intsac import Discretize, IntegerSAC, IntegerSACPolicy, MultiDiscreteToBox
+from sb3_intsac import Discretize, IntegerCrossQ, IntegerSAC, IntegerSACPolicy, IntegerTQC, MultiDiscreteToBox
 from sb3_intsac.export import (
     ObservationNormalization,
     check_onnx,
@@ -54,6 +54,10 @@ def build(kind):
         return IntegerSAC("MlpPolicy", "CartPole-v1", **TINY)
     if kind == "box-n_bins":
         return IntegerSAC("MlpPolicy", "Pendulum-v1", **{**TINY, "policy_kwargs": dict(net_arch=[32], n_bins=17)})
+    if kind == "tqc-multidiscrete":
+        return IntegerTQC("MlpPolicy", BoxObsEnv(spaces.MultiDiscrete([2, 33, 5], start=[1, -16, 0])), **TINY)
+    if kind == "crossq-box-n_bins":  # BatchRenorm layers in the actor: the graph must use their running statistics
+        return IntegerCrossQ("MlpPolicy", "Pendulum-v1", **{**TINY, "policy_kwargs": dict(net_arch=[32], n_bins=17)})
     return SAC(IntegerSACPolicy, MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 9)), **TINY)
 
 
@@ -80,7 +84,8 @@ def test_onnx_flags_non_finite_observations(kind, tmp_path):
         model.predict(obs[1:2], deterministic=True)
 
 
-@pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins", "sac-integer-box"])
+@pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins", "sac-integer-box",
+                                  "tqc-multidiscrete", "crossq-box-n_bins"])
 def test_onnx_matches_pytorch(kind, tmp_path):
     model = build(kind)
     model.learn(100)
@@ -95,7 +100,7 @@ def test_onnx_matches_pytorch(kind, tmp_path):
     index, action = session.run(["index", "action"], {"observation": obs})
     assert index.dtype == np.int64 and (index >= 0).all() and (index < model.policy.nvec).all()
     assert len(np.unique(index, axis=0)) > 1  # the test sees different actions, not one constant
-    if kind in ("multidiscrete-start", "discrete"):
+    if kind in ("multidiscrete-start", "discrete", "tqc-multidiscrete"):
         assert action.dtype == np.int64
         assert all(model.env_action_space.contains(a) for a in action)
         np.testing.assert_array_equal(action, model.predict(obs, deterministic=True)[0])
@@ -160,11 +165,11 @@ def test_errors(tmp_path):
         find_run_files(tmp_path)
     gaussian = SAC("MlpPolicy", "Pendulum-v1", **{**TINY, "learning_starts": 100})
     gaussian.save(tmp_path / "gaussian.zip")
-    with pytest.raises(TypeError, match="export supports integer SAC models.*policy SACPolicy"):
+    with pytest.raises(TypeError, match="export supports integer models.*policy SACPolicy"):
         load_model(tmp_path / "gaussian.zip")
     PPO("MlpPolicy", "CartPole-v1", n_steps=32, batch_size=32).save(tmp_path / "ppo.zip")
     (tmp_path / "corrupt.zip").write_bytes(b"PK\x03\x04 not really a zip")
-    for name, message, code in (("ppo.zip", "export supports integer SAC models.*ActorCriticPolicy", 2),
+    for name, message, code in (("ppo.zip", "export supports integer models.*ActorCriticPolicy", 2),
                                 ("corrupt.zip", "not a readable SB3 model file", 2), ("none.zip", "no run folder", 2)):
         result = subprocess.run([sys.executable, "-m", "sb3_intsac.export", str(tmp_path / name), "--onnx",
                                  str(tmp_path / "x.onnx")], capture_output=True, text=True, timeout=120)

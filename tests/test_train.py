@@ -21,14 +21,16 @@ import yaml
 from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 
-from sb3_intsac import IntegerSAC, zoo
+from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerTQC, zoo
 
 REPO = Path(__file__).resolve().parent.parent
-ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO}
+ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO, "inttqc": IntegerTQC, "intcrossq": IntegerCrossQ}
 # Tiny budgets: a few hundred steps, one small network, one thread
 TINY = {
     "intsac": ["-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])"],
     "sac": ["-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])"],
+    "inttqc": ["-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])"],
+    "intcrossq": ["-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])"],
     "ppo": ["-params", "n_envs:1", "n_steps:64", "batch_size:32", "n_epochs:1", "policy_kwargs:dict(net_arch=[32])"],
 }
 TIMEOUT = 240
@@ -120,7 +122,7 @@ def test_enjoy_evaluates_a_run(runs: Path, algo: str):
 
 def test_enjoy_loads_without_a_replay_buffer(runs: Path):
     path = run_dir(runs, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
-    trained, enjoyed = IntegerSAC.load(path, device="cpu"), zoo.EnjoyIntegerSAC.load(path, device="cpu")
+    trained, enjoyed = IntegerSAC.load(path, device="cpu"), zoo.EnjoyLoader(IntegerSAC).load(path, device="cpu")
     assert type(enjoyed) is IntegerSAC and enjoyed.replay_buffer.buffer_size == 1 < trained.replay_buffer.buffer_size
     obs = np.zeros((4, 3), dtype=np.float32)
     assert np.array_equal(enjoyed.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
@@ -192,6 +194,44 @@ def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples)
     model = IntegerSAC("MlpPolicy", "Pendulum-v1", **kwargs)
     assert model.actor.action_dist.gumbel_rao_samples == gumbel_rao_samples and model.batch_size == 64
     assert model.learning_starts == 500
+
+
+@pytest.mark.parametrize("algo", ["inttqc", "intcrossq"])
+def test_the_sac_family_trains_enjoys_and_exports(tmp_path: Path, algo: str):
+    """``--algo inttqc`` / ``intcrossq``: the YAML entry, --n-bins, the saved model, enjoy and the ONNX export."""
+    log_folder = tmp_path / "logs"
+    assert_ok(train(algo, "Pendulum-v1", log_folder, "--n-bins", "5"))
+    model = ALGO_CLASSES[algo].load(run_dir(log_folder, algo, "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [5] and model.num_timesteps == 200
+    assert saved_config(log_folder, algo, "Pendulum-v1")["n_bins"] == 5
+    assert model.lr_schedule(1.0) == pytest.approx(1e-3)  # rl_zoo3's TQC / CrossQ Pendulum settings
+    result = run_module("sb3_intsac.enjoy", "--algo", algo, "--env", "Pendulum-v1", "-f", str(log_folder),
+                        "--no-render", "-n", "300", cwd=tmp_path)  # fmt: skip
+    assert_ok(result)
+    assert "Mean reward" in result.stdout
+    pytest.importorskip("onnxruntime")
+    result = run_module("sb3_intsac.export", str(run_dir(log_folder, algo, "Pendulum-v1")), "--onnx",
+                        str(tmp_path / "policy.onnx"), "--n-check", "200", cwd=tmp_path)
+    assert_ok(result)
+    assert "onnxruntime matches PyTorch on 200 observations (integer mismatches: 0" in result.stdout
+
+
+@pytest.mark.parametrize("algo", ["inttqc", "intcrossq"])
+def test_the_families_search_spaces_reach_the_constructor(algo: str):
+    values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
+                  learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode="auto", gumbel_temperature=0.5,
+                  gumbel_rao_samples=1, target_entropy_fraction=0.2, n_quantiles=10,
+                  top_quantiles_to_drop_per_net=3, policy_delay=1)
+    kwargs = zoo.SAMPLERS[algo](optuna.trial.FixedTrial(values), 1, 1, {})
+    kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
+    model = ALGO_CLASSES[algo]("MlpPolicy", "Pendulum-v1", **kwargs)
+    assert model.batch_size == 64 and model.learning_starts == 500 and model.gradient_steps == 4
+    assert model.actor.action_dist.gumbel_temperature == 0.5
+    if algo == "inttqc":
+        assert model.top_quantiles_to_drop_per_net == 3 and model.critic.n_quantiles == 10
+        assert model.tau == 0.01
+    else:
+        assert model.policy_delay == 1 and "tau" not in kwargs  # CrossQ has no target networks
 
 
 @pytest.mark.parametrize("algo", ["intsac", "ppo"])
