@@ -14,6 +14,14 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_intsac.masks import (
+    MASK_KEY,
+    ActionMaskObservation,
+    check_mask,
+    has_action_masks,
+    is_masked_space,
+    masked_observation,
+)
 from sb3_intsac.policies import IntegerPolicyMixin
 from sb3_intsac.spaces import MixedBox, MixedLayout, check_finite, check_finite_box, grid_index, grid_value
 from sb3_intsac.wrappers import (
@@ -77,6 +85,11 @@ class IntegerActionsMixin:
       entropy is positive, so SB3's ``-K`` would only drive the temperature to 0), minus 1 per continuous
       dimension of a mixed action (SB3's own target for its squashed Gaussian);
     - ``action_noise`` and gSDE are rejected: exploration comes from the categorical policy;
+    - an env with invalid-action masks (``action_masks()``, sb3-contrib's convention) is wrapped with
+      :class:`~sb3_intsac.masks.ActionMaskObservation` and the alias ``"MlpPolicy"`` means the
+      ``"MultiInputPolicy"``: masked integers are never sampled (warm-up included), stored, or predicted, and
+      ``predict`` takes ``action_masks=``; the auto entropy target is then the fraction of the mean, over the
+      states collected so far, of ``sum_k log(feasible integers of dimension k)``;
     - a NaN the env returns is named where it came from, and ``learn`` warns when it would take no gradient step.
 
     :param policy: the policy model to use (an alias or a subclass of :attr:`integer_policy`)
@@ -86,11 +99,13 @@ class IntegerActionsMixin:
     """
 
     integer_policy: ClassVar[type[IntegerPolicyMixin]]  # the policies this algorithm takes (and subclasses)
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]]  # what the aliases mean
     mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]]  # what the aliases mean for a mixed action space
     # what the parent algorithm provides, as the mixin uses it
     policy: Any
     actor: Any
     action_space: spaces.Space
+    observation_space: spaces.Space
     num_timesteps: int
     _last_obs: Any
     target_entropy: Any
@@ -113,6 +128,13 @@ class IntegerActionsMixin:
             raise TypeError(f"{name} needs an {self.integer_policy.__name__} (or a subclass), got {policy.__name__}")
         env = maybe_make_env(env, kwargs.get("verbose", 0)) if env is not None else None
         self.target_entropy_fraction = target_entropy_fraction
+        masked = env is not None and (has_action_masks(env) or is_masked_space(env.observation_space))
+        if masked and policy == "MlpPolicy":  # the mask rides in a Dict observation
+            if "MultiInputPolicy" not in self.policy_aliases:
+                raise TypeError(f"{name} has no MultiInputPolicy, which invalid-action masks need (the mask is part "
+                                "of a Dict observation)")
+            policy = "MultiInputPolicy"
+        self._feasible_entropy = [0.0, 0]  # sum over collected states of sum_k log(feasible_k), and their count
         space = getattr(env, "action_space", None)
         # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
         self.env_action_space = own_action_space(space)
@@ -138,6 +160,14 @@ class IntegerActionsMixin:
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        if has_action_masks(env) and not is_masked_space(env.observation_space):
+            if isinstance(env, VecEnv):
+                raise TypeError(
+                    "a VecEnv whose envs have action_masks(): wrap each env with sb3_intsac.masks.ActionMaskObservation "
+                    "before vectorizing (e.g. make_vec_env(..., wrapper_class=ActionMaskObservation)), so that the "
+                    "final observation of an episode carries its own mask"
+                )
+            env = ActionMaskObservation(env)  # type: ignore[arg-type]
         space = env.action_space
         if isinstance(space, _INTEGER_SPACES):
             env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
@@ -177,7 +207,7 @@ class IntegerActionsMixin:
         return model
 
     def _setup_model(self) -> None:
-        auto_target = self.target_entropy == "auto"
+        auto_target = self._auto_target = self.target_entropy == "auto"
         super()._setup_model()  # type: ignore[misc]
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
             n_continuous = int(self.policy.actor.n_continuous)
@@ -200,9 +230,17 @@ class IntegerActionsMixin:
         """
         nvec = self.policy.nvec
         n_continuous = int(self.policy.actor.n_continuous)
+        mask = self._last_obs.get(MASK_KEY) if isinstance(self._last_obs, dict) else None
+        if mask is not None:
+            self._track_feasible_entropy(mask.astype(bool), nvec)
         if self.num_timesteps < learning_starts:
             random = self.action_space.np_random
-            a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))
+            if mask is None:
+                a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))
+            else:  # uniform among the feasible integers of each dimension: the largest random score wins
+                scores = np.where(mask.astype(bool), random.random(mask.shape), -1.0)
+                bounds = np.cumsum([0, *nvec])
+                a_int = np.stack([scores[:, bounds[k]:bounds[k + 1]].argmax(axis=1) for k in range(len(nvec))], 1)
             continuous = random.uniform(-1, 1, size=(n_envs, n_continuous)).astype(np.float32) if n_continuous else None
         else:
             assert self._last_obs is not None, "self._last_obs was not set"
@@ -215,6 +253,17 @@ class IntegerActionsMixin:
         if n_continuous:
             buffer_action = np.concatenate([buffer_action, continuous], axis=1)
         return self.policy.unscale_action(buffer_action), buffer_action
+
+    def _track_feasible_entropy(self, mask: np.ndarray, nvec: np.ndarray) -> None:
+        """With masks and ``target_entropy="auto"``: the target follows the feasible sets of the collected states."""
+        if not self._auto_target:
+            return
+        bounds = np.cumsum([0, *nvec])
+        feasible = np.stack([mask[:, bounds[k]:bounds[k + 1]].sum(axis=1) for k in range(len(nvec))], 1)
+        self._feasible_entropy[0] += float(np.log(feasible).sum())
+        self._feasible_entropy[1] += len(mask)
+        mean = self._feasible_entropy[0] / self._feasible_entropy[1]
+        self.target_entropy = self.target_entropy_fraction * mean - int(self.policy.actor.n_continuous)
 
     def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray, new_obs: Any, reward: np.ndarray,
                           dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
@@ -248,12 +297,28 @@ class IntegerActionsMixin:
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """
         Like the parent's ``predict``, with actions in the env's own space: integers for a ``Discrete``/``MultiDiscrete``
         env; for a ``Tuple``/``Dict`` env, one tuple or dict (a list of them, one per env, for a batch of
         observations, which is what a ``DummyVecEnv`` of such envs takes).
+
+        :param action_masks: for a model trained with masks, the feasible integers (``env.action_masks()``, one
+            or a batch), unless the observation is already a masked one (from the model's own env)
+        :raise ValueError: a masked model without a mask, a mask of the wrong length or with a dimension whose
+            integers are all masked
         """
+        masked = is_masked_space(self.observation_space)
+        if action_masks is not None:
+            if not masked:
+                raise ValueError("action_masks given to a model trained without masks")
+            observation = masked_observation(observation, check_mask(action_masks, self.policy.nvec, "given to predict"))
+        elif masked:
+            if not (isinstance(observation, dict) and MASK_KEY in observation):
+                raise ValueError("this model was trained with invalid-action masks: pass action_masks= (the env's "
+                                 "action_masks()) or the masked observation of its env")
+            check_mask(observation[MASK_KEY], self.policy.nvec, "in the observation given to predict")
         actions, state = super().predict(observation, state, episode_start, deterministic)  # type: ignore[misc]
         if isinstance(self.env_action_space, _MIXED_SPACES):
             layout = MixedLayout(self.env_action_space)

@@ -20,6 +20,11 @@ above and R - 1 drawn from the law of G given argmax(logits + G) = a)::
 
 a Rao-Blackwellization of STGS: the same expected gradient, a lower variance, no extra network evaluation.
 ``R = 1`` is plain STGS, bit for bit (the same random numbers are drawn).
+
+Invalid-action masks (:mod:`sb3_intsac.masks`): a masked logit is replaced by the padding constant, so the law
+is the softmax renormalized over the feasible integers of each dimension, ``pi(a|s) = exp(l_a) / sum_{j
+feasible} exp(l_j)``, and a masked integer has probability exactly 0 in the sample, the mode, the log-probability
+and the entropy.
 """
 
 from collections.abc import Sequence
@@ -106,14 +111,19 @@ class IntegerDistribution(Distribution):
             return th.where(self.valid, logits[..., self.flat_index], PAD_LOGIT)
         return logits.reshape(*logits.shape[:-1], *self.valid.shape)
 
-    def proba_distribution(self: SelfIntegerDistribution, logits: th.Tensor) -> SelfIntegerDistribution:
+    def proba_distribution(
+        self: SelfIntegerDistribution, logits: th.Tensor, mask: th.Tensor | None = None
+    ) -> SelfIntegerDistribution:
         """
         Set the logits.
 
         :param logits: flat logits, shape ``(batch, sum(n_k))``, dimension after dimension
+        :param mask: feasible integers, the same shape (True or 1: feasible), or None for all
         :raises ValueError: some logit is NaN or infinite
         """
         logits = self.block_logits(logits)
+        if mask is not None:  # infeasible integers get the padding logit: probability exactly 0
+            logits = th.where(self.block_logits(mask.to(logits.dtype)) > 0.5, logits, PAD_LOGIT)
         self.logits = logits  # (batch, K, n_max)
         self.log_normalizer = th.logsumexp(logits, dim=-1)  # (batch, K): log sum_j exp(logits_kj)
         if not bool(th.isfinite(self.log_normalizer).all()):  # NaN or +inf in some logit (cheaper than checking all)
@@ -212,12 +222,14 @@ class IntegerDistribution(Distribution):
         log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
         return -(log_softmax.exp() * log_softmax).sum(dim=(-2, -1))
 
-    def actions_from_params(self, logits: th.Tensor, deterministic: bool = False) -> th.Tensor:
-        """Set the logits and return the mode or an STGS sample, shape ``(batch, K)``."""
-        self.proba_distribution(logits)
+    def actions_from_params(
+        self, logits: th.Tensor, deterministic: bool = False, mask: th.Tensor | None = None
+    ) -> th.Tensor:
+        """Set the logits (and the mask) and return the mode or an STGS sample, shape ``(batch, K)``."""
+        self.proba_distribution(logits, mask)
         return self.get_actions(deterministic=deterministic)
 
-    def log_prob_from_params(self, logits: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    def log_prob_from_params(self, logits: th.Tensor, mask: th.Tensor | None = None) -> tuple[th.Tensor, th.Tensor]:
         """
         Sample with STGS and return the log-probability of the sample, ``<D, log_softmax(logits)>`` summed over k.
 
@@ -226,9 +238,11 @@ class IntegerDistribution(Distribution):
         expectation) and the straight-through part through D, which is what lets SAC's entropy term act on the
         actor (with the first part alone, the policy's entropy collapses whatever the temperature).
 
+        :param logits: flat logits ``(batch, sum(n_k))``
+        :param mask: feasible integers ``(batch, sum(n_k))``, or None for all
         :return: grid actions ``(batch, K)`` and their log-probability ``(batch,)``
         """
-        actions = self.actions_from_params(logits)
+        actions = self.actions_from_params(logits, mask=mask)
         assert self.sampled_one_hot is not None
         log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
         return actions, (self.sampled_one_hot * log_softmax).sum(dim=(-2, -1))

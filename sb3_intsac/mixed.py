@@ -102,13 +102,13 @@ class MixedActor(IntegerActor):
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         logits, mean, log_std = self.get_params(obs)
-        x_int = self.action_dist.actions_from_params(logits, deterministic=deterministic)
+        x_int = self.action_dist.actions_from_params(logits, deterministic, self.action_mask(obs))
         x_cont = self.continuous_dist.actions_from_params(mean, log_std, deterministic=deterministic)
         return th.cat([x_int, x_cont], dim=-1)
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         logits, mean, log_std = self.get_params(obs)
-        x_int, log_prob_int = self.action_dist.log_prob_from_params(logits)
+        x_int, log_prob_int = self.action_dist.log_prob_from_params(logits, self.action_mask(obs))
         x_cont, log_prob_cont = self.continuous_dist.log_prob_from_params(mean, log_std)  # with the tanh correction
         return th.cat([x_int, x_cont], dim=-1), log_prob_int + log_prob_cont
 

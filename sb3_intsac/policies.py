@@ -18,6 +18,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from sb3_intsac.distributions import IntegerDistribution
+from sb3_intsac.masks import MASK_KEY
 from sb3_intsac.spaces import IntegerBox, MixedBox, check_finite, check_finite_box, check_nvec
 
 # Keys of SACPolicy's actor arguments that only its Gaussian actor has.
@@ -149,11 +150,21 @@ class IntegerActor(BasePolicy):
         features = self.extract_features(obs, self.features_extractor)
         return self.logits(self.latent_pi(features))
 
+    @staticmethod
+    def action_mask(obs: PyTorchObs) -> th.Tensor | None:
+        """
+        The feasible integers of a masked observation (:mod:`sb3_intsac.masks`), else None.
+
+        :param obs: observations; a masked one is a dict with the mask under ``"action_mask"``
+        :return: shape ``(batch, sum(n_k))``, 1 where feasible, or None
+        """
+        return obs.get(MASK_KEY) if isinstance(obs, dict) else None
+
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        return self.action_dist.actions_from_params(self.get_logits(obs), deterministic=deterministic)
+        return self.action_dist.actions_from_params(self.get_logits(obs), deterministic, self.action_mask(obs))
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        return self.action_dist.log_prob_from_params(self.get_logits(obs))
+        return self.action_dist.log_prob_from_params(self.get_logits(obs), self.action_mask(obs))
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic)

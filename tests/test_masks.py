@@ -1,0 +1,179 @@
+"""Invalid-action masks: a masked integer is never sampled, stored or predicted; the law is renormalized."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from sb3_contrib.common.wrappers import ActionMasker
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_intsac import IntegerDistribution, IntegerSAC, IntegerTQC
+from sb3_intsac.masks import MASK_KEY, ActionMaskObservation, check_mask
+from sb3_intsac.spaces import grid_index
+
+NVEC = np.array([4, 3])
+TINY = dict(learning_starts=200, batch_size=64, buffer_size=5000, seed=0, policy_kwargs=dict(net_arch=[32]))
+
+
+class MaskedBandit(gym.Env):
+    """
+    One-step episodes, actions MultiDiscrete([4, 3]). Dimension 0: integer 3 pays 1 but is feasible only when the
+    observation's flag is 1 (half of the states); integer 2 pays 0.5; the others 0. Dimension 1: integer 0 is never
+    feasible, integer 2 pays 0.2. The env refuses an infeasible action.
+    """
+
+    observation_space = spaces.Box(0, 1, (2,), np.float32)
+    action_space = spaces.MultiDiscrete(NVEC)
+
+    def __init__(self, all_masked_dimension: int | None = None):
+        self.all_masked_dimension = all_masked_dimension
+        self.flag = 0
+
+    def _observation(self):
+        self.flag = int(self.np_random.integers(0, 2))
+        return np.array([self.flag, 1 - self.flag], np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self._observation(), {}
+
+    def action_masks(self) -> np.ndarray:
+        mask = np.ones(NVEC.sum(), bool)
+        mask[3] = bool(self.flag)  # dimension 0, integer 3
+        mask[4] = False  # dimension 1, integer 0
+        if self.all_masked_dimension is not None:
+            start = NVEC[: self.all_masked_dimension].sum()
+            mask[start:start + NVEC[self.all_masked_dimension]] = False
+        return mask
+
+    def step(self, action):
+        feasible = self.action_masks()
+        assert feasible[action[0]] and feasible[NVEC[0] + action[1]], f"infeasible action {action}"
+        reward = {3: 1.0, 2: 0.5}.get(int(action[0]), 0.0) + (0.2 if action[1] == 2 else 0.0)
+        return self._observation(), reward, True, False, {}
+
+
+def feasible(mask: np.ndarray, actions: np.ndarray) -> bool:
+    """Whether every integer action (batch, K) is allowed by its flat mask (batch, sum(n_k))."""
+    offsets = np.cumsum([0, *NVEC[:-1]])
+    return bool(np.take_along_axis(mask.astype(bool), actions + offsets, axis=1).all())
+
+
+@pytest.mark.parametrize("algorithm", [IntegerSAC, IntegerTQC])
+def test_a_masked_integer_is_never_sampled_stored_or_predicted(algorithm):
+    model = algorithm("MlpPolicy", MaskedBandit(), **TINY)  # the env asserts each action it receives is feasible
+    assert isinstance(model.observation_space, spaces.Dict) and MASK_KEY in model.observation_space.spaces
+    model.learn(600)
+    buffer = model.replay_buffer
+    masks = buffer.observations[MASK_KEY][: buffer.pos, 0]
+    stored = grid_index(buffer.actions[: buffer.pos, 0], NVEC)
+    assert feasible(masks, stored)  # warm-up (the first 200) and policy actions alike
+    assert (stored[:, 1] != 0).all() and len(np.unique(stored[:200], axis=0)) > 5
+    # predict, deterministic and stochastic, with the mask given as sb3-contrib's MaskablePPO takes it
+    rng = np.random.default_rng(0)
+    flags = rng.integers(0, 2, 300)
+    obs = np.stack([flags, 1 - flags], 1).astype(np.float32)
+    mask = np.ones((300, NVEC.sum()), bool)
+    mask[:, 3], mask[:, 4] = flags.astype(bool), False
+    mask[::3, 0] = mask[1::3, 1] = False  # more masked integers than training ever saw
+    for deterministic in (True, False):
+        actions, _ = model.predict(obs, deterministic=deterministic, action_masks=mask)
+        assert feasible(mask, actions)
+
+
+def test_warm_up_is_uniform_among_the_feasible_integers():
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), **{**TINY, "learning_starts": 3000, "buffer_size": 3000})
+    with pytest.warns(UserWarning, match="no gradient step"):  # warm-up only, on purpose
+        model.learn(3000)
+    stored = grid_index(model.replay_buffer.actions[:3000, 0], NVEC)
+    flags = model.replay_buffer.observations[MASK_KEY][:3000, 0, 3].astype(bool)
+    for flag, values in ((True, [0, 1, 2, 3]), (False, [0, 1, 2])):
+        counts = np.bincount(stored[flags == flag, 0], minlength=4)[values]
+        assert np.abs(counts / counts.sum() - 1 / len(values)).max() < 0.05
+    assert np.array_equal(np.unique(stored[:, 1]), [1, 2])
+
+
+def test_log_prob_and_entropy_are_those_of_the_renormalized_law():
+    dist = IntegerDistribution(NVEC)
+    th.manual_seed(0)
+    logits = th.randn(5, NVEC.sum())
+    mask = th.ones(5, NVEC.sum(), dtype=th.bool)
+    mask[:, 1] = mask[:, 4] = False
+    mask[2, :3] = False  # only integer 3 left in dimension 0
+    dist.proba_distribution(logits, mask)
+    direct_log_prob, direct_entropy = th.zeros(5), th.zeros(5)
+    index = th.tensor([[0, 1], [2, 2], [3, 1], [3, 2], [0, 1]])
+    for k, (start, n) in enumerate(((0, 4), (4, 3))):
+        block = logits[:, start:start + n].masked_fill(~mask[:, start:start + n], -th.inf)
+        log_p = th.log_softmax(block, dim=-1)
+        direct_log_prob += log_p.gather(1, index[:, k:k + 1]).squeeze(1)
+        direct_entropy -= th.where(th.isfinite(log_p), log_p.exp() * log_p, 0.0).sum(1)
+    assert th.allclose(dist.index_log_prob(index), direct_log_prob, atol=1e-5)
+    assert th.allclose(dist.entropy(), direct_entropy, atol=1e-5)
+    samples = dist.proba_distribution(logits[3:4].expand(4000, -1), mask[3:4].expand(4000, -1)).sample()
+    assert len(th.unique(samples[:, 0])) == 3  # dimension 0: integers 0, 2, 3 drawn
+    assert not th.isclose(samples[:, 0], th.tensor(-1 / 3)).any()  # and integer 1 (masked, -1/3) never
+    _, log_prob = dist.log_prob_from_params(logits, mask)
+    assert th.isfinite(log_prob).all() and (log_prob > -50).all()
+
+
+@pytest.mark.slow
+def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned():
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), ent_coef=0.02, learning_rate=3e-3,
+                       **{**TINY, "learning_starts": 100})
+    model.learn(1500)
+    obs = np.array([[1, 0], [0, 1]], np.float32)
+    mask = np.ones((2, NVEC.sum()), bool)
+    mask[1, 3] = False
+    mask[:, 4] = False
+    actions, _ = model.predict(obs, deterministic=True, action_masks=mask)
+    assert actions.tolist() == [[3, 2], [2, 2]]  # the best feasible integer of each state
+
+
+def test_a_fully_masked_dimension_is_a_clear_error():
+    with pytest.raises(ValueError, match="no feasible integer in dimension 1"):
+        IntegerSAC("MlpPolicy", MaskedBandit(all_masked_dimension=1), **TINY).learn(10)
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
+    mask = np.ones(NVEC.sum(), bool)
+    mask[:4] = False
+    with pytest.raises(ValueError, match="dimension 0"):
+        model.predict(np.zeros(2, np.float32), action_masks=mask)
+    with pytest.raises(ValueError, match="shape"):
+        check_mask(np.ones(6), NVEC, "here")
+    with pytest.raises(ValueError, match="action_masks"):
+        model.predict(np.zeros(2, np.float32))  # a masked model needs the mask
+    with pytest.raises(ValueError, match="without masks"):
+        IntegerSAC("MlpPolicy", "CartPole-v1").predict(np.zeros(4, np.float32), action_masks=np.ones(2, bool))
+
+
+def test_the_auto_entropy_target_follows_the_feasible_sets():
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), target_entropy_fraction=0.5, **TINY)
+    model.learn(300)
+    masks = model.replay_buffer.observations[MASK_KEY][:300, 0].astype(bool)
+    per_state = np.log(masks[:, :4].sum(1)) + np.log(masks[:, 4:].sum(1))
+    # the mean over the states collected (the observation of each step: the buffer's, plus the last one)
+    assert model.target_entropy == pytest.approx(0.5 * per_state.mean(), rel=0.02)
+    assert model.target_entropy < 0.5 * np.log(NVEC).sum()
+
+
+def test_masks_through_sb3_contribs_action_masker_and_vec_envs(tmp_path):
+    def masked_bandit():  # sb3-contrib's ActionMasker: the mask from a function of the env
+        return ActionMasker(MaskedBandit(), lambda env: env.unwrapped.action_masks())
+
+    vec = make_vec_env(masked_bandit, n_envs=2, seed=0, wrapper_class=ActionMaskObservation)
+    model = IntegerSAC("MlpPolicy", vec, **TINY)
+    model.learn(400)
+    buffer = model.replay_buffer
+    assert feasible(buffer.observations[MASK_KEY][: buffer.pos].reshape(-1, 7),
+                    grid_index(buffer.actions[: buffer.pos].reshape(-1, 2), NVEC))
+    # the mask is part of what the buffer saves
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    other = IntegerSAC("MlpPolicy", vec, **TINY)
+    other.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert np.array_equal(other.replay_buffer.observations[MASK_KEY], buffer.observations[MASK_KEY])
+    assert np.array_equal(other.replay_buffer.next_observations[MASK_KEY], buffer.next_observations[MASK_KEY])
+    # a VecEnv built without the observation wrapper is refused: the final states' masks would be lost
+    with pytest.raises(TypeError, match="ActionMaskObservation"):
+        IntegerSAC("MlpPolicy", DummyVecEnv([masked_bandit]), **TINY)
