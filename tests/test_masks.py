@@ -1,5 +1,7 @@
 """Invalid-action masks: a masked integer is never sampled, stored or predicted; the law is renormalized."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -177,3 +179,9 @@ def test_masks_through_sb3_contribs_action_masker_and_vec_envs(tmp_path):
     # a VecEnv built without the observation wrapper is refused: the final states' masks would be lost
     with pytest.raises(TypeError, match="ActionMaskObservation"):
         IntegerSAC("MlpPolicy", DummyVecEnv([masked_bandit]), **TINY)
+
+
+def test_the_docs_example_runs():
+    text = (Path(__file__).resolve().parent.parent / "docs" / "masks.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    exec(compile(code, "docs/masks.md", "exec"), {})
