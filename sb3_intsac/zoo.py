@@ -37,6 +37,7 @@ from rl_zoo3.utils import ALGOS, get_wrapper_class
 
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
 from sb3_intsac.family import INTEGER_ALGORITHMS
+from sb3_intsac.masks import has_action_masks, is_masked_space
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
@@ -45,6 +46,7 @@ OWN_ALGOS = (*INTEGER_ALGORITHMS, "sac", "ppo")
 DISCRETIZING_ALGOS = (*INTEGER_ALGORITHMS, "ppo")
 DEFAULT_N_BINS = 17
 DISCRETIZE_WRAPPER = "sb3_intsac.wrappers.Discretize"
+MASK_WRAPPER = "sb3_intsac.masks.ActionMaskObservation"
 
 # Keys that rl_zoo3's ExperimentManager consumes itself, plus ours (``n_bins``)
 ZOO_KEYS = {
@@ -361,7 +363,28 @@ class IntegerExperimentManager(ExperimentManager):
         if is_yaml:
             self._check_entry(hyperparams)
         self._apply_n_bins(hyperparams, saved_hyperparams)
+        if self.algo in INTEGER_ALGORITHMS:
+            self._apply_masks(hyperparams, saved_hyperparams)
         return hyperparams, saved_hyperparams
+
+    def _apply_masks(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any]) -> None:
+        """
+        An env with invalid-action masks (``action_masks()``): :class:`~sb3_intsac.masks.ActionMaskObservation` is
+        its last env wrapper (inside the VecEnv, so that an episode's last state keeps its mask), recorded in
+        ``config.yml`` like any wrapper, so that ``enjoy`` and ``-i`` use it too.
+        """
+        env_wrapper = hyperparams.get("env_wrapper")
+        wrappers = [] if env_wrapper is None else list(env_wrapper) if isinstance(env_wrapper, list) else [env_wrapper]
+        if any(_wrapper_names(wrapper) == [MASK_WRAPPER] for wrapper in wrappers):
+            return  # a reused config.yml lists it already
+        env = self._probe_env(hyperparams)
+        try:
+            masked = has_action_masks(env) and not is_masked_space(env.observation_space)
+        finally:
+            env.close()
+        if masked:
+            print(f"{self.env_name.gym_id} has action masks: training with them ({MASK_WRAPPER})")
+            hyperparams["env_wrapper"] = saved_hyperparams["env_wrapper"] = [*wrappers, MASK_WRAPPER]
 
     def _check_yaml_file(self) -> None:
         try:
@@ -448,13 +471,18 @@ class IntegerExperimentManager(ExperimentManager):
 
     def _probe_action_space(self, hyperparams: dict[str, Any]) -> spaces.Space:
         """The action space the agent would see without discretization: one env, with the entry's kwargs and wrappers."""
+        env = self._probe_env(hyperparams)
+        try:
+            return env.action_space
+        finally:
+            env.close()
+
+    def _probe_env(self, hyperparams: dict[str, Any]) -> gym.Env:
+        """One env, with the entry's kwargs and wrappers (the caller closes it)."""
         env_kwargs = hyperparams.get("env_kwargs", self.env_kwargs) or {}
         wrapper = get_wrapper_class(hyperparams)
         env = gym.spec(self.env_name.gym_id).make(**env_kwargs)
-        try:
-            return (wrapper(env) if wrapper is not None else env).action_space
-        finally:
-            env.close()
+        return wrapper(env) if wrapper is not None else env
 
     def learn(self, model: Any) -> None:
         """

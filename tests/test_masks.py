@@ -185,3 +185,58 @@ def test_the_docs_example_runs():
     text = (Path(__file__).resolve().parent.parent / "docs" / "masks.md").read_text()
     code = text.split("```python\n", 1)[1].split("```", 1)[0]
     exec(compile(code, "docs/masks.md", "exec"), {})
+
+
+MASKED_ENV_MODULE = '''
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+
+class Masked(gym.Env):
+    """MultiDiscrete([4, 3]); integer 0 of each dimension is never feasible (the env refuses it)."""
+
+    observation_space = spaces.Box(0, 1, (2,), np.float32)
+    action_space = spaces.MultiDiscrete([4, 3])
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def action_masks(self):
+        return np.array([0, 1, 1, 1, 0, 1, 1], bool)
+
+    def step(self, action):
+        assert action[0] != 0 and action[1] != 0, action
+        return np.zeros(2, np.float32), float(action[0]), False, self.np_random.random() < 0.1, {}
+
+
+gym.register("MaskedTest-v0", entry_point=Masked, max_episode_steps=20)
+'''
+
+
+def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "masked_test_env.py").write_text(MASKED_ENV_MODULE)
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    common = ["--env", "MaskedTest-v0", "--gym-packages", "masked_test_env", "-f", "logs"]
+
+    def run(module, *args):
+        result = subprocess.run([sys.executable, "-m", module, *args], cwd=tmp_path, env=env, capture_output=True,
+                                text=True, timeout=300)
+        assert result.returncode == 0, result.stderr[-3000:]
+        return result
+
+    out = run("sb3_intsac.train", "--algo", "intsac", *common, "-n", "300", "--eval-freq", "150",
+              "--eval-episodes", "2", "-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[16])")
+    assert "MaskedTest-v0 has action masks: training with them" in out.stdout
+    # (the env asserted that no masked integer reached it, in training and in the evaluations)
+    model = IntegerSAC.load(tmp_path / "logs" / "intsac" / "MaskedTest-v0_1" / "MaskedTest-v0.zip", buffer_size=1)
+    assert MASK_KEY in model.observation_space.spaces
+    actions, _ = model.predict(np.zeros((50, 2), np.float32), action_masks=np.array([[0, 1, 1, 1, 0, 1, 1]] * 50))
+    assert (actions != 0).all()
+    result = run("sb3_intsac.enjoy", "--algo", "intsac", *common, "--no-render", "-n", "60")
+    assert "Mean reward" in result.stdout  # the env asserts that no masked integer reaches it
