@@ -533,3 +533,47 @@ def test_integer_sac_trains_on_13bus(data_dir, kind):
     if kind != "IntegerSAC":
         action = MultiDiscreteToBox(env).action(action)
     assert env.action_space.contains(np.asarray(action))
+
+
+def test_tap_rate_limit_masks_and_cuts_tap_moves(data_dir):
+    """max_tap_change=k: action_masks() gives the taps within k of the current one; a larger move is cut to k."""
+    from sb3_intsac.masks import check_mask
+
+    plain = PowerGymEnv("13Bus", data_dir=data_dir)
+    assert not hasattr(plain, "action_masks")  # no limit: no masks, nothing changes
+    plain.close()
+    env = PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=2)
+    env.reset(seed=0, options={"load_profile": 0})
+    mask = check_mask(env.action_masks(), env.nvec, "at reset")
+    n_cap, n_reg = env.n_cap, env.n_reg
+    assert mask[: 2 * n_cap].all() and mask[2 * n_cap + 33 * n_reg:].all()  # capacitors and batteries: free
+    for r in range(n_reg):
+        block = mask[2 * n_cap + 33 * r: 2 * n_cap + 33 * (r + 1)]
+        assert np.flatnonzero(block).tolist() == [30, 31, 32]  # taps start at 32 each day
+    action = env.action_space.sample()
+    action[n_cap: n_cap + n_reg] = 0  # all the way down: cut to 30
+    env.step(action)
+    assert env.device_state()["taps"].tolist() == [30] * n_reg
+    block = env.action_masks()[2 * n_cap: 2 * n_cap + 33]
+    assert np.flatnonzero(block).tolist() == [28, 29, 30, 31, 32]
+    with pytest.raises(ValueError, match="max_tap_change"):
+        PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=0)
+    env.close()
+
+
+def test_integer_sac_trains_within_the_tap_rate_limit(data_dir):
+    from sb3_intsac import IntegerSAC
+
+    env = PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=1)
+    model = IntegerSAC("MlpPolicy", env, learning_starts=48, batch_size=32, buffer_size=200, seed=0,
+                       policy_kwargs=dict(net_arch=[32]))
+    model.learn(96)  # four days: two of warm-up, two of the policy
+    from sb3_intsac.spaces import grid_index
+
+    observations = model.replay_buffer.observations["observation"][:96, 0]
+    start = observations.shape[1] - 2 * env.n_bat - env.n_reg
+    current = np.rint((observations[:, start:start + env.n_reg] - 0.9) / (0.2 / 32))  # the tap at each state
+    chosen = grid_index(model.replay_buffer.actions[:96, 0], env.nvec)[:, env.n_cap:env.n_cap + env.n_reg]
+    # warm-up and the policy only ever chose taps within reach (the env would cut the others)
+    assert np.abs(chosen - current).max() <= 1 and (chosen != current).any()
+    env.close()

@@ -178,6 +178,10 @@ class PowerGymEnv(gym.Env):
         bit-identical to a recompile) or ``"compile"`` (recompile the circuit at every reset, as upstream)
     :param download: allow downloading the data into the user cache when it is missing
     :param render_mode: ``None`` or ``"rgb_array"``
+    :param max_tap_change: utility practice: each regulator moves at most this many taps per hour from its current
+        tap (a larger move is cut to the limit; the tap starts each day at 32, as upstream's); the env then has
+        ``action_masks()`` (sb3-contrib's convention, one entry per integer of each dimension) giving the taps
+        within reach, which the integer algorithms train with (docs/masks.md). Default None: no limit, no masks
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}  # type: ignore[misc]
@@ -197,8 +201,15 @@ class PowerGymEnv(gym.Env):
         reset_mode: str = "soft",
         download: bool = True,
         render_mode: str | None = None,
+        max_tap_change: int | None = None,
     ):
         super().__init__()
+        if max_tap_change is not None and not (isinstance(max_tap_change, (int, np.integer))
+                                               and not isinstance(max_tap_change, bool) and max_tap_change >= 1):
+            raise ValueError(f"max_tap_change must be a whole number >= 1 (or None), not {max_tap_change!r}")
+        self.max_tap_change = None if max_tap_change is None else int(max_tap_change)
+        if self.max_tap_change is not None:  # only then does the env have masks (an attribute found by get_wrapper_attr)
+            self.action_masks = self._tap_rate_masks
         if system not in SYSTEMS:
             raise ValueError(f"unknown PowerGym system {system!r}; choose one of {list(SYSTEMS)}")
         if physics not in PHYSICS_MODES:
@@ -457,6 +468,8 @@ class PowerGymEnv(gym.Env):
         """
         c = self.circuit
         caps, taps, bat = self._parse_action(action)
+        if self.max_tap_change is not None:  # a regulator cannot move further than the limit in one hour
+            taps = np.clip(taps, self.reg_tap_number - self.max_tap_change, self.reg_tap_number + self.max_tap_change)
         cap_list, tap_list = caps.tolist(), taps.tolist()
         cap_diff = sum(abs(p - a) for p, a in zip(self.cap_status.tolist(), cap_list))
         ratios = [n * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP for n in tap_list]
@@ -519,6 +532,23 @@ class PowerGymEnv(gym.Env):
         if self._feeder_layout is None:  # depends on the circuit only
             self._feeder_layout = feeder_layout(self.circuit)
         return render_feeder(self.device_state(), self._feeder_layout, self.system)
+
+    def _tap_rate_masks(self) -> np.ndarray:
+        """
+        The integers within reach this hour (``action_masks()`` with ``max_tap_change``): every capacitor and battery
+        integer, and for each regulator the taps at most ``max_tap_change`` from its current one.
+
+        :return: flat boolean mask, one entry per integer of each integer dimension (``sum`` of the ``nvec`` of the
+            integer part of the action space)
+        """
+        assert self.max_tap_change is not None
+        n_int = self.n_cap + self.n_reg + (0 if self.continuous_battery else self.n_bat)
+        mask = np.ones(int(self.nvec[:n_int].sum()), dtype=bool)
+        taps = np.arange(REG_ACT_NUM)
+        for r, current in enumerate(self.reg_tap_number.tolist()):
+            start = 2 * self.n_cap + r * REG_ACT_NUM
+            mask[start:start + REG_ACT_NUM] = np.abs(taps - current) <= self.max_tap_change
+        return mask
 
     def device_state(self) -> dict[str, Any]:
         """
