@@ -45,7 +45,8 @@ from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
-from sb3_intsac.distributions import IntegerDistribution
+from sb3_intsac.distributions import PAD_LOGIT, IntegerDistribution
+from sb3_intsac.masks import MASK_KEY, OBSERVATION_KEY, is_masked_space, masked_observation
 from sb3_intsac.spaces import IntegerBox, MixedLayout, as_integers, integer_space_nvec
 
 DEFAULT_OPSET = 17
@@ -76,9 +77,12 @@ class ObservationNormalization:
         """
         if not vec_normalize.norm_obs:
             return None
-        if isinstance(vec_normalize.obs_rms, dict):
-            raise TypeError("export supports Box observations only; this VecNormalize normalizes Dict observations")
-        rms = vec_normalize.obs_rms
+        rms: Any = vec_normalize.obs_rms
+        if isinstance(rms, dict):  # a masked model's: only its observation may be normalized, never the mask
+            if set(rms) != {OBSERVATION_KEY}:
+                raise TypeError(f"export supports Box observations (and masked ones); this VecNormalize normalizes "
+                                f"the Dict keys {sorted(rms)}")
+            rms = rms[OBSERVATION_KEY]
         return cls(np.asarray(rms.mean, np.float64), np.asarray(rms.var, np.float64),
                    float(vec_normalize.epsilon), float(vec_normalize.clip_obs))
 
@@ -191,9 +195,18 @@ class DeterministicPolicy(nn.Module):
     def __init__(self, model: BaseAlgorithm, normalization: ObservationNormalization | None = None):
         super().__init__()
         policy = model.policy
-        if not isinstance(policy.observation_space, spaces.Box):
+        # A model trained with action masks takes the mask as a second input, "action_mask"
+        self.masked = is_masked_space(policy.observation_space)
+        self.full_space = policy.observation_space
+        space = policy.observation_space
+        if self.masked:
+            assert isinstance(space, spaces.Dict)
+            if set(space.spaces) != {OBSERVATION_KEY, MASK_KEY}:
+                raise TypeError(f"export supports masked models of Box observations only, got {space}")
+            space = space.spaces[OBSERVATION_KEY]
+        if not isinstance(space, spaces.Box):
             raise TypeError(f"export supports Box observation spaces only, got {policy.observation_space}")
-        self.observation_space = policy.observation_space
+        self.observation_space = space
         self.normalize_images = policy.normalize_images
         self.actor = policy.actor
         self.mixed = self.actor.n_continuous > 0
@@ -226,18 +239,29 @@ class DeterministicPolicy(nn.Module):
         self.register_buffer("high", th.as_tensor(box.high, dtype=th.float32))
         self.n_int = n_int
 
-    def forward(self, observation: th.Tensor) -> tuple[th.Tensor, ...]:
+    def forward(self, observation: th.Tensor, action_mask: th.Tensor | None = None) -> tuple[th.Tensor, ...]:
         # An observation with a NaN or an infinity has no action: valid is False, index -1 (so every integer
-        # output is outside the action space) and float outputs NaN, never a plausible action
+        # output is outside the action space) and float outputs NaN, never a plausible action. So has a mask
+        # that leaves some dimension without a feasible integer.
         valid = th.isfinite(observation.reshape(observation.shape[0], -1)).all(dim=1)
         obs = observation
         if self.normalization is not None:  # VecNormalize.normalize_obs, in float64 as SB3 does it
             clip = self.normalization.clip_obs
             obs = th.clamp((obs.double() - self.obs_mean) / self.obs_std, -clip, clip).float()
-        features = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
-        latent = self.actor.latent_pi(self.actor.features_extractor(features))
         dist: IntegerDistribution = self.actor.action_dist
-        index = dist.block_logits(self.actor.logits(latent)).argmax(dim=-1)  # (batch, K): the mode
+        if self.masked:
+            assert action_mask is not None, "a masked model's graph takes the mask"
+            inputs = {OBSERVATION_KEY: obs, MASK_KEY: action_mask.float()}  # type: ignore[union-attr]
+            features = preprocess_obs(inputs, self.full_space, normalize_images=self.normalize_images)
+        else:
+            features = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
+        latent = self.actor.latent_pi(self.actor.features_extractor(features))
+        logits = dist.block_logits(self.actor.logits(latent))
+        if self.masked:  # as IntegerDistribution.proba_distribution: infeasible integers never win the argmax
+            feasible = dist.block_logits(action_mask.float()) > 0.5  # type: ignore[union-attr]
+            logits = th.where(feasible, logits, PAD_LOGIT)
+            valid = valid & (feasible & dist.valid).any(dim=-1).all(dim=-1)
+        index = logits.argmax(dim=-1)  # (batch, K): the mode
         index = th.where(valid[:, None], index, th.full_like(index, -1))
         nan = th.tensor(float("nan"))
         if self.mixed:  # the squashed Gaussian's mode tanh(mean), rescaled like SB3's unscale_action
@@ -274,18 +298,22 @@ def export_onnx(
     :return: ``onnx_path``
     """
     graph = DeterministicPolicy(model, normalization).cpu().eval()
-    example = th.as_tensor(np.stack([model.observation_space.sample()]), dtype=th.float32)
+    example: tuple[th.Tensor, ...] = (th.as_tensor(np.stack([graph.observation_space.sample()]), dtype=th.float32),)
+    input_names = ["observation"]
+    if graph.masked:
+        example += (th.ones(1, int(graph.actor.action_dist.nvec.sum()), dtype=th.bool),)
+        input_names.append(MASK_KEY)
     names = graph.output_names()
     buffer = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter announces its deprecation; it is exact here
         th.onnx.export(
             graph,
-            (example,),
+            example,
             buffer,  # type: ignore[arg-type]  # torch takes a file-like object too
-            input_names=["observation"],
+            input_names=input_names,
             output_names=names,
-            dynamic_axes={"observation": {0: "batch"}, **{name: {0: "batch"} for name in names}},
+            dynamic_axes={**{name: {0: "batch"} for name in input_names}, **{name: {0: "batch"} for name in names}},
             opset_version=opset,
             dynamo=False,
         )
@@ -296,20 +324,25 @@ def export_onnx(
 
 
 def reference_actions(
-    model: BaseAlgorithm, observations: np.ndarray, normalization: ObservationNormalization | None = None
+    model: BaseAlgorithm, observations: np.ndarray, normalization: ObservationNormalization | None = None,
+    masks: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """
     What the PyTorch policy does, named like the graph's outputs.
 
     :param observations: raw observations, shape ``(batch, *obs_shape)``
+    :param masks: a masked model's feasible integers, shape ``(batch, sum(n_k))``
     :return: ``index`` and ``action`` (or ``integer_action`` and ``continuous_action`` for a mixed policy)
     """
-    obs = normalization(observations) if normalization is not None else observations.astype(np.float32)
+    obs: Any = normalization(observations) if normalization is not None else observations.astype(np.float32)
+    if masks is not None:
+        obs = masked_observation(obs, masks)
     obs_tensor, _ = model.policy.obs_to_tensor(obs)
     actor: Any = model.policy.actor  # an IntegerActor or a MixedActor
-    with th.no_grad():
-        index = actor.action_dist.block_logits(actor.get_logits(obs_tensor)).argmax(-1)
     dist: IntegerDistribution = actor.action_dist
+    with th.no_grad():
+        dist.proba_distribution(actor.get_logits(obs_tensor), actor.action_mask(obs_tensor))
+        index = dist.logits.argmax(-1)
     if actor.n_continuous:  # the flat box action, split (predict gives tuples or dicts)
         box_actions, _ = model.policy.predict(obs, deterministic=True)
         env_space = _env_action_space(model)
@@ -351,12 +384,27 @@ def check_onnx(
     import onnxruntime
 
     space = model.observation_space
+    masks = None
+    if is_masked_space(space):  # random masks, each dimension with at least one feasible integer
+        assert isinstance(space, spaces.Dict)
+        space = space.spaces[OBSERVATION_KEY]
+        actor: Any = model.policy.actor
+        nvec: np.ndarray = actor.action_dist.nvec
+        rng = np.random.default_rng(seed)
+        masks = rng.random((n_observations, int(nvec.sum()))) < 0.5
+        bounds = np.cumsum([0, *nvec])
+        for k in range(len(nvec)):
+            masks[np.arange(n_observations), bounds[k] + rng.integers(0, nvec[k], n_observations)] = True
     space.seed(seed)
     observations = np.stack([space.sample() for _ in range(n_observations)]).astype(np.float32)
     session = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
     names = [output.name for output in session.get_outputs()]
-    outputs = dict(zip(names, session.run(None, {"observation": observations})))
-    expected = reference_actions(model, observations, normalization)
+
+    def feed(obs: np.ndarray, mask: np.ndarray | None) -> dict[str, np.ndarray]:
+        return {"observation": obs} if mask is None else {"observation": obs, MASK_KEY: mask}
+
+    outputs = dict(zip(names, session.run(None, feed(observations, masks))))
+    expected = reference_actions(model, observations, normalization, masks)
     mismatches = np.zeros(n_observations, dtype=bool)  # some integer differs for this observation
     error = 0.0  # largest difference of a float output
     for name in names:
@@ -369,7 +417,7 @@ def check_onnx(
     broken = np.repeat(observations[:1], 3, axis=0)  # one NaN, one +inf, one -inf entry
     for row, value in enumerate((np.nan, np.inf, -np.inf)):
         broken[row].reshape(-1)[row % broken[row].size] = value
-    flagged = dict(zip(names, session.run(None, {"observation": broken})))
+    flagged = dict(zip(names, session.run(None, feed(broken, None if masks is None else masks[:3]))))
     unflagged = (flagged["valid"].any() or (flagged["index"] != -1).any()
                  or any(np.isfinite(flagged[name]).any() for name in ("action", "continuous_action")
                         if name in flagged and np.issubdtype(flagged[name].dtype, np.floating)))

@@ -240,3 +240,24 @@ def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path):
     assert (actions != 0).all()
     result = run("sb3_intsac.enjoy", "--algo", "intsac", *common, "--no-render", "-n", "60")
     assert "Mean reward" in result.stdout  # the env asserts that no masked integer reaches it
+
+
+def test_onnx_export_takes_the_mask_as_a_second_input(tmp_path):
+    onnxruntime = pytest.importorskip("onnxruntime")
+    from sb3_intsac.export import check_onnx, export_onnx
+
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
+    model.learn(300)
+    path = export_onnx(model, tmp_path / "policy.onnx")
+    report = check_onnx(path, model, n_observations=500)  # random masks: the graph's integers are predict's
+    assert report["integer_mismatches"] == 0
+    session = onnxruntime.InferenceSession(str(path))
+    assert [i.name for i in session.get_inputs()] == ["observation", MASK_KEY]
+    rng = np.random.default_rng(1)
+    obs = rng.random((200, 2)).astype(np.float32)
+    masks = rng.random((200, 7)) < 0.5
+    masks[:, [0, 6]] = True  # a feasible integer in each dimension
+    masks[0, :4] = False  # but none in dimension 0 of the first row
+    index, action, valid = session.run(["index", "action", "valid"], {"observation": obs, MASK_KEY: masks})
+    assert not valid[0] and (index[0] == -1).all() and valid[1:].all()
+    assert feasible(masks[1:], action[1:])
