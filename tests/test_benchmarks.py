@@ -397,7 +397,7 @@ def test_gumbel_rao_samples_reach_the_policy(tmp_path, gumbel_rao_samples, n_bin
 
 def test_gumbel_rao_is_refused_for_other_algorithms(tmp_path):
     args = argparse.Namespace(algo="sac", env="Pendulum-v1", seed=0, n_bins=None)
-    with pytest.raises(ValueError, match="setting of integer SAC"):
+    with pytest.raises(ValueError, match="setting of the integer algorithms"):
         BenchmarkExperimentManager(args, "sac", "Pendulum-v1", str(tmp_path), gumbel_rao_samples=8)
 
 
