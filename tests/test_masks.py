@@ -136,7 +136,7 @@ def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned()
 
 def test_a_fully_masked_dimension_is_a_clear_error():
     with pytest.raises(ValueError, match="no feasible integer in dimension 1"):
-        IntegerSAC("MlpPolicy", MaskedBandit(all_masked_dimension=1), **TINY).learn(10)
+        IntegerSAC("MlpPolicy", MaskedBandit(all_masked_dimension=1), **{**TINY, "learning_starts": 0}).learn(10)
     model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
     mask = np.ones(NVEC.sum(), bool)
     mask[:4] = False
