@@ -11,7 +11,7 @@ from sb3_contrib.common.wrappers import ActionMasker
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_intsac import IntegerDistribution, IntegerSAC, IntegerTQC
+from sb3_intsac import IntegerCrossQ, IntegerDistribution, IntegerSAC, IntegerTQC
 from sb3_intsac.masks import MASK_KEY, ActionMaskObservation, check_mask
 from sb3_intsac.spaces import grid_index
 
@@ -146,6 +146,8 @@ def test_a_fully_masked_dimension_is_a_clear_error():
         check_mask(np.ones(6), NVEC, "here")
     with pytest.raises(ValueError, match="action_masks"):
         model.predict(np.zeros(2, np.float32))  # a masked model needs the mask
+    with pytest.raises(TypeError, match="IntegerCrossQ has no MultiInputPolicy"):  # CrossQ takes no Dict observation
+        IntegerCrossQ("MlpPolicy", MaskedBandit())
     with pytest.raises(ValueError, match="without masks"):
         IntegerSAC("MlpPolicy", "CartPole-v1").predict(np.zeros(4, np.float32), action_masks=np.ones(2, bool))
 
