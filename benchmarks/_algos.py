@@ -40,6 +40,35 @@ class Preset:
     seeds: int
 
 
+@dataclasses.dataclass
+class Run:
+    """
+    One run of a sweep: what ``benchmarks.compare`` plans and runs. :meth:`as_dict` is the ``run`` entry of its
+    result file (``benchmarks/_results.py``) and what its checkpoints are keyed by.
+    """
+
+    preset: str | None  # the preset it belongs to (not part of what a finished result must match)
+    env: str
+    algo: str  # a benchmark algorithm name (:func:`parse_algo`)
+    seed: int
+    timesteps: int
+    eval_freq: int
+    eval_episodes: int
+    env_kwargs: dict[str, Any]
+    eval_env_kwargs: dict[str, Any]
+    update_to_data: float | None  # gradient steps per env step of the SAC family, None to keep the entry's
+    checkpoint: dict[str, Any] | None = None  # ``every`` and ``run_dir``, or None (not part of what must match)
+
+    @property
+    def label(self) -> str:
+        """How progress lines name the run."""
+        return f"{self.env} {self.algo} seed {self.seed}"
+
+    def as_dict(self) -> dict[str, Any]:
+        """The run as the result file records it."""
+        return dataclasses.asdict(self)
+
+
 BULLET_ENVS = ("ReacherBulletEnv-v0", "HopperBulletEnv-v0", "HalfCheetahBulletEnv-v0", "Walker2DBulletEnv-v0")
 POWERGYM_ENVS = ("PowerGym-13Bus-v0", "PowerGym-34Bus-v0", "PowerGym-123Bus-v0", "PowerGym-8500Node-v0")
 PRESETS = {

@@ -61,6 +61,7 @@ from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also rea
     Algo,
     Group,
     Preset,
+    Run,
     env_settings,
     gumbel_rao_twin,
     parse_algo,
@@ -71,7 +72,7 @@ from benchmarks._results import InvalidResult, read_result, result_path, write_a
 # One run (executed in a worker process or a Ray task)
 
 
-def run_one(run: dict[str, Any]) -> dict[str, Any]:
+def run_one(run: Run) -> dict[str, Any]:
     """
     Train and evaluate one run (or evaluate a baseline) and return its result.
 
@@ -88,9 +89,9 @@ def run_one(run: dict[str, Any]) -> dict[str, Any]:
     zoo.register_algorithm()
     zoo.import_env_packages()
     start, cpu_start = time.time(), time.process_time()
-    label = f"{run['env']} {run['algo']} seed {run['seed']}"
+    label = run.label
     resumed_from: list[int] = []
-    if run["algo"] in BASELINES:
+    if run.algo in BASELINES:
         curve, hyperparams = _evaluate_baseline(run, start, label), {}
     else:
         curve, hyperparams, resumed_from, earlier = _train(run, start, label)
@@ -107,7 +108,7 @@ def run_one(run: dict[str, Any]) -> dict[str, Any]:
 
 
 def _train(
-    run: dict[str, Any], start: float, label: str
+    run: Run, start: float, label: str
 ) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float]:
     """
     Train one run, from its last checkpoint where there is one, and evaluate it along the way.
@@ -119,25 +120,25 @@ def _train(
 
     from benchmarks._zoo import BenchmarkExperimentManager, CheckpointEvery
 
-    algo = parse_algo(run["algo"])
+    algo = parse_algo(run.algo)
     curve: list[dict[str, Any]] = []
     resumed_from: list[int] = []
     earlier = 0.0
-    checkpointing = run.get("checkpoint")
+    checkpointing = run.checkpoint
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
-        args = argparse.Namespace(algo=algo.zoo, env=run["env"], seed=run["seed"], n_bins=algo.n_bins)
+        args = argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins)
         manager = BenchmarkExperimentManager(
             args,
             algo.zoo,
-            run["env"],
+            run.env,
             log_folder,
-            n_timesteps=run["timesteps"],
+            n_timesteps=run.timesteps,
             eval_freq=-1,  # our own EvalCallback below, on the env rl_zoo3 builds for evaluation
-            seed=run["seed"],
-            env_kwargs=dict(run["env_kwargs"]),
-            eval_env_kwargs=dict(run["eval_env_kwargs"]),
+            seed=run.seed,
+            env_kwargs=dict(run.env_kwargs),
+            eval_env_kwargs=dict(run.eval_env_kwargs),
             verbose=0,
-            update_to_data=run["update_to_data"],
+            update_to_data=run.update_to_data,
             gumbel_rao_samples=algo.gumbel_rao_samples,
         )
         with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
@@ -146,19 +147,19 @@ def _train(
         eval_env = manager.create_envs(manager.n_eval_envs, eval_env=True)
         run_dir = Path(checkpointing["run_dir"]) if checkpointing else None
         if run_dir is not None:
-            found = _checkpoint.latest(run_dir, checkpoint_spec(run), run["timesteps"],
+            found = _checkpoint.latest(run_dir, checkpoint_spec(run), run.timesteps,
                                        log=lambda message: print(f"  {label}: {message}", flush=True))
             if found is not None:
                 model = _resume(model, found, eval_env)
                 curve, resumed_from = found.curve, [*found.resumed_from, found.num_timesteps]
                 earlier = found.elapsed
                 start -= earlier  # the curve's wall-clock times go on from the checkpoint's
-                print(f"  {label}: resuming at {found.num_timesteps}/{run['timesteps']} steps from {found.folder}",
+                print(f"  {label}: resuming at {found.num_timesteps}/{run.timesteps} steps from {found.folder}",
                       flush=True)
 
         def save_checkpoint() -> None:
             assert run_dir is not None
-            _checkpoint.save(run_dir, model, eval_env, run, curve, resumed_from, time.time() - start)
+            _checkpoint.save(run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start)
 
         class Record(BaseCallback):
             """After each evaluation: append it to the curve and print a progress line."""
@@ -166,13 +167,13 @@ def _train(
             def _on_step(self) -> bool:
                 evaluation = self.parent
                 curve.append(_point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start))
-                _print_point(label, curve[-1], run["timesteps"])
+                _print_point(label, curve[-1], run.timesteps)
                 return True
 
         evaluation = EvalCallback(
             eval_env,
-            n_eval_episodes=run["eval_episodes"],
-            eval_freq=max(run["eval_freq"] // manager.n_envs, 1),
+            n_eval_episodes=run.eval_episodes,
+            eval_freq=max(run.eval_freq // manager.n_envs, 1),
             log_path=os.path.join(log_folder, "evaluations"),
             deterministic=manager.deterministic_eval,
             callback_after_eval=Record(),
@@ -182,8 +183,8 @@ def _train(
         callbacks = [*manager.callbacks, evaluation]
         if run_dir is not None:
             callbacks.append(CheckpointEvery(checkpointing["every"], save_checkpoint, model.num_timesteps))
-        if model.num_timesteps < run["timesteps"]:
-            model.learn(run["timesteps"] - model.num_timesteps, callback=callbacks, reset_num_timesteps=not resumed_from)
+        if model.num_timesteps < run.timesteps:
+            model.learn(run.timesteps - model.num_timesteps, callback=callbacks, reset_num_timesteps=not resumed_from)
         if not curve or curve[-1]["timesteps"] != model.num_timesteps:
             evaluation.eval_freq, evaluation.n_calls = 1, 0  # one more evaluation, of the final policy
             evaluation.num_timesteps = model.num_timesteps
@@ -195,7 +196,7 @@ def _train(
     return curve, hyperparams, resumed_from, earlier
 
 
-def checkpoint_spec(run: dict[str, Any]) -> dict[str, Any]:
+def checkpoint_spec(run: Run) -> dict[str, Any]:
     """What a run's checkpoint must match: its specification without the budget (which may grow)."""
     return {key: value for key, value in spec_key(run).items() if key != "timesteps"}
 
@@ -220,16 +221,16 @@ def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
     return resumed
 
 
-def _evaluate_baseline(run: dict[str, Any], start: float, label: str) -> list[dict[str, Any]]:
+def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any]]:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
-    env_kwargs = dict(run["eval_env_kwargs"])
-    if run["algo"] == "dss":
+    env_kwargs = dict(run.eval_env_kwargs)
+    if run.algo == "dss":
         env_kwargs["dss_control"] = True
-    eval_env = make_vec_env(run["env"], n_envs=1, seed=run["seed"], env_kwargs=env_kwargs)
-    policy = RandomPolicy(eval_env.action_space, run["seed"])  # with dss_control the env ignores the action
-    returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run["eval_episodes"], return_episode_rewards=True)
+    eval_env = make_vec_env(run.env, n_envs=1, seed=run.seed, env_kwargs=env_kwargs)
+    policy = RandomPolicy(eval_env.action_space, run.seed)  # with dss_control the env ignores the action
+    returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run.eval_episodes, return_episode_rewards=True)
     eval_env.close()
     point = _point(0, returns, start)
     _print_point(label, point, 0)
@@ -284,7 +285,7 @@ def versions() -> dict[str, str]:
 # The sweep
 
 
-def make_runs(args: argparse.Namespace) -> list[dict[str, Any]]:
+def make_runs(args: argparse.Namespace) -> list[Run]:
     """
     The specification of every run of the command line, preset and overrides applied.
 
@@ -313,7 +314,7 @@ def make_runs(args: argparse.Namespace) -> list[dict[str, Any]]:
         for algo in algos:
             zoo_algo = parse_algo(algo).zoo
             for seed in range(seeds):
-                runs.append(dict(
+                runs.append(Run(
                     preset=args.preset, env=env_id, algo=algo, seed=seed, timesteps=timesteps, eval_freq=eval_freq,
                     eval_episodes=eval_episodes, env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs,
                     update_to_data=args.update_to_data if zoo_algo in SAC_ALGOS else None,
@@ -322,7 +323,7 @@ def make_runs(args: argparse.Namespace) -> list[dict[str, Any]]:
     return runs
 
 
-def _check_runs(runs: list[dict[str, Any]]) -> None:
+def _check_runs(runs: list[Run]) -> None:
     """Every env is registered and every algorithm fits its env's action space, before anything starts."""
     import gymnasium as gym
     from gymnasium import spaces
@@ -332,11 +333,11 @@ def _check_runs(runs: list[dict[str, Any]]) -> None:
     zoo.import_env_packages()
     action_spaces: dict[str, spaces.Space] = {}
     for run in runs:
-        env_id, algo = run["env"], run["algo"]
+        env_id, algo = run.env, run.algo
         if env_id not in action_spaces:
             if env_id not in gym.registry:
                 raise ValueError(f"unknown environment {env_id!r} (is its package installed?)")
-            env = gym.make(env_id, **run["env_kwargs"])
+            env = gym.make(env_id, **run.env_kwargs)
             action_spaces[env_id] = env.action_space
             env.close()
         is_box = isinstance(action_spaces[env_id], spaces.Box)
@@ -349,15 +350,18 @@ def _check_runs(runs: list[dict[str, Any]]) -> None:
                              f"{re.sub(r'-d[0-9]+', '', algo)!r})")
 
 
-def spec_key(run: dict[str, Any]) -> dict[str, Any]:
+def spec_key(run: Run | dict[str, Any]) -> dict[str, Any]:
     """
     The part of a run's specification that must match for a finished result to count: not the preset's name,
     nor where its checkpoints go.
+
+    :param run: a run, or the ``run`` entry of a result file
     """
-    return {key: value for key, value in run.items() if key not in ("preset", "checkpoint")}
+    entries = run.as_dict() if isinstance(run, Run) else run
+    return {key: value for key, value in entries.items() if key not in ("preset", "checkpoint")}
 
 
-def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, Any]], int]:
+def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
     """
     Which runs are left to do.
 
@@ -371,7 +375,7 @@ def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, 
     """
     todo, done, mismatched = [], 0, []
     for run in runs:
-        path = result_path(results_dir, run["env"], run["algo"], run["seed"])
+        path = result_path(results_dir, run.env, run.algo, run.seed)
         if not path.exists():
             todo.append(run)
             continue
@@ -385,7 +389,7 @@ def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, 
         if old == new:
             done += 1
         elif ({**old, "timesteps": None} == {**new, "timesteps": None} and old["timesteps"] < new["timesteps"]
-              and run["algo"] not in BASELINES):
+              and run.algo not in BASELINES):
             print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps", flush=True)
             todo.append(run)
         else:
@@ -396,12 +400,14 @@ def plan(runs: list[dict[str, Any]], results_dir: Path) -> tuple[list[dict[str, 
     return todo, done
 
 
-def _difference(old: dict[str, Any], new: dict[str, Any]) -> str:
-    keys = sorted(set(spec_key(old)) | set(spec_key(new)))
-    return ", ".join(f"{key} {old.get(key)!r} (asked {new.get(key)!r})" for key in keys if old.get(key) != new.get(key))
+def _difference(old: dict[str, Any], new: Run) -> str:
+    before, asked = spec_key(old), spec_key(new)
+    keys = sorted(set(before) | set(asked))
+    return ", ".join(f"{key} {before.get(key)!r} (asked {asked.get(key)!r})" for key in keys
+                     if before.get(key) != asked.get(key))
 
 
-def finish(run: dict[str, Any], output: dict[str, Any], results_dir: Path, command: list[str]) -> Path:
+def finish(run: Run, output: dict[str, Any], results_dir: Path, command: list[str]) -> Path:
     """
     Write one finished run's result file (atomically).
 
@@ -411,12 +417,12 @@ def finish(run: dict[str, Any], output: dict[str, Any], results_dir: Path, comma
     :param command: the command line of the sweep
     :return: the file's path
     """
-    path = result_path(results_dir, run["env"], run["algo"], run["seed"])
+    path = result_path(results_dir, run.env, run.algo, run.seed)
     write_atomic(path, dict(
         format=_results.FORMAT,
         status="done",
-        preset=run["preset"],
-        run=run,
+        preset=run.preset,
+        run=run.as_dict(),
         **output,
         command=command,
         git_commit=_git_commit(),
@@ -433,10 +439,10 @@ def _git_commit() -> str | None:
         return None
 
 
-Outcome = tuple[dict[str, Any], dict[str, Any] | None, BaseException | None]
+Outcome = tuple[Run, dict[str, Any] | None, BaseException | None]
 
 
-def execute_local(todo: list[dict[str, Any]], workers: int) -> Iterator[Outcome]:
+def execute_local(todo: list[Run], workers: int) -> Iterator[Outcome]:
     """
     Run ``todo`` on a local pool of ``workers`` fresh processes (one torch thread each).
 
@@ -462,7 +468,7 @@ def execute_local(todo: list[dict[str, Any]], workers: int) -> Iterator[Outcome]
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def execute_ray(todo: list[dict[str, Any]], address: str, workers: int) -> Iterator[Outcome]:
+def execute_ray(todo: list[Run], address: str, workers: int) -> Iterator[Outcome]:
     """
     Run ``todo`` as Ray tasks of one CPU each; the results come back to this process.
 
@@ -518,7 +524,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     runs = make_runs(args)
     todo, done = plan(runs, args.out)
     for run in todo:
-        run["checkpoint"] = None if not args.checkpoint_every else dict(
+        run.checkpoint = None if not args.checkpoint_every else dict(
             every=args.checkpoint_every,
             run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
@@ -532,13 +538,13 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
         for count, (run, output, error) in enumerate(execute(), 1):
             if error is not None:  # report it, keep the others going
                 failed += 1
-                print(f"[{count}/{len(todo)}] {run['env']} {run['algo']} seed {run['seed']} FAILED: "
+                print(f"[{count}/{len(todo)}] {run.label} FAILED: "
                       f"{type(error).__name__}: {error}", flush=True)
                 continue
             path = finish(run, output, args.out, command)
             elapsed = time.time() - start
             eta = elapsed / count * (len(todo) - count)
-            print(f"[{done + count}/{len(runs)}] {run['env']} {run['algo']} seed {run['seed']}: final return "
+            print(f"[{done + count}/{len(runs)}] {run.label}: final return "
                   f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
                   f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}", flush=True)
     from benchmarks import report

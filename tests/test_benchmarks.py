@@ -470,16 +470,16 @@ def test_time_to_a_good_policy(tmp_path):
 def test_presets_and_overrides(tmp_path, powergym_data_env):
     runs = compare.make_runs(compare.parse_args(["--preset", "powergym", "--envs", "PowerGym-8500Node-v0",
                                                  "--seeds", "2", "--update-to-data", "0.25"]))
-    assert [(r["algo"], r["seed"]) for r in runs] == [(a, s) for a in ("intsac", "ppo", "random", "dss") for s in (0, 1)]
-    assert all(r["env_kwargs"] == {"substitute_load_shape": True} for r in runs)
-    assert all(r["eval_env_kwargs"]["load_profiles"] == "test" for r in runs)
-    assert [r["update_to_data"] for r in runs if r["seed"] == 0] == [0.25, None, None, None]
+    assert [(r.algo, r.seed) for r in runs] == [(a, s) for a in ("intsac", "ppo", "random", "dss") for s in (0, 1)]
+    assert all(r.env_kwargs == {"substitute_load_shape": True} for r in runs)
+    assert all(r.eval_env_kwargs["load_profiles"] == "test" for r in runs)
+    assert [r.update_to_data for r in runs if r.seed == 0] == [0.25, None, None, None]
     rao = compare.make_runs(compare.parse_args(["--preset", "gumbel-rao"]))
-    assert {(r["env"], r["algo"]) for r in rao} == {("Pendulum-v1", "intsac-d17"), ("Pendulum-v1", "intsac-d17-gr8"),
+    assert {(r.env, r.algo) for r in rao} == {("Pendulum-v1", "intsac-d17"), ("Pendulum-v1", "intsac-d17-gr8"),
                                                    ("PowerGym-13Bus-v0", "intsac"), ("PowerGym-13Bus-v0", "intsac-gr8")}
     bullet = compare.make_runs(compare.parse_args(["--preset", "bullet", "--envs", "ReacherBulletEnv-v0"]))
-    assert {r["algo"] for r in bullet} == {"sac", "intsac-d9", "intsac-d17"} and len(bullet) == 9
-    assert {(r["timesteps"], r["eval_freq"]) for r in bullet} == {(1_000_000, 10_000)}
+    assert {r.algo for r in bullet} == {"sac", "intsac-d9", "intsac-d17"} and len(bullet) == 9
+    assert {(r.timesteps, r.eval_freq) for r in bullet} == {(1_000_000, 10_000)}
 
 
 @pytest.mark.parametrize(
