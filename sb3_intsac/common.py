@@ -207,7 +207,9 @@ class IntegerActionsMixin:
         return model
 
     def _setup_model(self) -> None:
-        auto_target = self._auto_target = self.target_entropy == "auto"
+        auto_target = self.target_entropy == "auto"
+        # whether the target is the automatic one (a loaded model's target is already a number: keep its flag)
+        self._auto_target = auto_target or getattr(self, "_auto_target", False)
         super()._setup_model()  # type: ignore[misc]
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
             n_continuous = int(self.policy.actor.n_continuous)

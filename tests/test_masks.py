@@ -152,7 +152,7 @@ def test_a_fully_masked_dimension_is_a_clear_error():
         IntegerSAC("MlpPolicy", "CartPole-v1").predict(np.zeros(4, np.float32), action_masks=np.ones(2, bool))
 
 
-def test_the_auto_entropy_target_follows_the_feasible_sets():
+def test_the_auto_entropy_target_follows_the_feasible_sets(tmp_path):
     model = IntegerSAC("MlpPolicy", MaskedBandit(), target_entropy_fraction=0.5, **TINY)
     model.learn(300)
     masks = model.replay_buffer.observations[MASK_KEY][:300, 0].astype(bool)
@@ -160,6 +160,12 @@ def test_the_auto_entropy_target_follows_the_feasible_sets():
     # the mean over the states collected (the observation of each step: the buffer's, plus the last one)
     assert model.target_entropy == pytest.approx(0.5 * per_state.mean(), rel=0.02)
     assert model.target_entropy < 0.5 * np.log(NVEC).sum()
+    # a saved and loaded model goes on following them
+    model.save(tmp_path / "model.zip")
+    loaded = IntegerSAC.load(tmp_path / "model.zip", env=MaskedBandit())
+    assert loaded.target_entropy == model.target_entropy
+    loaded.learn(100, reset_num_timesteps=False)
+    assert loaded.target_entropy != model.target_entropy and loaded._feasible_entropy[1] > model._feasible_entropy[1]
 
 
 def test_masks_through_sb3_contribs_action_masker_and_vec_envs(tmp_path):
