@@ -15,10 +15,9 @@ from sb3_contrib.common.torch_layers import BatchRenorm1d
 from sb3_contrib.crossq.policies import CrossQPolicy
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import create_mlp
-from stable_baselines3.common.type_aliases import GymEnv
 from torch import nn
 
-from sb3_intsac.common import DEFAULT_TARGET_ENTROPY_FRACTION, IntegerActionsMixin
+from sb3_intsac.common import IntegerActionsMixin
 from sb3_intsac.mixed import MixedActor, MixedPolicyMixin
 from sb3_intsac.policies import IntegerActor, IntegerPolicyMixin
 
@@ -127,12 +126,3 @@ class IntegerCrossQ(IntegerActionsMixin, CrossQ):
     mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MixedCrossQPolicy}
     integer_policy = IntegerCrossQPolicy
     policy: IntegerCrossQPolicy
-
-    def __init__(
-        self,
-        policy: str | type[IntegerCrossQPolicy],
-        env: GymEnv | str | None,
-        target_entropy_fraction: float = DEFAULT_TARGET_ENTROPY_FRACTION,
-        **kwargs: Any,
-    ):
-        super().__init__(policy, env, target_entropy_fraction, **kwargs)

@@ -1,12 +1,11 @@
 """IntegerSAC: SB3's SAC with integer actions (aliases, on-grid warm-up, entropy target, guards)."""
 
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_intsac.common import DEFAULT_TARGET_ENTROPY_FRACTION, IntegerActionsMixin
+from sb3_intsac.common import IntegerActionsMixin
 from sb3_intsac.mixed import MixedCnnPolicy, MixedMultiInputPolicy, MixedSACPolicy
 from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, IntegerSACPolicy
 
@@ -41,12 +40,3 @@ class IntegerSAC(IntegerActionsMixin, SAC):
     }
     integer_policy = IntegerSACPolicy
     policy: IntegerSACPolicy
-
-    def __init__(
-        self,
-        policy: str | type[IntegerSACPolicy],
-        env: GymEnv | str | None,
-        target_entropy_fraction: float = DEFAULT_TARGET_ENTROPY_FRACTION,
-        **kwargs: Any,
-    ):
-        super().__init__(policy, env, target_entropy_fraction, **kwargs)

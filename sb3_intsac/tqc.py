@@ -13,9 +13,8 @@ from sb3_contrib import TQC
 from sb3_contrib.tqc.policies import TQCPolicy
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
-from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_intsac.common import DEFAULT_TARGET_ENTROPY_FRACTION, IntegerActionsMixin
+from sb3_intsac.common import IntegerActionsMixin
 from sb3_intsac.mixed import MixedActor, MixedPolicyMixin
 from sb3_intsac.policies import IntegerActor, IntegerPolicyMixin
 
@@ -79,12 +78,3 @@ class IntegerTQC(IntegerActionsMixin, TQC):
     mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MixedTQCPolicy}
     integer_policy = IntegerTQCPolicy
     policy: IntegerTQCPolicy
-
-    def __init__(
-        self,
-        policy: str | type[IntegerTQCPolicy],
-        env: GymEnv | str | None,
-        target_entropy_fraction: float = DEFAULT_TARGET_ENTROPY_FRACTION,
-        **kwargs: Any,
-    ):
-        super().__init__(policy, env, target_entropy_fraction, **kwargs)
