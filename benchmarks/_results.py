@@ -3,9 +3,11 @@ Result files of ``benchmarks.compare``: one JSON file per run, written atomicall
 
 A run's file is ``<results>/<env id>/<algorithm>/seed_<k>.json``. It holds ``"format"`` (:data:`FORMAT`),
 ``"status": "done"``, the run's specification (``"run"``), the hyperparameters rl_zoo3 used, the learning curve
-(``"curve"``: one entry per evaluation with ``timesteps``, ``mean``, ``std``, ``wall`` and the episode
-``returns``), the wall-clock and CPU time, the versions, the machine and the command. A file that cannot be
-parsed, lacks a key or is not finished is *invalid*: the runner redoes that run, the report leaves it out.
+(``"curve"``: one entry per evaluation with ``timesteps``, ``mean``, ``std``, ``wall``, the episode
+``returns`` and, in files written since the runner recorded them, ``terms``: per numeric entry of the env's step
+``info``, its sum over an episode averaged over the evaluation's episodes), the wall-clock and CPU time, the
+versions, the machine and the command. A file that cannot be parsed, lacks a key or is not finished is
+*invalid*: the runner redoes that run, the report leaves it out.
 """
 
 import contextlib

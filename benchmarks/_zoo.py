@@ -1,11 +1,12 @@
 """The launcher's experiment manager with the benchmark's settings (SAC's update-to-data ratio, Gumbel-Rao),
-and the callback that checkpoints a run."""
+the callback that checkpoints a run, and the evaluation that records each episode's ``info`` terms."""
 
 from collections.abc import Callable
 from fractions import Fraction
 from typing import Any
 
-from stable_baselines3.common.callbacks import BaseCallback
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from benchmarks._algos import SAC_ALGOS
 from sb3_intsac.family import INTEGER_ALGORITHMS
@@ -115,3 +116,44 @@ class CheckpointEvery(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class EpisodeTerms:
+    """
+    Per evaluation episode, the sum over its steps of each numeric entry of the env's step ``info`` (PowerGym's
+    reward terms, say): a callback of SB3's ``evaluate_policy``, which calls it after every counted step of
+    every env with its locals (``i``, ``info``, ``done``).
+    """
+
+    def __init__(self) -> None:
+        self._episodes: list[dict[str, float]] = []
+        self._running: dict[int, dict[str, float]] = {}
+
+    def __call__(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        totals = self._running.setdefault(locals_["i"], {})
+        for key, value in locals_["info"].items():
+            if isinstance(value, (bool, int, float, np.bool_, np.integer, np.floating)):
+                totals[key] = totals.get(key, 0.0) + float(value)
+        if locals_["done"]:
+            self._episodes.append(self._running.pop(locals_["i"]))
+
+    def take(self) -> dict[str, float]:
+        """
+        The mean over the episodes finished since the last call of each term that all of them have; then forget
+        them (and any episode cut short).
+        """
+        episodes, self._episodes, self._running = self._episodes, [], {}
+        keys = set.intersection(*(set(episode) for episode in episodes)) if episodes else set()
+        return {key: sum(episode[key] for episode in episodes) / len(episodes) for key in sorted(keys)}
+
+
+class TermsEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` that also sums each episode's ``info`` terms into :attr:`terms` (:class:`EpisodeTerms`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.terms = EpisodeTerms()
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        super()._log_success_callback(locals_, globals_)  # evaluate_policy's per-step hook of EvalCallback
+        self.terms(locals_, globals_)

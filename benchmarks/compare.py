@@ -18,6 +18,15 @@ table, CSV) is written into the results folder and the table printed.
     python -m benchmarks.compare --preset quick --seeds 5 --out results/quick
     python -m benchmarks.compare --preset powergym --envs PowerGym-13Bus-v0 --seeds 3 --timesteps 20000
     python -m benchmarks.compare --preset bullet --ray-address auto      # the runs as tasks of a Ray cluster
+    python -m benchmarks.compare --envs PowerGym-13Bus-v0 --algos intsac --env-kwargs max_tap_change=2 \
+        --out results/tap2                                                # an env setting, in its own folder
+
+``--env-kwargs KEY=VALUE ...`` passes keyword arguments to every env of the sweep, training and evaluation
+alike (values are Python literals: ``2``, ``True``, ``'fit'``); they are part of each run's specification, so a
+variant belongs in its own ``--out`` folder (``benchmarks.variants`` compares such folders). Each evaluation
+also records, per numeric entry of the env's step ``info``, its sum over an episode, averaged over the
+evaluation's episodes (the curve's ``terms``; for PowerGym the reward's terms: ``ctrl_reward``, ``vol_reward``,
+``power_loss_ratio``, ...).
 
 Algorithms: ``sac`` (continuous SAC), ``intsac`` (integer SAC; on a Box env the grid of the YAML entry, else
 17), ``intsac-d<N>`` (integer SAC on an N-point grid), ``intsac-gr<R>`` / ``intsac-d<N>-gr<R>`` (integer SAC
@@ -35,6 +44,7 @@ fresh local instance) the runs are Ray tasks of one CPU each and the results com
 """
 
 import argparse
+import ast
 import contextlib
 import datetime
 import importlib.metadata
@@ -116,9 +126,9 @@ def _train(
     :return: the curve, the hyperparameters, the steps it was resumed at, and the wall-clock seconds of its
         earlier legs (0 for a run that started from step 0)
     """
-    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    from benchmarks._zoo import BenchmarkExperimentManager, CheckpointEvery
+    from benchmarks._zoo import BenchmarkExperimentManager, CheckpointEvery, TermsEvalCallback
 
     algo = parse_algo(run.algo)
     curve: list[dict[str, Any]] = []
@@ -166,11 +176,12 @@ def _train(
 
             def _on_step(self) -> bool:
                 evaluation = self.parent
-                curve.append(_point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start))
+                curve.append(_point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start,
+                                    evaluation.terms.take()))
                 _print_point(label, curve[-1], run.timesteps)
                 return True
 
-        evaluation = EvalCallback(
+        evaluation = TermsEvalCallback(
             eval_env,
             n_eval_episodes=run.eval_episodes,
             eval_freq=max(run.eval_freq // manager.n_envs, 1),
@@ -225,14 +236,18 @@ def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
+    from benchmarks._zoo import EpisodeTerms
+
     env_kwargs = dict(run.eval_env_kwargs)
     if run.algo == "dss":
         env_kwargs["dss_control"] = True
     eval_env = make_vec_env(run.env, n_envs=1, seed=run.seed, env_kwargs=env_kwargs)
     policy = RandomPolicy(eval_env.action_space, run.seed)  # with dss_control the env ignores the action
-    returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run.eval_episodes, return_episode_rewards=True)
+    terms = EpisodeTerms()
+    returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run.eval_episodes, return_episode_rewards=True,
+                                 callback=terms)
     eval_env.close()
-    point = _point(0, returns, start)
+    point = _point(0, returns, start, terms.take())
     _print_point(label, point, 0)
     return [point]
 
@@ -256,12 +271,12 @@ class RandomPolicy:
         return np.stack([self.action_space.sample() for _ in range(len(observation))]), state
 
 
-def _point(timesteps: int, returns: Iterable[float], start: float) -> dict[str, Any]:
+def _point(timesteps: int, returns: Iterable[float], start: float, terms: dict[str, float]) -> dict[str, Any]:
     import numpy as np
 
     returns = [float(value) for value in returns]
     return dict(timesteps=int(timesteps), mean=float(np.mean(returns)), std=float(np.std(returns)),
-                wall=time.time() - start, returns=returns)
+                wall=time.time() - start, returns=returns, terms=terms)
 
 
 def _print_point(label: str, point: dict[str, Any], timesteps: int) -> None:
@@ -311,6 +326,7 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
         if min(timesteps, eval_freq, eval_episodes) < 1:
             raise ValueError("--timesteps, --eval-freq and --eval-episodes must be positive")
         env_kwargs, eval_env_kwargs = env_settings(env_id)
+        env_kwargs, eval_env_kwargs = {**env_kwargs, **args.env_kwargs}, {**eval_env_kwargs, **args.env_kwargs}
         for algo in algos:
             zoo_algo = parse_algo(algo).zoo
             for seed in range(seeds):
@@ -337,7 +353,10 @@ def _check_runs(runs: list[Run]) -> None:
         if env_id not in action_spaces:
             if env_id not in gym.registry:
                 raise ValueError(f"unknown environment {env_id!r} (is its package installed?)")
-            env = gym.make(env_id, **run.env_kwargs)
+            try:
+                env = gym.make(env_id, **run.env_kwargs)
+            except TypeError as error:  # a keyword the env does not take
+                raise ValueError(f"{env_id} with env kwargs {run.env_kwargs}: {error}") from error
             action_spaces[env_id] = env.action_space
             env.close()
         is_box = isinstance(action_spaces[env_id], spaces.Box)
@@ -578,6 +597,22 @@ def unwritable_folder(folder: Path) -> str | None:
     return None
 
 
+def env_kwarg(text: str) -> tuple[str, Any]:
+    """
+    One ``--env-kwargs`` item: ``KEY=VALUE`` with VALUE a Python literal (``2``, ``True``, ``None``,
+    ``'fit'``, ``[0, 1]``); a VALUE that is no literal is kept as a string (``load_profiles=fit``).
+
+    :raise argparse.ArgumentTypeError: without ``=`` or with a KEY that is not a Python identifier
+    """
+    key, equals, value = text.partition("=")
+    if not equals or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a keyword argument name, got {text!r}")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        return key, value
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.compare", description=__doc__,
@@ -592,6 +627,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--update-to-data", type=float, metavar="RATIO",
                         help="gradient steps per env step of every SAC variant (default: the YAML entry's, 1 for "
                              "the reference settings); e.g. 0.25 when compute-bound")
+    parser.add_argument("--env-kwargs", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
+                        help="keyword arguments of every env, training and evaluation (VALUE a Python literal, "
+                             "e.g. max_tap_change=2); put such a variant in its own --out folder")
     parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
     parser.add_argument("--checkpoint-every", type=int, default=_checkpoint.DEFAULT_EVERY, metavar="N",
                         help="save each run's state every N env steps, and at its end, so that re-running the "
@@ -602,6 +640,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: cores)")
     parser.add_argument("--ray-address", help="run on Ray: a cluster address, 'auto', or 'local'")
     args = parser.parse_args(argv)
+    keys = [key for key, _ in args.env_kwargs]
+    if len(set(keys)) < len(keys):
+        parser.error(f"argument --env-kwargs: a key given twice in {' '.join(sys.argv[1:] if argv is None else argv)}")
+    args.env_kwargs = dict(args.env_kwargs)
     if args.out is None:
         args.out = Path("logs") / "benchmarks" / args.preset
     if args.workers < 1:
