@@ -5,16 +5,27 @@ evaluates the current and the next state-action pairs in one joint batch. Its en
 so the integer extras (:class:`~sb3_intsac.common.IntegerActionsMixin`) combine with it unchanged. The integer
 actor gets CrossQ's BatchRenorm layers in its trunk, as CrossQ's Gaussian actor has them
 (:class:`BatchRenormTrunk`), and CrossQ's ``set_bn_training_mode`` switches them.
+
+Invalid-action masks ride in a ``Dict`` observation (:mod:`sb3_intsac.masks`), which CrossQ's ``train`` would
+concatenate with ``th.cat`` (current and next states, for one batch-norm pass): its replay buffer here
+(:class:`CrossQDictReplayBuffer`) hands out the observations as a :class:`CatDict`, which ``th.cat``
+concatenates key by key, through PyTorch's ``__torch_function__`` protocol.
 """
 
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any, ClassVar
 
+import torch as th
+from gymnasium import spaces
 from sb3_contrib import CrossQ
 from sb3_contrib.common.torch_layers import BatchRenorm1d
 from sb3_contrib.crossq.policies import CrossQPolicy
+from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.common.torch_layers import CombinedExtractor, create_mlp
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
 from sb3_intsac.common import IntegerActionsMixin
@@ -110,19 +121,80 @@ class MixedCrossQPolicy(MixedPolicyMixin, IntegerCrossQPolicy):  # type: ignore[
     actor_class: type[IntegerActor] = MixedCrossQActor
 
 
+class IntegerCrossQMultiInputPolicy(IntegerCrossQPolicy):
+    """:class:`IntegerCrossQPolicy` with SB3's ``CombinedExtractor``, for ``Dict`` observations (masks among them)."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        kwargs.setdefault("features_extractor_class", CombinedExtractor)
+        super().__init__(*args, **kwargs)
+
+
+class MixedCrossQMultiInputPolicy(MixedCrossQPolicy):
+    """:class:`MixedCrossQPolicy` with SB3's ``CombinedExtractor``, for ``Dict`` observations (masks among them)."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        kwargs.setdefault("features_extractor_class", CombinedExtractor)
+        super().__init__(*args, **kwargs)
+
+
+class CatDict(dict):
+    """
+    A ``Dict`` observation batch (key -> tensor of shape ``(batch, ...)``) that ``th.cat`` concatenates key by key:
+    ``th.cat([a, b], dim=0)["k"] == th.cat([a["k"], b["k"]], dim=0)``, a :class:`CatDict` again. Other torch
+    functions do not take it.
+    """
+
+    @classmethod
+    def __torch_function__(cls, func: Callable, types: Sequence[type], args: tuple = (),
+                           kwargs: dict[str, Any] | None = None) -> Any:
+        if func is not th.cat:
+            return NotImplemented
+        kwargs = dict(kwargs or {})
+        parts, rest = args[0], args[1:]
+        if not all(isinstance(part, dict) for part in parts) or len({frozenset(part) for part in parts}) != 1:
+            raise TypeError("th.cat of a CatDict takes only dicts with the same keys")
+        return cls({key: th.cat([part[key] for part in parts], *rest, **kwargs) for key in parts[0]})
+
+
+class CrossQDictReplayBuffer(DictReplayBuffer):
+    """
+    SB3's ``DictReplayBuffer`` whose samples' observations and next observations are each a :class:`CatDict`, so
+    that CrossQ's joint forward pass of both takes them (what :class:`IntegerCrossQ` uses for ``Dict`` observations).
+    """
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        """SB3's sample, its observations as :class:`CatDict`."""
+        samples = super().sample(batch_size, env)
+        return samples._replace(observations=CatDict(samples.observations),
+                                next_observations=CatDict(samples.next_observations))
+
+
 class IntegerCrossQ(IntegerActionsMixin, CrossQ):
     """
     CrossQ with integer actions: sb3-contrib's :class:`~sb3_contrib.CrossQ` and the integer extras of
     :class:`~sb3_intsac.common.IntegerActionsMixin` (as :class:`~sb3_intsac.IntegerSAC` has them).
 
-    :param policy: ``"MlpPolicy"`` (sb3-contrib's CrossQ has no other) or a subclass of :class:`IntegerCrossQPolicy`
-        (the ``MlpPolicy`` of a mixed integer and continuous env is :class:`MixedCrossQPolicy`)
+    :param policy: ``"MlpPolicy"``, ``"MultiInputPolicy"`` (``Dict`` observations, which sb3-contrib's CrossQ does
+        not offer: see :class:`CrossQDictReplayBuffer`; what an env with invalid-action masks gets) or a subclass of
+        :class:`IntegerCrossQPolicy` (for a mixed integer and continuous env the aliases mean
+        :class:`MixedCrossQPolicy` and :class:`MixedCrossQMultiInputPolicy`)
     :param env: the environment to learn from (if registered in Gym, can be str)
     :param target_entropy_fraction: target entropy of ``ent_coef="auto"`` as a fraction of the maximum entropy
     :param kwargs: every other parameter of :class:`~sb3_contrib.CrossQ`
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": IntegerCrossQPolicy}
-    mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MixedCrossQPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": IntegerCrossQPolicy,
+        "MultiInputPolicy": IntegerCrossQMultiInputPolicy,
+    }
+    mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MixedCrossQPolicy,
+        "MultiInputPolicy": MixedCrossQMultiInputPolicy,
+    }
     integer_policy = IntegerCrossQPolicy
     policy: IntegerCrossQPolicy
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None and isinstance(self.observation_space, spaces.Dict):
+            self.replay_buffer_class = CrossQDictReplayBuffer  # SB3 would take its DictReplayBuffer
+        super()._setup_model()

@@ -12,6 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_intsac import IntegerCrossQ, IntegerDistribution, IntegerSAC, IntegerTQC
+from sb3_intsac.crossq import CatDict, CrossQDictReplayBuffer, IntegerCrossQMultiInputPolicy
 from sb3_intsac.masks import MASK_KEY, ActionMaskObservation, check_mask
 from sb3_intsac.spaces import grid_index
 
@@ -63,7 +64,7 @@ def feasible(mask: np.ndarray, actions: np.ndarray) -> bool:
     return bool(np.take_along_axis(mask.astype(bool), actions + offsets, axis=1).all())
 
 
-@pytest.mark.parametrize("algorithm", [IntegerSAC, IntegerTQC])
+@pytest.mark.parametrize("algorithm", [IntegerSAC, IntegerTQC, IntegerCrossQ])
 def test_a_masked_integer_is_never_sampled_stored_or_predicted(algorithm):
     model = algorithm("MlpPolicy", MaskedBandit(), **TINY)  # the env asserts each action it receives is feasible
     assert isinstance(model.observation_space, spaces.Dict) and MASK_KEY in model.observation_space.spaces
@@ -122,9 +123,12 @@ def test_log_prob_and_entropy_are_those_of_the_renormalized_law():
 
 
 @pytest.mark.slow
-def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned():
-    model = IntegerSAC("MlpPolicy", MaskedBandit(), ent_coef=0.02, learning_rate=3e-3,
-                       **{**TINY, "learning_starts": 100})
+@pytest.mark.parametrize("algorithm, kwargs", [
+    (IntegerSAC, {}), (IntegerCrossQ, {"policy_delay": 1, "policy_kwargs": dict(net_arch=[64, 64])})])
+def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned(algorithm, kwargs):
+    # CrossQ: an actor update per critic update, and batch renormalization in a trunk wider than one layer of 32
+    model = algorithm("MlpPolicy", MaskedBandit(), ent_coef=0.02, learning_rate=3e-3,
+                      **{**TINY, "learning_starts": 100, **kwargs})
     model.learn(1500)
     obs = np.array([[1, 0], [0, 1]], np.float32)
     mask = np.ones((2, NVEC.sum()), bool)
@@ -146,8 +150,6 @@ def test_a_fully_masked_dimension_is_a_clear_error():
         check_mask(np.ones(6), NVEC, "here")
     with pytest.raises(ValueError, match="action_masks"):
         model.predict(np.zeros(2, np.float32))  # a masked model needs the mask
-    with pytest.raises(TypeError, match="IntegerCrossQ has no MultiInputPolicy"):  # CrossQ takes no Dict observation
-        IntegerCrossQ("MlpPolicy", MaskedBandit())
     with pytest.raises(ValueError, match="without masks"):
         IntegerSAC("MlpPolicy", "CartPole-v1").predict(np.zeros(4, np.float32), action_masks=np.ones(2, bool))
 
@@ -250,11 +252,12 @@ def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path):
     assert "Mean reward" in result.stdout  # the env asserts that no masked integer reaches it
 
 
-def test_onnx_export_takes_the_mask_as_a_second_input(tmp_path):
+@pytest.mark.parametrize("algorithm", [IntegerSAC, IntegerCrossQ])
+def test_onnx_export_takes_the_mask_as_a_second_input(tmp_path, algorithm):
     onnxruntime = pytest.importorskip("onnxruntime")
     from sb3_intsac.export import check_onnx, export_onnx
 
-    model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
+    model = algorithm("MlpPolicy", MaskedBandit(), **TINY)
     model.learn(300)
     path = export_onnx(model, tmp_path / "policy.onnx")
     report = check_onnx(path, model, n_observations=500)  # random masks: the graph's integers are predict's
@@ -269,3 +272,30 @@ def test_onnx_export_takes_the_mask_as_a_second_input(tmp_path):
     index, action, valid = session.run(["index", "action", "valid"], {"observation": obs, MASK_KEY: masks})
     assert not valid[0] and (index[0] == -1).all() and valid[1:].all()
     assert feasible(masks[1:], action[1:])
+
+
+def test_crossq_concatenates_masked_observations_key_by_key(tmp_path):
+    """CrossQ's train() concatenates current and next observations with th.cat: its buffer's Dict samples take it."""
+    a = CatDict(observation=th.zeros(2, 3), action_mask=th.ones(2, 7, dtype=th.bool))
+    b = CatDict(observation=th.ones(1, 3), action_mask=th.zeros(1, 7, dtype=th.bool))
+    joint = th.cat([a, b], dim=0)
+    assert isinstance(joint, CatDict) and set(joint) == {"observation", "action_mask"}
+    assert th.equal(joint["observation"], th.cat([a["observation"], b["observation"]]))
+    assert th.equal(joint["action_mask"], th.cat([a["action_mask"], b["action_mask"]]))
+    with pytest.raises(TypeError):
+        th.stack([a, b])  # only th.cat is defined for it
+    with pytest.raises(TypeError, match="same keys"):
+        th.cat([a, CatDict(observation=th.ones(1, 3))])
+    model = IntegerCrossQ("MlpPolicy", MaskedBandit(), **TINY)
+    assert isinstance(model.policy, IntegerCrossQMultiInputPolicy)
+    assert isinstance(model.replay_buffer, CrossQDictReplayBuffer)
+    model.learn(300)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    model.save(tmp_path / "model.zip")
+    loaded = IntegerCrossQ.load(tmp_path / "model.zip", env=MaskedBandit())
+    loaded.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert isinstance(loaded.replay_buffer, CrossQDictReplayBuffer)
+    assert np.array_equal(loaded.replay_buffer.observations[MASK_KEY], model.replay_buffer.observations[MASK_KEY])
+    samples = loaded.replay_buffer.sample(8)
+    assert isinstance(samples.observations, CatDict) and isinstance(samples.next_observations, CatDict)
+    loaded.learn(50)  # the joint forward pass of the loaded model's train()
