@@ -119,8 +119,15 @@ def write_atomic(path: Path, data: dict) -> None:
 
 
 def table(out: Path) -> str:
-    """Markdown table: mean +- std over seeds of the return at each evaluation, per setting and n_bins."""
+    """
+    Markdown table: mean +- std over seeds of the return at each evaluation, per setting and n_bins, and for the
+    integer settings the final deterministic return minus continuous SAC's (setting ``sac``) with a 95%
+    percentile bootstrap interval over seeds, where ``sac`` runs are there.
+    """
+    from benchmarks.report import bootstrap_ci
+
     runs = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
+    sac_finals = np.array([r["curve"][-1]["mean"] for r in runs if r["setting"] == "sac"])
     lines = []
     for n_bins in sorted({r["n_bins"] for r in runs}, key=lambda n: -1 if n is None else n):
         steps = sorted({c["timesteps"] for r in runs if r["n_bins"] == n_bins for c in r["curve"]})
@@ -129,8 +136,8 @@ def table(out: Path) -> str:
                   f"stochastic return; seeds ending below {FALLBACK:g}; the critic's final bias, Q - discounted "
                   "return, mean over seeds)\n",
                   "| setting | seeds | " + " | ".join(f"{s} steps" for s in steps)
-                  + " | final, stochastic | fall back | final alpha | final Q bias |",
-                  "|---|---|" + "---|" * len(steps) + "---|---|---|---|"]
+                  + " | final, stochastic | fall back | final alpha | final Q bias | final - SAC's [95% CI] |",
+                  "|---|---|" + "---|" * len(steps) + "---|---|---|---|---|"]
         for setting in SETTINGS:
             group = [r for r in runs if r["n_bins"] == n_bins and r["setting"] == setting]
             if not group:
@@ -146,8 +153,13 @@ def table(out: Path) -> str:
             fallbacks = sum(r["curve"][-1]["mean"] < FALLBACK for r in group)
             bias = [r["curve"][-1].get("q_bias") for r in group]
             bias_cell = f"{np.mean(bias):.0f}" if None not in bias else "-"  # runs made before it was recorded
+            vs_sac = "-"
+            if n_bins is not None and len(sac_finals):
+                finals = np.array([r["curve"][-1]["mean"] for r in group])
+                difference, low, high = bootstrap_ci(finals, sac_finals, "difference")
+                vs_sac = f"{difference:+.0f} [{low:+.0f}, {high:+.0f}]"
             lines.append(f"| {setting} | {len(group)} | " + " | ".join(cells)
-                         + f" | {stochastic_cell} | {fallbacks}/{len(group)} | {alpha:.3g} | {bias_cell} |")
+                         + f" | {stochastic_cell} | {fallbacks}/{len(group)} | {alpha:.3g} | {bias_cell} | {vs_sac} |")
     return "\n".join(lines)
 
 

@@ -545,7 +545,15 @@ def test_settings_sweep_reaches_the_model_and_counts_fallbacks(tmp_path):
         entropy_sweep.write_atomic(tmp_path / f"gumbel_0.5_d5_s{seed}.json", {**result, "seed": seed, "curve": curve})
     row = next(line for line in entropy_sweep.table(tmp_path).splitlines() if line.startswith("| gumbel 0.5 |"))
     # the deterministic final -583 +- 317 over the three seeds, the stochastic one 10 lower, 2 of 3 fell back
-    assert row.startswith("| gumbel 0.5 | 3 | -583 +- 317 | -593 +- 317 | 2/3 |")
+    assert row.startswith("| gumbel 0.5 | 3 | -583 +- 317 | -593 +- 317 | 2/3 |") and row.endswith("| - |")
+    for seed, final in enumerate([-200.0, -400.0]):  # continuous SAC: the integer settings are compared with it
+        curve = [dict(timesteps=200, mean=final, std=0.0, mean_stochastic=final, wall=1.0)]
+        entropy_sweep.write_atomic(tmp_path / f"sac_s{seed}.json",
+                                   {**result, "setting": "sac", "n_bins": None, "seed": seed, "curve": curve})
+    row = next(line for line in entropy_sweep.table(tmp_path).splitlines() if line.startswith("| gumbel 0.5 |"))
+    difference, low, high = report.bootstrap_ci(np.array([-150.0, -700.0, -900.0]), np.array([-200.0, -400.0]),
+                                                "difference")
+    assert round(difference) == -283 and row.endswith(f"| {difference:+.0f} [{low:+.0f}, {high:+.0f}] |")
 
 
 def test_tuning_studies_score_on_validation_days_and_resume(tmp_path):
