@@ -472,10 +472,13 @@ def execute_local(todo: list[Run], workers: int) -> Iterator[Outcome]:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    from benchmarks._lifetime import exit_with_parent
     from benchmarks.compare import run_one as task  # by module name, also when this file runs as __main__
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    # a worker ends with the runner: a killed runner leaves no run training on (the re-run would train it twice)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=exit_with_parent,
+                               initargs=(os.getpid(),))
     try:
         pending = {pool.submit(task, run): run for run in todo}
         while pending:

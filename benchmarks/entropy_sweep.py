@@ -19,12 +19,14 @@ smaller of the two Q estimates of each deterministic episode's first state and a
 import argparse
 import itertools
 import json
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks._lifetime import exit_with_parent
 from benchmarks._results import write_text_atomic
 
 SETTINGS = {
@@ -185,7 +187,7 @@ def main() -> None:
             todo.append((path, (setting, n_bins, seed, args.timesteps, args.eval_freq, args.eval_episodes, args.net_arch)))
     print(f"{len(todo)} runs to do", flush=True)
     start = time.time()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(run_one, *job): path for path, job in todo}
         for done, future in enumerate(as_completed(futures), 1):
             result = future.result()

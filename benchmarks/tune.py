@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from benchmarks._lifetime import preexec_exit_with_parent
 from benchmarks._results import atomic_path, write_text_atomic
 
 DEFAULT_STORAGE_DIR = Path("logs") / "tuning"
@@ -174,7 +175,9 @@ def main(argv: list[str] | None = None) -> None:
                 if stale:
                     print(f"{name}: {stale} trial(s) interrupted earlier, marked failed and redone", flush=True)
                 print(f"{name}: up to {args.trials} trials of {args.timesteps} steps", flush=True)
-                result = subprocess.run(optimize_command(args, env_id, algo), env={**os.environ, "OMP_NUM_THREADS": "1"})
+                # the study's process ends with this one (a killed tuner leaves no trial training on)
+                result = subprocess.run(optimize_command(args, env_id, algo), env={**os.environ, "OMP_NUM_THREADS": "1"},
+                                        preexec_fn=preexec_exit_with_parent)
                 if result.returncode != 0:
                     print(f"error: study {name} failed (exit {result.returncode}); re-run to continue it",
                           file=sys.stderr)

@@ -207,6 +207,54 @@ def test_resume_after_killing_the_runner(tmp_path, data_dir):
     assert not list(out.rglob("*.tmp"))
 
 
+def _children(pid: int) -> list[int]:
+    """The pids of the live processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_runner_leaves_no_worker_training(tmp_path, data_dir, signum):
+    """Only the runner is killed: its worker must not train on, orphaned (a re-run would train that run twice)."""
+    out = tmp_path / "orphans"
+    args = ("--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1",
+            "--timesteps", "100000", "--eval-freq", "100000", "--checkpoint-every", "0")
+    runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while not _children(runner.pid) and time.time() < deadline and runner.poll() is None:
+            time.sleep(0.05)
+        workers = _children(runner.pid)
+        assert workers, "the runner started no worker"
+        time.sleep(3)  # the worker is training (100000 steps: far from done)
+        assert all(_alive(pid) for pid in workers)
+        runner.send_signal(signum)  # the runner only, not its process group
+        runner.wait(timeout=30)
+        deadline = time.time() + 10
+        while any(_alive(pid) for pid in workers) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in workers), "a worker trains on after its runner was killed"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(runner.pid, signal.SIGKILL)
+
+
 def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path, data_dir):
     from stable_baselines3.common.save_util import load_from_zip_file
 
