@@ -559,6 +559,17 @@ def test_tap_rate_limit_masks_and_cuts_tap_moves(data_dir):
     with pytest.raises(ValueError, match="max_tap_change"):
         PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=0)
     env.close()
+    # the ablation: the same limit, no masks offered (the agent is not told; the move is still cut)
+    hidden = PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=2, tap_masks=False)
+    assert not hasattr(hidden, "action_masks")
+    hidden.reset(seed=0, options={"load_profile": 0})
+    hidden.step(action)
+    assert hidden.device_state()["taps"].tolist() == [30] * n_reg
+    hidden.close()
+    with pytest.raises(ValueError, match="give max_tap_change"):
+        PowerGymEnv("13Bus", data_dir=data_dir, tap_masks=False)
+    with pytest.raises(ValueError, match="tap_masks"):
+        PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=2, tap_masks="no")
 
 
 def test_integer_sac_trains_within_the_tap_rate_limit(data_dir):

@@ -182,6 +182,8 @@ class PowerGymEnv(gym.Env):
         tap (a larger move is cut to the limit; the tap starts each day at 32, as upstream's); the env then has
         ``action_masks()`` (sb3-contrib's convention, one entry per integer of each dimension) giving the taps
         within reach, which the integer algorithms train with (docs/masks.md). Default None: no limit, no masks
+    :param tap_masks: with ``max_tap_change``, whether the env offers ``action_masks()`` (default True); False keeps
+        the limit (larger moves are cut) but does not tell the agent: the ablation of the masks
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}  # type: ignore[misc]
@@ -202,13 +204,18 @@ class PowerGymEnv(gym.Env):
         download: bool = True,
         render_mode: str | None = None,
         max_tap_change: int | None = None,
+        tap_masks: bool = True,
     ):
         super().__init__()
         if max_tap_change is not None and not (isinstance(max_tap_change, (int, np.integer))
                                                and not isinstance(max_tap_change, bool) and max_tap_change >= 1):
             raise ValueError(f"max_tap_change must be a whole number >= 1 (or None), not {max_tap_change!r}")
+        if not isinstance(tap_masks, (bool, np.bool_)):
+            raise ValueError(f"tap_masks must be True or False, not {tap_masks!r}")
+        if not tap_masks and max_tap_change is None:
+            raise ValueError("tap_masks=False is a setting of the tap-rate limit: give max_tap_change too")
         self.max_tap_change = None if max_tap_change is None else int(max_tap_change)
-        if self.max_tap_change is not None:  # only then does the env have masks (an attribute found by get_wrapper_attr)
+        if self.max_tap_change is not None and tap_masks:  # only then does the env have masks (found by get_wrapper_attr)
             self.action_masks = self._tap_rate_masks
         if system not in SYSTEMS:
             raise ValueError(f"unknown PowerGym system {system!r}; choose one of {list(SYSTEMS)}")
