@@ -132,3 +132,29 @@ def test_variants_refuse_what_cannot_be_compared(tmp_path, capsys):
     with pytest.raises(SystemExit):
         variants.main([f"a={tmp_path / 'a'}", f"a={tmp_path / 'a'}", "--out", str(tmp_path / "cmp")])
     assert "different labels" in capsys.readouterr().err
+
+
+def test_publish_writes_the_results_as_if_the_sweep_had_written_them_there(tmp_path):
+    from benchmarks import publish
+
+    home, source = tmp_path / "home", tmp_path / "campaign" / "tap2"
+    fake_result(source, "intsac", 0, -5.0, {"ctrl_reward": -1.0})
+    path = result_path(source, "PowerGym-13Bus-v0", "intsac", 0)
+    data = read_result(path)
+    data["command"] = ["python", "-m", "benchmarks.compare", "--seeds", "1", "--out", str(source)]
+    data["run"]["checkpoint"] = {"every": 10000, "run_dir": str(home / ".cache" / "sb3_intsac" / "x" / "seed_0-ab")}
+    write_atomic(path, data)
+    (source / "PowerGym-13Bus-v0" / "intsac" / "seed_1.json").write_text("{not json")  # left out, named
+    dest = Path("docs") / "benchmarks" / "tap_rate" / "tap2"
+    written = publish.publish(source, tmp_path / dest, home=home)
+    assert written == [result_path(tmp_path / dest, "PowerGym-13Bus-v0", "intsac", 0)]
+    copy = read_result(written[0])
+    assert copy["command"][-2:] == ["--out", (tmp_path / dest).as_posix()]
+    assert copy["run"]["checkpoint"] == {"every": 10000, "run_dir": "~/.cache/sb3_intsac/x/seed_0-ab"}
+    assert copy["curve"] == data["curve"] and copy["run"]["env"] == data["run"]["env"]
+    assert str(tmp_path) not in copy["run"]["checkpoint"]["run_dir"]
+    original = read_result(path)  # the source is left as it was
+    assert original["command"][-1] == str(source)
+    with pytest.raises(SystemExit) as exit_info:
+        publish.main([str(tmp_path / "nothing"), str(tmp_path / dest)])
+    assert exit_info.value.code == 2

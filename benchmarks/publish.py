@@ -1,0 +1,83 @@
+"""
+Copy the finished result files of a ``benchmarks.compare`` folder into another folder (the docs), as if the
+sweep had written them there: the command's ``--out`` becomes the destination, and a checkpoint folder under
+the user's home is written with ``~``, so that no file names the machine it ran on.
+
+    python -m benchmarks.publish ../campaign-results/tap2 docs/benchmarks/tap_rate/tap2
+
+Campaigns run from a pinned checkout into a folder outside the repository (so that edits never change code under
+a running job); this brings their results back. Invalid (unfinished, corrupt) files are left out and named; a
+finished file already at the destination is replaced. Writes atomically; then run ``benchmarks.report`` or
+``benchmarks.variants`` on the destination.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from benchmarks._results import read_results, result_path, write_atomic
+
+
+def published(result: dict[str, Any], dest: Path, home: Path) -> dict[str, Any]:
+    """
+    ``result`` as the sweep would have written it into ``dest``.
+
+    :param result: a result file's contents
+    :param dest: the destination folder, as the command line names it (relative to the repository)
+    :param home: the user's home folder, written ``~`` in a checkpoint folder under it
+    :return: a copy, with ``--out`` in ``command`` set to ``dest`` and ``run.checkpoint.run_dir`` under ``~``
+    """
+    result = {**result, "run": dict(result["run"])}
+    command = list(result.get("command", []))
+    if "--out" in command[:-1]:
+        command[command.index("--out") + 1] = dest.as_posix()
+    result["command"] = command
+    checkpoint = result["run"].get("checkpoint")
+    if checkpoint and checkpoint.get("run_dir"):
+        run_dir = Path(checkpoint["run_dir"])
+        if run_dir.is_relative_to(home):
+            run_dir = Path("~") / run_dir.relative_to(home)
+        result["run"]["checkpoint"] = {**checkpoint, "run_dir": run_dir.as_posix()}
+    return result
+
+
+def publish(source: Path, dest: Path, home: Path | None = None) -> list[Path]:
+    """
+    Copy every finished result of ``source`` into ``dest`` (see :func:`published`).
+
+    :return: the files written
+    :raise ValueError: when ``source`` holds no finished result
+    """
+    home = Path.home() if home is None else home
+    results, problems = read_results(source)
+    for problem in problems:
+        print(f"left out: {problem}", file=sys.stderr)
+    if not results:
+        raise ValueError(f"no finished result file under {source}")
+    written = []
+    for result in results:
+        run = result["run"]
+        path = result_path(dest, run["env"], run["algo"], run["seed"])
+        write_atomic(path, published(result, dest, home))
+        written.append(path)
+    return written
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m benchmarks.publish``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.publish", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("source", type=Path, help="a folder written by benchmarks.compare")
+    parser.add_argument("dest", type=Path, help="where the result files go (e.g. docs/benchmarks/NAME)")
+    args = parser.parse_args(argv)
+    try:
+        written = publish(args.source, args.dest)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    print(f"{len(written)} result files -> {args.dest}")
+
+
+if __name__ == "__main__":
+    main()
