@@ -8,7 +8,8 @@ The first ``LABEL=FOLDER`` is the reference. Writes into ``--out``:
 
 * ``table.md``: per env and algorithm, one row per variant: the final return (the last evaluation of each run,
   mean ± std over seeds), its difference from the reference with a 95% percentile bootstrap interval over seeds,
-  and each term of the last evaluation (``--terms``; default: every term all the variants recorded, see
+  the mean return over training (the area under the learning curve per env step, ``benchmarks.report``), and
+  each term of the last evaluation (``--terms``; default: every term all the variants recorded, see
   ``benchmarks.compare``: the per-episode sum of a numeric ``info`` entry, averaged over the evaluation's
   episodes), mean ± std over seeds;
 * ``variants.csv``: one row per (env, algorithm, variant, seed) with the final return and the terms.
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._results import atomic_path, read_results, write_text_atomic
-from benchmarks.report import BOOTSTRAP_SAMPLES, bootstrap_ci, final_returns, markdown_table
+from benchmarks.report import BOOTSTRAP_SAMPLES, bootstrap_ci, curve_area, final_returns, markdown_table
 
 # Groups of results: {env: {algo: {variant label: [results by seed]}}}
 Grouped = dict[str, dict[str, dict[str, list[dict[str, Any]]]]]
@@ -94,7 +95,8 @@ def table(grouped: Grouped, terms: list[str] | None) -> tuple[str, list[str]]:
     missing = [term for term in terms if term not in recorded]
     if missing:
         raise ValueError(f"terms {missing} are not recorded by every run (recorded by all: {sorted(recorded)})")
-    columns = ("env", "algorithm", "variant", "seeds", "steps", "final return", "difference [95% CI]", *terms)
+    columns = ("env", "algorithm", "variant", "seeds", "steps", "final return", "difference [95% CI]",
+               "mean return over training", *terms)
     rows = []
     for env, algos in grouped.items():
         for algo, by_label in algos.items():
@@ -107,11 +109,14 @@ def table(grouped: Grouped, terms: list[str] | None) -> tuple[str, list[str]]:
                     estimate, low, high = bootstrap_ci(returns, reference, "difference")
                     difference = f"{estimate:+.3f} [{low:+.3f}, {high:+.3f}]"
                 steps = "/".join(sorted({str(result["run"]["timesteps"]) for result in results}))
+                areas = np.array([curve_area(result) for result in results])
                 rows.append({"env": env, "algorithm": algo, "variant": label, "seeds": str(len(results)),
                              "steps": steps, "final return": _mean_std(returns), "difference [95% CI]": difference,
+                             "mean return over training": _mean_std(areas),
                              **{term: _mean_std(found[term]) for term in terms}})
     text = ("Final return: the last evaluation of each run, mean ± std over seeds; difference: from the first "
-            f"variant, with a 95% percentile bootstrap interval over seeds ({BOOTSTRAP_SAMPLES} resamples). Terms: "
+            f"variant, with a 95% percentile bootstrap interval over seeds ({BOOTSTRAP_SAMPLES} resamples). Mean "
+            "return over training: the area under each run's learning curve per env step, mean ± std over seeds. Terms: "
             "the per-episode sum of the env's info entry at the last evaluation, mean ± std over seeds.\n\n"
             + markdown_table(rows, columns) + "\n")
     return text, terms
