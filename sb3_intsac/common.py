@@ -9,6 +9,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
@@ -101,11 +102,14 @@ class IntegerActionsMixin:
     integer_policy: ClassVar[type[IntegerPolicyMixin]]  # the policies this algorithm takes (and subclasses)
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]]  # what the aliases mean
     mixed_policy_aliases: ClassVar[dict[str, type[BasePolicy]]]  # what the aliases mean for a mixed action space
+    # the replay buffer of Dict observations (masks among them) where the parent's train() needs its own (CrossQ)
+    dict_replay_buffer_class: ClassVar[type[ReplayBuffer] | None] = None
     # what the parent algorithm provides, as the mixin uses it
     policy: Any
     actor: Any
     action_space: spaces.Space
     observation_space: spaces.Space
+    replay_buffer_class: type[ReplayBuffer] | None
     num_timesteps: int
     _last_obs: Any
     target_entropy: Any
@@ -210,6 +214,9 @@ class IntegerActionsMixin:
         auto_target = self.target_entropy == "auto"
         # whether the target is the automatic one (a loaded model's target is already a number: keep its flag)
         self._auto_target = auto_target or getattr(self, "_auto_target", False)
+        if (self.dict_replay_buffer_class is not None and self.replay_buffer_class is None
+                and isinstance(self.observation_space, spaces.Dict)):
+            self.replay_buffer_class = self.dict_replay_buffer_class  # instead of SB3's DictReplayBuffer
         super()._setup_model()  # type: ignore[misc]
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
             n_continuous = int(self.policy.actor.n_continuous)

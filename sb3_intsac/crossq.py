@@ -17,7 +17,6 @@ from functools import partial
 from typing import Any, ClassVar
 
 import torch as th
-from gymnasium import spaces
 from sb3_contrib import CrossQ
 from sb3_contrib.common.torch_layers import BatchRenorm1d
 from sb3_contrib.crossq.policies import CrossQPolicy
@@ -192,9 +191,5 @@ class IntegerCrossQ(IntegerActionsMixin, CrossQ):
         "MultiInputPolicy": MixedCrossQMultiInputPolicy,
     }
     integer_policy = IntegerCrossQPolicy
+    dict_replay_buffer_class = CrossQDictReplayBuffer  # CrossQ's train() concatenates the observations
     policy: IntegerCrossQPolicy
-
-    def _setup_model(self) -> None:
-        if self.replay_buffer_class is None and isinstance(self.observation_space, spaces.Dict):
-            self.replay_buffer_class = CrossQDictReplayBuffer  # SB3 would take its DictReplayBuffer
-        super()._setup_model()
