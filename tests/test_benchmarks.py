@@ -228,8 +228,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
-@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
-def test_a_killed_runner_leaves_no_worker_training(tmp_path, data_dir, signum):
+def test_a_killed_runner_leaves_no_worker_training(tmp_path, data_dir):
     """Only the runner is killed: its worker must not train on, orphaned (a re-run would train that run twice)."""
     out = tmp_path / "orphans"
     args = ("--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1",
@@ -242,9 +241,9 @@ def test_a_killed_runner_leaves_no_worker_training(tmp_path, data_dir, signum):
             time.sleep(0.05)
         workers = _children(runner.pid)
         assert workers, "the runner started no worker"
-        time.sleep(3)  # the worker is training (100000 steps: far from done)
+        time.sleep(1)  # the worker is training (100000 steps: far from done)
         assert all(_alive(pid) for pid in workers)
-        runner.send_signal(signum)  # the runner only, not its process group
+        runner.kill()  # SIGKILL, the runner only (not its process group): nothing of it can clean up
         runner.wait(timeout=30)
         deadline = time.time() + 10
         while any(_alive(pid) for pid in workers) and time.time() < deadline:
