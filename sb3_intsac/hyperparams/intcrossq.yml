@@ -53,10 +53,13 @@ ReacherBulletEnv-v0:
   n_timesteps: !!float 3e5
   ent_coef: 0.005
 
-# PowerGym Volt-Var control: as intsac.yml (not tuned; CrossQ's defaults, a 1e5-step budget).
+# PowerGym Volt-Var control: as intsac.yml (not tuned, a 1e5-step budget), with the [256, 256] networks that
+# rl_zoo3's crossq.yml gives the small Pendulum-v1 task (CrossQ's default [1024, 1024] critics cost about 8x
+# SAC's gradient step on a CPU: docs/benchmarks/throughput_family.md); otherwise CrossQ's defaults.
 PowerGym-13Bus-v0: &powergym-defaults
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
+  policy_kwargs: "dict(net_arch=[256, 256])"
 
 PowerGym-34Bus-v0:
   <<: *powergym-defaults
