@@ -3,7 +3,10 @@ One test day of a trained PowerGym policy next to OpenDSS's own controllers: wha
 
 For a run of a ``benchmarks.compare`` results folder (by default the seed of ``--algo`` with the best final
 return), the policy of its final checkpoint (``benchmarks._checkpoint``) controls the feeder for one test day
-(deterministic actions); the same day is then run with OpenDSS's RegControls/CapControls (``dss_control=True``).
+(deterministic actions, or sampled ones with ``--stochastic``: the policy as it acts in training), in the run's
+own env settings (a run with ``--env-kwargs max_tap_change=2`` keeps its tap-rate limit, and a masked model is
+given the env's masks, as in its evaluations); the same day is then run with OpenDSS's RegControls/CapControls
+(``dss_control=True``, which acts by its own rules and ignores a tap-rate limit).
 The figure has, per hour: the tap position of every regulator, the state of every capacitor, the battery
 power (the controllers leave the batteries idle), and the band of node voltages (lowest and highest per-unit
 voltage of any node) with the 0.95-1.05 limits. A CSV beside it holds the same numbers.
@@ -156,6 +159,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--algo", default="intsac", help="the learner (default intsac)")
     parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
     parser.add_argument("--day", type=int, help="the load profile (default: the first test day)")
+    parser.add_argument("--stochastic", action="store_true",
+                        help="sample the policy's actions (seeded by --seed's run) instead of taking its argmax")
     parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
                         help="where the runs' checkpoints are (benchmarks.compare's --checkpoint-dir)")
     parser.add_argument("--out", type=Path, help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV "
@@ -165,6 +170,7 @@ def main(argv: list[str] | None = None) -> None:
 
     from sb3_intsac import zoo
     from sb3_intsac.envs.powergym.env import profile_split
+    from sb3_intsac.masks import ActionMaskObservation, has_action_masks
 
     zoo.import_env_packages()
     try:
@@ -175,12 +181,15 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     env_kwargs = dict(result["run"]["eval_env_kwargs"])
     env = gym.make(args.env, **env_kwargs)
+    if has_action_masks(env):  # the model takes the masked observation it was trained and evaluated on
+        env = ActionMaskObservation(env)
     day = args.day if args.day is not None else int(profile_split(env.unwrapped.num_profiles, "test")[0])
+    model.set_random_seed(result["run"]["seed"])
 
-    def act(obs: np.ndarray) -> np.ndarray:
+    def act(obs: Any) -> np.ndarray:
         if statistics is not None:
             obs = statistics.normalize_obs(obs)
-        return model.predict(obs, deterministic=True)[0]
+        return model.predict(obs, deterministic=not args.stochastic)[0]
 
     policy, policy_return = run_day(env, day, act)
     env.close()
@@ -189,12 +198,14 @@ def main(argv: list[str] | None = None) -> None:
     controlled.close()
     run = result["run"]
     out = args.out or args.results / args.env / args.algo / f"day_{day}.png"
-    title = (f"{args.env}, load profile {day}: {args.algo} seed {run['seed']} ({run['timesteps']} steps) "
-             f"return {policy_return:.2f}, OpenDSS controllers {controllers_return:.2f}")
+    settings = "".join(f", {key}={value}" for key, value in run.get("env_kwargs", {}).items())
+    title = (f"{args.env}{settings}, load profile {day}: {args.algo} seed {run['seed']} ({run['timesteps']} steps"
+             f"{', sampled actions' if args.stochastic else ''}) return {policy_return:.2f}, OpenDSS controllers "
+             f"{controllers_return:.2f}")
     plot_day(policy, controllers, out, title)
     write_csv(policy, controllers, out.with_suffix(".csv"))
     print(json.dumps(dict(figure=str(out), day=day, policy_return=policy_return,
-                          opendss_return=controllers_return, seed=run["seed"])))
+                          opendss_return=controllers_return, seed=run["seed"], stochastic=args.stochastic)))
 
 
 if __name__ == "__main__":

@@ -342,9 +342,10 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
 
 
 def test_policy_day_figure_of_a_trained_powergym_run(tmp_path, data_dir):
+    # A run with the tap-rate limit: its model was trained with masks, and the day is run in the same settings
     out = tmp_path / "pg"
     assert_ok(run_compare(out, data_dir, "--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac",
-                          "--seeds", "1", "--workers", "1", *TINY))
+                          "--seeds", "1", "--workers", "1", "--env-kwargs", "max_tap_change=2", *TINY))
     figure = tmp_path / "day.png"
     command = [sys.executable, "-m", "benchmarks.policy_day", "--results", str(out), "--env", "PowerGym-13Bus-v0",
                "--checkpoint-dir", str(tmp_path / "pg-checkpoints"), "--out", str(figure)]
@@ -360,10 +361,19 @@ def test_policy_day_figure_of_a_trained_powergym_run(tmp_path, data_dir):
         (name, hour) for name in ("policy", "opendss") for hour in range(1, 25)]
     taps = [int(row[key]) for row in rows for key in row if key.startswith("tap ")]
     assert len(taps) == 48 * 3 and all(0 <= tap <= 32 for tap in taps)
+    policy_taps = np.array([[int(row[key]) for key in row if key.startswith("tap ")] for row in rows[:24]])
+    assert np.abs(np.diff(np.vstack([np.full(3, 32), policy_taps]), axis=0)).max() <= 2  # the limit held
     assert all(float(row["v min"]) <= float(row["v max"]) for row in rows)
     # OpenDSS's controllers leave the battery idle; their return is that of the dss baseline on this day
     assert all(float(row["battery kW Battery.batt1"]) == 0 for row in rows if row["controller"] == "opendss")
     assert -7 < printed["opendss_return"] < -4
+
+    # The policy's sampled actions instead of its argmax: the same day, another figure
+    sampled = tmp_path / "sampled.png"
+    result = subprocess.run([*command[:-1], str(sampled), "--stochastic"], cwd=REPO, env=environment(data_dir),
+                            capture_output=True, text=True, timeout=TIMEOUT)
+    assert_ok(result)
+    assert json.loads(result.stdout.strip().splitlines()[-1])["stochastic"] and sampled.stat().st_size > 10_000
 
     # A run without checkpoints cannot be shown, and the message says why
     command[command.index("--checkpoint-dir") + 1] = str(tmp_path / "elsewhere")

@@ -315,6 +315,9 @@ def test_sigint_saves_the_model(tmp_path: Path):
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        # a shell without job control starts background commands with SIGINT ignored, which the child would
+        # inherit (and Python then installs no KeyboardInterrupt handler): give it the default, as a terminal does
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     watchdog = threading.Timer(TIMEOUT, process.kill)
     watchdog.start()
