@@ -9,6 +9,12 @@ stopped: a trial that was running when the command was killed is marked failed a
 with ``--trials`` finished (complete or pruned) trials. After each study its trials are written to
 ``<out>/<study>.csv`` and the summary of every study to ``<out>/summary.md``.
 
+``--workers N`` runs N optimizing processes on one study at once (Optuna's own distributed mode over the
+journal; rl_zoo3 counts running trials, so the study still ends with ``--trials`` trials). Worker ``i`` seeds
+its sampler with ``--seed + i``, so the workers' first random trials differ; the trials themselves are never
+seeded (rl_zoo3), and which trial TPE suggests next depends on which of the others have finished, so a
+several-worker study is not repeatable trial for trial (its budget is the same).
+
     python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo intsac \\
         --trials 20 --timesteps 10000 --out docs/benchmarks/tuning
 """
@@ -40,15 +46,15 @@ def env_kwargs_arguments(env_id: str) -> list[str]:
             "--eval-env-kwargs", "load_profiles:'validation'", *substitute]
 
 
-def optimize_command(args: argparse.Namespace, env_id: str, algo: str) -> list[str]:
-    """The ``python -m sb3_intsac.train -optimize`` command line of one study."""
+def optimize_command(args: argparse.Namespace, env_id: str, algo: str, worker: int = 0) -> list[str]:
+    """The ``python -m sb3_intsac.train -optimize`` command line of one study's ``worker``-th process."""
     storage = args.storage_dir / f"{study_name(env_id, algo)}.log"
     return [
         sys.executable, "-m", "sb3_intsac.train", "--algo", algo, "--env", env_id, "-n", str(args.timesteps),
         "-optimize", "--max-total-trials", str(args.trials), "--n-evaluations", str(args.evaluations),
         "--eval-episodes", str(args.eval_episodes), "--sampler", "tpe", "--pruner", "median",
         "--n-startup-trials", str(args.startup_trials), "--storage", str(storage),
-        "--study-name", study_name(env_id, algo), "--seed", str(args.seed), "--num-threads", "1",
+        "--study-name", study_name(env_id, algo), "--seed", str(args.seed + worker), "--num-threads", "1",
         "--no-optim-plots", "-f", str(args.storage_dir / "runs"), *env_kwargs_arguments(env_id),
     ]
 
@@ -64,7 +70,8 @@ def fail_stale_trials(storage_path: Path, name: str) -> int:
     """
     Mark the trials left ``RUNNING`` by a killed command as failed, so that they are replaced.
 
-    Only one command works on a study at a time, so every running trial found before it starts is stale.
+    Only one command works on a study at a time (its workers start after this), so every running trial found
+    before it starts is stale.
 
     :return: how many were marked
     """
@@ -141,13 +148,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-episodes", type=int, default=18, help="episodes per evaluation (default 18)")
     parser.add_argument("--startup-trials", type=int, default=5, help="trials before TPE and pruning (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the Optuna sampler (default 0)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="optimizing processes per study, one core each (default 1)")
     parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
                         help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
     parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")
     parser.add_argument("--report-only", action="store_true",
                         help="write the tables of the studies as they are (finished or not), run no trial")
     args = parser.parse_args(argv)
-    for name in ("trials", "timesteps", "evaluations", "eval_episodes"):
+    for name in ("trials", "timesteps", "evaluations", "eval_episodes", "workers"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1")
     if args.out.exists() and not args.out.is_dir():
@@ -174,13 +183,16 @@ def main(argv: list[str] | None = None) -> None:
                 stale = fail_stale_trials(storage_path, name)
                 if stale:
                     print(f"{name}: {stale} trial(s) interrupted earlier, marked failed and redone", flush=True)
-                print(f"{name}: up to {args.trials} trials of {args.timesteps} steps", flush=True)
-                # the study's process ends with this one (a killed tuner leaves no trial training on)
-                result = subprocess.run(optimize_command(args, env_id, algo), env={**os.environ, "OMP_NUM_THREADS": "1"},
-                                        preexec_fn=preexec_exit_with_parent)
-                if result.returncode != 0:
-                    print(f"error: study {name} failed (exit {result.returncode}); re-run to continue it",
-                          file=sys.stderr)
+                print(f"{name}: up to {args.trials} trials of {args.timesteps} steps, {args.workers} worker(s)",
+                      flush=True)
+                # the study's processes end with this one (a killed tuner leaves no trial training on)
+                workers = [subprocess.Popen(optimize_command(args, env_id, algo, worker),
+                                            env={**os.environ, "OMP_NUM_THREADS": "1"},
+                                            preexec_fn=preexec_exit_with_parent)
+                           for worker in range(args.workers)]
+                codes = [worker.wait() for worker in workers]
+                if any(codes):
+                    print(f"error: study {name} failed (exit codes {codes}); re-run to continue it", file=sys.stderr)
                     sys.exit(1)
             summaries.append(write_study(args.out, storage_path, name))
             write_summary(args.out, summaries, command)

@@ -626,6 +626,10 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path):
     assert command[command.index("--eval-env-kwargs") + 1] == "load_profiles:'validation'"
     assert command[command.index("--max-total-trials") + 1] == "3" and "-optimize" in command
     assert tune.optimize_command(args, "PowerGym-13Bus-v0", "ppo")[4] == "ppo"  # the same budget for every algorithm
+    # several workers share the study (the same journal and trial count) with their own sampler seeds
+    second = tune.optimize_command(args, "PowerGym-13Bus-v0", "intsac", worker=1)
+    assert second[second.index("--seed") + 1] == "1" and command[command.index("--seed") + 1] == "0"
+    assert [a for a in second if a not in ("0", "1")] == [a for a in command if a not in ("0", "1")]
 
     # A study cut off by a kill: its running trial is marked failed (so it is replaced), the finished ones kept
     path = tmp_path / "st" / "intsac-PowerGym-13Bus-v0.log"
