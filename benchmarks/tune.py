@@ -7,7 +7,9 @@ split, see docs/powergym.md); the test days are never seen. Each study is kept i
 (``<storage-dir>/<study>.log``), so re-running the same command continues every unfinished study where it
 stopped: a trial that was running when the command was killed is marked failed and replaced, so each study ends
 with ``--trials`` finished (complete or pruned) trials. After each study its trials are written to
-``<out>/<study>.csv`` and the summary of every study to ``<out>/summary.md``.
+``<out>/<study>.csv``, its best trial as a YAML entry of the launcher to ``<out>/<study>.yml`` (what goes into
+``sb3_intsac/hyperparams/<algo>.yml``, with a comment naming the study) and the summary of every study to
+``<out>/summary.md``.
 
 ``--workers N`` runs N optimizing processes on one study at once (Optuna's own distributed mode over the
 journal; rl_zoo3 counts running trials, so the study still ends with ``--trials`` trials). Worker ``i`` seeds
@@ -104,14 +106,80 @@ def trials_table(storage_path: Path, name: str) -> list[dict[str, Any]]:
     return rows
 
 
-def write_study(out: Path, storage_path: Path, name: str) -> dict[str, Any]:
-    """Write ``<out>/<name>.csv`` and return the study's summary (trials, best trial)."""
+def python_source(value: Any) -> str:
+    """
+    ``value`` as the Python that rl_zoo3 evaluates in a YAML ``policy_kwargs`` string (``nn`` in scope).
+
+    :raises TypeError: for a value that has no such source (a class outside ``torch.nn``, an object)
+    """
+    if isinstance(value, dict):
+        return "dict(" + ", ".join(f"{key}={python_source(item)}" for key, item in value.items()) + ")"
+    if isinstance(value, list):
+        return "[" + ", ".join(python_source(item) for item in value) + "]"
+    if isinstance(value, type) and value.__module__.startswith("torch.nn"):
+        return f"nn.{value.__name__}"
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return repr(value)
+    raise TypeError(f"cannot write {value!r} into a YAML policy_kwargs string")
+
+
+def tuned_entry(storage_path: Path, name: str, algo: str) -> dict[str, Any]:
+    """
+    The best complete trial of a study as a YAML entry of the launcher: the study's ``n_timesteps`` and
+    ``policy``, the algorithm's converter (rl_zoo3's ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses)
+    applied to the trial's parameters, ``policy_kwargs`` as the string rl_zoo3 evaluates, and ``normalize``
+    where the trial normalized.
+
+    :raises ValueError: when the study has no complete trial
+    """
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
+
+    from sb3_intsac.zoo import register_algorithm
+
+    register_algorithm()
+    study, _ = _open_study(storage_path, name)
+    if not any(trial.state.name == "COMPLETE" for trial in study.trials):
+        raise ValueError(f"study {name} in {storage_path} has no complete trial")
+    params = dict(study.best_trial.params)
+    normalize = params.pop("normalize", False)
+    # rl_zoo3 keeps the study's own entry (the keys that were not tuned) as strings in the study's attributes
+    untuned = {key: study.user_attrs[key] for key in ("n_timesteps", "policy") if key in study.user_attrs}
+    if "policy" not in untuned:
+        raise ValueError(f"study {name} in {storage_path} does not record its entry's policy (not made by rl_zoo3?)")
+    entry = {**untuned, **HYPERPARAMS_CONVERTER[algo](params)}
+    if "n_timesteps" in entry:
+        entry["n_timesteps"] = float(entry["n_timesteps"])
+    if "policy_kwargs" in entry:
+        entry["policy_kwargs"] = python_source(entry["policy_kwargs"])
+    if normalize:
+        entry["normalize"] = normalize
+    return entry
+
+
+def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str) -> Path:
+    """Write ``<out>/<name>.yml``: ``{env_id: tuned_entry(...)}`` under a comment naming the study and trial."""
+    import yaml
+
+    study, _ = _open_study(storage_path, name)
+    best = study.best_trial
+    finished = sum(trial.state.name in ("COMPLETE", "PRUNED") for trial in study.trials)
+    header = (f"# {name}: trial {best.number}, validation return {best.value:.3f}, "
+              f"the best of {finished} finished trials\n")
+    path = out / f"{name}.yml"
+    write_text_atomic(path, header + yaml.safe_dump({env_id: tuned_entry(storage_path, name, algo)}, sort_keys=False))
+    return path
+
+
+def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str) -> dict[str, Any]:
+    """Write ``<out>/<name>.csv`` (and ``.yml``, see :func:`write_entry`); return the study's summary."""
     import pandas as pd
 
     rows = trials_table(storage_path, name)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / f"{name}.csv") as temporary:
         pd.DataFrame(rows).to_csv(temporary, index=False)
+    if any(row["state"] == "COMPLETE" for row in rows):
+        write_entry(out, storage_path, name, env_id, algo)
     complete = [row for row in rows if row["state"] == "COMPLETE"]
     best = max(complete, key=lambda row: row["value"]) if complete else None
     return dict(name=name, finished=len(rows), complete=len(complete), best=best,
@@ -194,7 +262,7 @@ def main(argv: list[str] | None = None) -> None:
                 if any(codes):
                     print(f"error: study {name} failed (exit codes {codes}); re-run to continue it", file=sys.stderr)
                     sys.exit(1)
-            summaries.append(write_study(args.out, storage_path, name))
+            summaries.append(write_study(args.out, storage_path, name, env_id, algo))
             write_summary(args.out, summaries, command)
             best = summaries[-1]["best"]
             print(f"{name}: {summaries[-1]['finished']} trials, best validation return "

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from benchmarks import compare, report
 from benchmarks._results import FORMAT, InvalidResult, read_result, result_path, write_atomic
@@ -613,7 +614,7 @@ def test_settings_sweep_reaches_the_model_and_counts_fallbacks(tmp_path):
     assert round(difference) == -283 and row.endswith(f"| {difference:+.0f} [{low:+.0f}, {high:+.0f}] |")
 
 
-def test_tuning_studies_score_on_validation_days_and_resume(tmp_path):
+def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_data_env):
     import optuna
 
     from benchmarks import tune
@@ -635,19 +636,39 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path):
     path = tmp_path / "st" / "intsac-PowerGym-13Bus-v0.log"
     path.parent.mkdir(parents=True)
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
-    study = optuna.create_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage, direction="maximize")
-    for value in (-9.0, -6.0):
+    study = optuna.create_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage, direction="maximize",
+                                sampler=optuna.samplers.RandomSampler(seed=0))
+    for key, value in dict(n_timesteps="100000.0", policy="MlpPolicy").items():  # rl_zoo3 keeps the entry so
+        study.set_user_attr(key, value)
+    sampled = []
+    for value in (-9.0, -6.0, None):  # the last one is left running
         trial = study.ask()
-        trial.suggest_float("learning_rate", 1e-4, 1e-3, log=True)
-        study.tell(trial, value)
-    study.ask().suggest_float("learning_rate", 1e-4, 1e-3, log=True)  # left running
+        sampled.append(zoo.sample_intsac_params(trial, 1, 1, {}))  # the launcher's own search space
+        trial.suggest_categorical("normalize", zoo.NORMALIZE_CHOICES)
+        if value is not None:
+            study.tell(trial, value)
     assert tune.fail_stale_trials(path, "intsac-PowerGym-13Bus-v0") == 1
-    states = [t.state for t in optuna.load_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage).trials]
+    study = optuna.load_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage)
+    states = [t.state for t in study.trials]
     assert states.count(optuna.trial.TrialState.COMPLETE) == 2 and states[-1] == optuna.trial.TrialState.FAIL
-    summary = tune.write_study(tmp_path / "out", path, "intsac-PowerGym-13Bus-v0")
+    summary = tune.write_study(tmp_path / "out", path, "intsac-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "intsac")
     assert summary["finished"] == 2 and summary["best"]["value"] == -6.0
     rows = (tmp_path / "out" / "intsac-PowerGym-13Bus-v0.csv").read_text().splitlines()
-    assert rows[0].startswith("number,state,value,minutes,learning_rate") and len(rows) == 3
+    assert rows[0].startswith("number,state,value,minutes,one_minus_gamma") and len(rows) == 3
+
+    # The best trial as the launcher's YAML entry: read back through the launcher, it gives the trial's arguments
+    config = tmp_path / "out" / "intsac-PowerGym-13Bus-v0.yml"
+    assert config.read_text().startswith("# intsac-PowerGym-13Bus-v0: trial 1, validation return -6.000, the best of 2")
+    entry = yaml.safe_load(config.read_text())["PowerGym-13Bus-v0"]
+    zoo.check_entry(dict(entry), "intsac")
+    assert entry.get("normalize", False) == study.trials[1].params["normalize"]
+    manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=None), "intsac", "PowerGym-13Bus-v0",
+                                           str(tmp_path / "logs"), config=str(config))
+    hyperparams, _ = manager.read_hyperparameters()
+    assert zoo.evaluate_policy_kwargs(hyperparams.pop("policy_kwargs")) == sampled[1].pop("policy_kwargs")
+    assert {key: hyperparams[key] for key in sampled[1]} == sampled[1]
+    with pytest.raises(TypeError, match="cannot write"):
+        tune.python_source(dict(features_extractor_class=object))
 
 
 def test_threads_table_gives_the_ratio_per_condition():

@@ -463,6 +463,31 @@ def test_bullet_entry_trains(tmp_path: Path):
     assert model.policy.net_arch == [400, 300]
 
 
+@pytest.mark.parametrize("algo", ["intsac", "ppo"])
+def test_tuned_powergym_entry_reaches_the_model(tmp_path: Path, powergym_data_env: Path, algo: str):
+    # The shipped (tuned) 13Bus entry as it is, through the launcher: every tuned key is in the saved model
+    from stable_baselines3 import PPO
+
+    log_folder = tmp_path / "logs"
+    assert_ok(train(algo, "PowerGym-13Bus-v0", log_folder, n_timesteps=48, params=[]))
+    entry = yaml.safe_load((zoo.HYPERPARAMS_DIR / f"{algo}.yml").read_text())["PowerGym-13Bus-v0"]
+    model = (IntegerSAC if algo == "intsac" else PPO).load(
+        run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0.zip", device="cpu")
+    policy_kwargs = zoo.evaluate_policy_kwargs(entry["policy_kwargs"])
+    if algo == "intsac":
+        assert model.actor.action_dist.gumbel_temperature == policy_kwargs["gumbel_temperature"]
+        assert model.policy.net_arch == policy_kwargs["net_arch"] and model.ent_coef == entry["ent_coef"]
+        assert model.replay_buffer.buffer_size == entry["buffer_size"]
+    else:
+        assert model.policy.net_arch == policy_kwargs["net_arch"] and model.n_epochs == entry["n_epochs"]
+        assert model.ent_coef == entry["ent_coef"] and model.gae_lambda == entry["gae_lambda"]
+        assert (run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0" / "vecnormalize.pkl").exists()
+    for key in ("learning_starts", "tau", "n_steps", "batch_size", "gamma", "max_grad_norm"):
+        if key in entry:
+            assert getattr(model, key) == entry[key], key
+    assert model.lr_schedule(0.5) == entry["learning_rate"]  # rl_zoo3 makes it a constant schedule
+
+
 @pytest.mark.parametrize(
     "algo, entry, n_bins_argument, expected",
     [

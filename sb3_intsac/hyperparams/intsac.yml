@@ -52,19 +52,36 @@ ReacherBulletEnv-v0:
   ent_coef: 0.005
 
 # PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions (capacitors, regulator taps,
-# discrete batteries), so no n_bins; one episode is one day of 24 steps.
-# Not tuned: upstream PowerGym (siemens/powergym) ships no training script or hyperparameters, so these are
-# SB3's SAC defaults (ent_coef 'auto': target_entropy_fraction of the maximal entropy) with a 1e5-step
-# budget as a starting point. Tune with -optimize (docs/training.md) before quoting results.
-PowerGym-13Bus-v0: &powergym-defaults
+# discrete batteries), so no n_bins; one episode is one day of 24 steps. Upstream PowerGym (siemens/powergym)
+# ships no training script or hyperparameters.
+# 13Bus: tuned, the best of 20 trials of 1e4 steps (trial 6, -5.015 on the validation days; PPO had the same
+# budget), written by the study (docs/benchmarks/tuning, intsac-PowerGym-13Bus-v0.yml):
+#   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos ppo intsac --trials 20 --timesteps 10000 \
+#       --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
+# 34Bus, not tuned itself, takes 13Bus's entry (so does ppo.yml's). The tuned buffer of 1e4 transitions was the
+# whole of a trial; over 1e5 steps it keeps the last 1e4 (417 days).
+PowerGym-13Bus-v0: &powergym-13bus
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
+  learning_rate: 0.0017654788473821781
+  buffer_size: 10000
+  train_freq: 1
+  gradient_steps: 1
+  learning_starts: 2000
+  tau: 0.0016824785384946756
+  ent_coef: 0.026710948237086037
+  gamma: 0.999826999479913
+  batch_size: 128
+  policy_kwargs: "dict(net_arch=[256, 256], gumbel_temperature=0.22145204148792186, gumbel_rao_samples=1)"
 
 PowerGym-34Bus-v0:
-  <<: *powergym-defaults
+  <<: *powergym-13bus
 
-PowerGym-123Bus-v0:
-  <<: *powergym-defaults
+# Not tuned (yet): SB3's SAC defaults (ent_coef 'auto': target_entropy_fraction of the maximal entropy) with a
+# 1e5-step budget. Tune with -optimize (docs/training.md) before quoting results.
+PowerGym-123Bus-v0: &powergym-defaults
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
 
 # 8573 observations: SB3's default buffer of 1e6 transitions would take 64 GiB (observations and next
 # observations, float32); 1e5 (the whole budget) takes 6.4 GiB.

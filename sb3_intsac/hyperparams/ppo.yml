@@ -81,18 +81,49 @@ ReacherBulletEnv-v0:
                        )"
 
 # PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions already, nothing to
-# discretize; one episode is one day of 24 steps.
-# Not tuned: upstream PowerGym (siemens/powergym) ships no training script or hyperparameters, so these are
-# SB3's PPO defaults with a 1e5-step budget as a starting point, the same budget as intsac.yml.
-PowerGym-13Bus-v0: &powergym-defaults
+# discretize; one episode is one day of 24 steps. Upstream PowerGym (siemens/powergym) ships no training
+# script or hyperparameters.
+# 13Bus and 123Bus: tuned, each the best of 20 trials of 1e4 steps on the validation days (intsac had the same
+# budget), written by the studies (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml):
+#   python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo --trials 20 \
+#       --timesteps 10000 --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
+# 34Bus, not tuned itself, takes 13Bus's entry (so does intsac.yml's).
+# 13Bus trial 12 (-5.341): its batch_size of 128 is more than a rollout of n_steps 32, so each epoch is one
+# mini-batch of the 32 transitions; batch_size 32 below is that same update, without SB3's warning.
+PowerGym-13Bus-v0: &powergym-13bus
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
+  normalize: true
+  n_steps: 32
+  batch_size: 32
+  n_epochs: 20
+  gamma: 0.9820766385665746
+  gae_lambda: 0.9112263605524054
+  learning_rate: 0.00011623622508081826
+  ent_coef: 8.61692420953221e-06
+  clip_range: 0.3
+  max_grad_norm: 1.3376559010680171
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)"
 
 PowerGym-34Bus-v0:
-  <<: *powergym-defaults
+  <<: *powergym-13bus
 
+# 123Bus trial 5 (-12.061)
 PowerGym-123Bus-v0:
-  <<: *powergym-defaults
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  n_steps: 4096
+  batch_size: 32
+  n_epochs: 10
+  gamma: 0.9992941724281473
+  gae_lambda: 0.9891882327719905
+  learning_rate: 0.0003864526132219768
+  ent_coef: 0.00021443710576235598
+  clip_range: 0.4
+  max_grad_norm: 0.8219420783066405
+  policy_kwargs: "dict(net_arch=dict(pi=[64], vf=[64]), activation_fn=nn.ReLU)"
 
+# Not tuned: SB3's PPO defaults with a 1e5-step budget, the same budget as intsac.yml.
 PowerGym-8500Node-v0:
-  <<: *powergym-defaults
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
