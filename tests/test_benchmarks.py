@@ -342,6 +342,31 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert "past this run's budget of 50 steps" in messages[0]
 
 
+def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_dir):
+    out = tmp_path / "pg"
+    assert_ok(run_compare(out, data_dir, "--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac",
+                          "--seeds", "1", "--workers", "1", *TINY))
+    numbers = tmp_path / "probe.json"
+    command = [sys.executable, "-m", "benchmarks.critic_probe", "--results", str(out), "--env", "PowerGym-13Bus-v0",
+               "--seed", "0", "--checkpoint-dir", str(tmp_path / "pg-checkpoints"), "--out", str(numbers)]
+    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                            timeout=TIMEOUT)
+    assert_ok(result)
+    data = json.loads(numbers.read_text())
+    assert data["timesteps"] == 200 and data["maximal_entropy"] == pytest.approx(2 * np.log(2) + 4 * np.log(33))
+    assert 0 < data["policy_entropy"] <= data["maximal_entropy"] + 1e-4
+    assert data["discounted_return"] < 0  # PowerGym's rewards are costs
+    assert [row["n"] for row in data["dimensions"]] == [2, 2, 33, 33, 33, 33]
+    for row in data["dimensions"]:
+        assert row["values"][0] == 0 and row["values"][-1] == row["n"] - 1 and len(row["values"]) <= 17
+        assert row["true_spread"] == pytest.approx(max(row["true_returns"]) - min(row["true_returns"]), abs=1e-2)
+        assert row["true_best"] in row["values"] and row["critic_best"] in row["values"]
+    # holding a dimension at the policy's own choice gives the policy's return
+    first = data["dimensions"][0]
+    assert first["true_returns"][first["values"].index(first["policy"])] == pytest.approx(data["policy_return"], abs=1e-3)
+    assert "| dimension | n | policy | true best | critic best |" in result.stdout
+
+
 def test_policy_day_figure_of_a_trained_powergym_run(tmp_path, data_dir):
     # A run with the tap-rate limit: its model was trained with masks, and the day is run in the same settings
     out = tmp_path / "pg"

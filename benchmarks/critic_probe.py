@@ -1,0 +1,180 @@
+"""
+What the critic of a trained PowerGym run has learned: its scale against the returns, and whether it tells one
+integer from another.
+
+For a run of a ``benchmarks.compare`` results folder (the final checkpoint of ``--algo``'s ``--seed``, with its
+replay buffer), it prints and writes (``--out``, JSON):
+
+* the entropy coefficient, the entropy target, the maximal entropy ``sum_k log n_k`` and the policy's mean
+  entropy on the buffer's states;
+* the critic's soft value on the buffer, ``mean min_i Q_i(s, a)``, next to the discounted return of the buffer's
+  rewards (in buffer order, continuing across days as the critic's bootstrap does at a time limit) and the
+  largest discounted entropy bonus, ``alpha * H / (1 - gamma)``: a soft Q above ``return + bonus`` overestimates;
+* per action dimension, on the first state of a test day: the spread (max - min) of the critic's Q over the
+  dimension's integers (the other dimensions at the policy's argmax) next to the spread of the day's true
+  return when that dimension is held at each integer all day, and the integer each prefers. A critic whose
+  spread is a small fraction of the true one cannot steer the actor: the straight-through gradient then follows
+  its slight slopes to an end of the grid.
+
+    python -m benchmarks.critic_probe --results docs/benchmarks/powergym-tuned-1e5 --env PowerGym-123Bus-v0 \\
+        --seed 0 --out docs/benchmarks/critic_probe/123Bus.json
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks import _checkpoint
+from benchmarks._results import write_text_atomic
+from benchmarks.policy_day import best_run, checkpoint_spec
+
+# integers of a dimension that the per-dimension probe tries: all of them up to this many, else every other one
+MAX_VALUES = 17
+
+
+def probe_values(n: int) -> list[int]:
+    """The integers of an ``n``-point dimension that the probe holds: all, or an even spread of at most 17 with both ends."""
+    if n <= MAX_VALUES:
+        return list(range(n))
+    return sorted({int(round(v)) for v in np.linspace(0, n - 1, MAX_VALUES)})
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """``G_t = r_t + gamma G_{t+1}`` over the whole sequence (no episode ends: time limits are bootstrapped)."""
+    returns = np.empty(len(rewards))
+    running = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        running = float(rewards[t]) + gamma * running
+        returns[t] = running
+    return returns
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m benchmarks.critic_probe``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.critic_probe", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", type=Path, required=True, help="a benchmarks.compare results folder")
+    parser.add_argument("--env", required=True, help="a PowerGym env id of that folder")
+    parser.add_argument("--algo", default="intsac", help="an integer algorithm of the folder (default intsac)")
+    parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
+    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
+                        help="where the run's checkpoints are (default: the runner's)")
+    parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
+    args = parser.parse_args(argv)
+
+    import gymnasium as gym
+    import torch as th
+
+    from sb3_intsac import zoo
+    from sb3_intsac.envs.powergym.env import profile_split
+    from sb3_intsac.family import INTEGER_ALGORITHMS
+    from sb3_intsac.masks import has_action_masks
+    from sb3_intsac.spaces import grid_value
+
+    zoo.import_env_packages()
+    try:
+        result = best_run(args.results, args.env, args.algo, args.seed)
+        run = result["run"]
+        spec = checkpoint_spec(run)
+        found = _checkpoint.latest(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, spec), spec, run["timesteps"])
+        if found is None or found.replay_buffer is None:
+            raise ValueError(f"no final checkpoint with a replay buffer of {args.env} {args.algo} seed {run['seed']} "
+                             f"under {args.checkpoint_dir}")
+        if found.vecnormalize is not None:
+            raise ValueError("the run normalizes its observations; the probe reads raw ones")
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    model = INTEGER_ALGORITHMS[zoo_algo(args.algo)].load(found.model, device="cpu")
+    model.load_replay_buffer(found.replay_buffer)
+    nvec = np.asarray(model.policy.nvec)
+    buffer = model.replay_buffer
+    size = buffer.size()
+    rewards = buffer.rewards[:size, 0]
+    alpha = float(th.exp(model.log_ent_coef).item()) if model.log_ent_coef is not None else float(model.ent_coef_tensor)
+    batch = np.arange(0, size, max(1, size // 2000))
+    observations = th.as_tensor(buffer.observations[batch, 0])
+    actions = th.as_tensor(buffer.actions[batch, 0])
+    with th.no_grad():
+        q = th.cat(model.critic(observations, actions), 1).min(1).values.numpy()
+        logits = model.actor.get_logits(observations)
+        entropy = float(model.actor.action_dist.proba_distribution(logits).entropy().mean())
+    maximal = float(np.log(nvec).sum())
+    numbers: dict[str, Any] = dict(
+        env=args.env, algo=args.algo, seed=run["seed"], timesteps=found.num_timesteps, ent_coef=alpha,
+        target_entropy=float(model.target_entropy) if model.log_ent_coef is not None else None,
+        maximal_entropy=maximal, policy_entropy=entropy, gamma=model.gamma,
+        soft_q=float(q.mean()), discounted_return=float(discounted_returns(rewards, model.gamma)[batch].mean()),
+        largest_entropy_bonus=alpha * maximal / (1 - model.gamma),
+    )
+
+    env = gym.make(args.env, **dict(run["eval_env_kwargs"]))
+    if has_action_masks(env):
+        print(f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
+              "every integer, which a mask forbids", file=sys.stderr)
+        sys.exit(2)
+    day = int(profile_split(env.unwrapped.num_profiles, "test")[0])
+
+    def run_day(held: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
+        obs, _ = env.reset(options={"load_profile": day})
+        total, done, first = 0.0, False, None
+        while not done:
+            action = np.asarray(model.predict(obs, deterministic=True)[0]).copy()
+            if first is None:
+                first = (obs.copy(), action.copy())
+            for k, value in held.items():
+                action[k] = value
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        assert first is not None
+        return total, first[0], first[1]
+
+    policy_return, first_obs, first_action = run_day({})
+    numbers.update(day=day, policy_return=policy_return, policy_action=first_action.tolist(), dimensions=[])
+    obs_tensor = th.as_tensor(first_obs[None], dtype=th.float32)
+    for k, n in enumerate(nvec):
+        values = probe_values(int(n))
+        true = [run_day({k: v})[0] for v in values]
+        held = np.repeat(first_action[None].astype(np.float32), len(values), 0)
+        held[:, k] = values
+        with th.no_grad():
+            critic = th.cat(model.critic(obs_tensor.repeat(len(values), 1),
+                                         th.as_tensor(grid_value(held, nvec.astype(np.float32)))), 1)
+        critic_q = critic.min(1).values.numpy()
+        numbers["dimensions"].append(dict(
+            dimension=k, n=int(n), policy=int(first_action[k]), values=values,
+            true_returns=[round(t, 3) for t in true], critic_q=[round(float(c), 3) for c in critic_q],
+            true_best=values[int(np.argmax(true))], critic_best=values[int(np.argmax(critic_q))],
+            true_spread=float(max(true) - min(true)), critic_spread=float(critic_q.max() - critic_q.min()),
+        ))
+    env.close()
+
+    print(f"{args.env} {args.algo} seed {run['seed']} at {found.num_timesteps} steps: ent_coef {alpha:.4g}, "
+          f"entropy {entropy:.2f} nats (target {numbers['target_entropy']}, maximal {maximal:.2f})")
+    print(f"soft Q on the buffer {numbers['soft_q']:.1f}; discounted return {numbers['discounted_return']:.1f}, "
+          f"at most {numbers['largest_entropy_bonus']:.1f} of entropy bonus on top")
+    print(f"test day {day}: policy return {policy_return:.2f}")
+    print("| dimension | n | policy | true best | critic best | true spread | critic spread |")
+    print("|---|---|---|---|---|---|---|")
+    for row in numbers["dimensions"]:
+        print(f"| {row['dimension']} | {row['n']} | {row['policy']} | {row['true_best']} | {row['critic_best']} | "
+              f"{row['true_spread']:.1f} | {row['critic_spread']:.2f} |")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(args.out, json.dumps(numbers, indent=1) + "\n")
+
+
+def zoo_algo(name: str) -> str:
+    """The integer algorithm of a benchmark name (``intsac``, ``inttqc-d17``, ...)."""
+    from benchmarks._algos import parse_algo
+
+    return parse_algo(name).zoo
+
+
+if __name__ == "__main__":
+    main()
