@@ -58,6 +58,7 @@ class Run:
     eval_env_kwargs: dict[str, Any]
     update_to_data: float | None  # gradient steps per env step of the SAC family, None to keep the entry's
     checkpoint: dict[str, Any] | None = None  # ``every`` and ``run_dir``, or None (not part of what must match)
+    params: dict[str, Any] = dataclasses.field(default_factory=dict)  # overrides of the YAML entry (``--params``)
 
     @property
     def label(self) -> str:

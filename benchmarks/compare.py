@@ -21,6 +21,11 @@ table, CSV) is written into the results folder and the table printed.
     python -m benchmarks.compare --envs PowerGym-13Bus-v0 --algos intsac --env-kwargs max_tap_change=2 \
         --out results/tap2                                                # an env setting, in its own folder
 
+``--params KEY=VALUE ...`` overrides keys of every learner's YAML entry, as the launcher's ``-params`` does
+(``--params ent_coef="'auto_0.01'"``; checked like the entry, so a key a learner does not take is refused before
+anything starts); like ``--env-kwargs`` they are part of each run's specification, so such a variant belongs in
+its own ``--out`` folder.
+
 ``--env-kwargs KEY=VALUE ...`` passes keyword arguments to every env of the sweep, training and evaluation
 alike (values are Python literals: ``2``, ``True``, ``'fit'``); they are part of each run's specification, so a
 variant belongs in its own ``--out`` folder (``benchmarks.variants`` compares such folders). Each evaluation
@@ -145,6 +150,7 @@ def _train(
             n_timesteps=run.timesteps,
             eval_freq=-1,  # our own EvalCallback below, on the env rl_zoo3 builds for evaluation
             seed=run.seed,
+            hyperparams=dict(run.params),
             env_kwargs=dict(run.env_kwargs),
             eval_env_kwargs=dict(run.eval_env_kwargs),
             verbose=0,
@@ -334,6 +340,7 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
                     preset=args.preset, env=env_id, algo=algo, seed=seed, timesteps=timesteps, eval_freq=eval_freq,
                     eval_episodes=eval_episodes, env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs,
                     update_to_data=args.update_to_data if zoo_algo in SAC_ALGOS else None,
+                    params=dict(args.params) if algo not in BASELINES else {},
                 ))
     _check_runs(runs)
     return runs
@@ -347,9 +354,16 @@ def _check_runs(runs: list[Run]) -> None:
     from sb3_intsac import zoo
 
     zoo.import_env_packages()
+    zoo.register_algorithm()
     action_spaces: dict[str, spaces.Space] = {}
     for run in runs:
         env_id, algo = run.env, run.algo
+        if run.params:  # checked as the launcher checks an entry (the keys every entry has filled in)
+            try:
+                zoo.check_entry({"policy": "MlpPolicy", "n_timesteps": run.timesteps, **run.params},
+                                parse_algo(algo).zoo)
+            except zoo.HyperparameterError as error:
+                raise ValueError(f"--params for {algo}: {error}") from error
         if env_id not in action_spaces:
             if env_id not in gym.registry:
                 raise ValueError(f"unknown environment {env_id!r} (is its package installed?)")
@@ -377,7 +391,9 @@ def spec_key(run: Run | dict[str, Any]) -> dict[str, Any]:
     :param run: a run, or the ``run`` entry of a result file
     """
     entries = run.as_dict() if isinstance(run, Run) else run
-    return {key: value for key, value in entries.items() if key not in ("preset", "checkpoint")}
+    # no ``params`` is the same as none given (result files written before ``--params`` have no such key)
+    return {key: value for key, value in entries.items()
+            if key not in ("preset", "checkpoint") and not (key == "params" and not value)}
 
 
 def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
@@ -633,6 +649,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env-kwargs", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
                         help="keyword arguments of every env, training and evaluation (VALUE a Python literal, "
                              "e.g. max_tap_change=2); put such a variant in its own --out folder")
+    parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
+                        help="overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
+                             "ent_coef=\"'auto_0.01'\"); put such a variant in its own --out folder")
     parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
     parser.add_argument("--checkpoint-every", type=int, default=_checkpoint.DEFAULT_EVERY, metavar="N",
                         help="save each run's state every N env steps, and at its end, so that re-running the "
@@ -643,10 +662,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: cores)")
     parser.add_argument("--ray-address", help="run on Ray: a cluster address, 'auto', or 'local'")
     args = parser.parse_args(argv)
-    keys = [key for key, _ in args.env_kwargs]
-    if len(set(keys)) < len(keys):
-        parser.error(f"argument --env-kwargs: a key given twice in {' '.join(sys.argv[1:] if argv is None else argv)}")
-    args.env_kwargs = dict(args.env_kwargs)
+    for option in ("env_kwargs", "params"):
+        keys = [key for key, _ in getattr(args, option)]
+        if len(set(keys)) < len(keys):
+            parser.error(f"argument --{option.replace('_', '-')}: a key given twice in "
+                         f"{' '.join(sys.argv[1:] if argv is None else argv)}")
+        setattr(args, option, dict(getattr(args, option)))
     if args.out is None:
         args.out = Path("logs") / "benchmarks" / args.preset
     if args.workers < 1:

@@ -11,10 +11,11 @@ replay buffer), it prints and writes (``--out``, JSON):
   rewards (in buffer order, continuing across days as the critic's bootstrap does at a time limit) and the
   largest discounted entropy bonus, ``alpha * H / (1 - gamma)``: a soft Q above ``return + bonus`` overestimates;
 * per action dimension, on the first state of a test day: the spread (max - min) of the critic's Q over the
-  dimension's integers (the other dimensions at the policy's argmax) next to the spread of the day's true
-  return when that dimension is held at each integer all day, and the integer each prefers. A critic whose
-  spread is a small fraction of the true one cannot steer the actor: the straight-through gradient then follows
-  its slight slopes to an end of the grid.
+  dimension's integers (the other dimensions at the policy's argmax) next to the spread of what it estimates,
+  the day's true return when the first hour's action has that integer in that dimension (the policy's argmax
+  everywhere else and in the later hours; a day's choices do not reach the next day, whose devices start
+  afresh), and the integer each prefers. A critic whose spread is a small fraction of the true one cannot steer
+  the actor: the straight-through gradient then follows its slight slopes to an end of the grid.
 
     python -m benchmarks.critic_probe --results docs/benchmarks/powergym-tuned-1e5 --env PowerGym-123Bus-v0 \\
         --seed 0 --out docs/benchmarks/critic_probe/123Bus.json
@@ -119,15 +120,16 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     day = int(profile_split(env.unwrapped.num_profiles, "test")[0])
 
-    def run_day(held: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
+    def run_day(first_hour: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
+        """The day's return with ``first_hour``'s integers in the first action; the first state and action."""
         obs, _ = env.reset(options={"load_profile": day})
         total, done, first = 0.0, False, None
         while not done:
             action = np.asarray(model.predict(obs, deterministic=True)[0]).copy()
             if first is None:
                 first = (obs.copy(), action.copy())
-            for k, value in held.items():
-                action[k] = value
+                for k, value in first_hour.items():
+                    action[k] = value
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             done = terminated or truncated

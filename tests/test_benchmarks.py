@@ -437,6 +437,8 @@ def test_ray_local_instance(tmp_path, data_dir):
         (["--envs", "PowerGym-13Bus-v0", "--algos", "intsac-d9"], "discretizes a Box action space"),
         (["--envs", "CartPole-v1"], "give --algos"),
         (["--envs", "NoSuchEnv-v0", "--algos", "intsac"], "unknown environment"),
+        (["--envs", "Pendulum-v1", "--algos", "ppo", "--params", "tau=0.01"], "--params for ppo: key 'tau'"),
+        (["--envs", "Pendulum-v1", "--algos", "intsac", "--params", "batch_size=0"], "key 'batch_size': invalid"),
     ],
 )
 def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message, request):
@@ -444,6 +446,22 @@ def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message, req
         request.getfixturevalue("powergym_data_env")  # the runner builds the env to read its action space
     with pytest.raises(ValueError, match=message):
         compare.make_runs(compare.parse_args(["--out", str(tmp_path), *args]))
+
+
+def test_params_override_the_entry_and_keep_variants_apart(tmp_path, data_dir):
+    out = tmp_path / "params"
+    args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "random", "--seeds", "1", "--workers", "1", *TINY]
+    assert_ok(run_compare(out, data_dir, *args, "--params", "ent_coef='auto_0.01'", "batch_size=32"))
+    data = read_result(result_path(out, "Pendulum-v1", "intsac-d9", 0))
+    assert data["run"]["params"] == {"ent_coef": "auto_0.01", "batch_size": 32}
+    assert data["hyperparams"]["ent_coef"] == "auto_0.01" and data["hyperparams"]["batch_size"] == 32
+    assert read_result(result_path(out, "Pendulum-v1", "random", 0))["run"]["params"] == {}  # baselines take none
+    # the same folder without the overrides: another specification, refused (a variant has its own folder)
+    result = run_compare(out, data_dir, *args)
+    assert result.returncode == 2 and "finished runs were made with other settings" in result.stderr
+    assert "params {'ent_coef': 'auto_0.01', 'batch_size': 32} (asked None)" in result.stderr
+    # a result without overrides (or one written before --params existed) has the specification it had
+    assert "params" not in compare.spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
 
 
 @pytest.mark.parametrize("algo", ["sac-d9", "intsac-d1", "td3", "intsac-9", "sac-gr8", "ppo-d9-gr2", "intsac-gr0",
