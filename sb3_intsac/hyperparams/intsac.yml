@@ -77,14 +77,27 @@ PowerGym-13Bus-v0: &powergym-13bus
 PowerGym-34Bus-v0:
   <<: *powergym-13bus
 
-# Not tuned (yet): SB3's SAC defaults (ent_coef 'auto': target_entropy_fraction of the maximal entropy) with a
-# 1e5-step budget. Tune with -optimize (docs/training.md) before quoting results.
-PowerGym-123Bus-v0: &powergym-defaults
+# 123Bus: tuned, the best of 20 trials of 1e4 steps (trial 2, -63.13 on the validation days; PPO's best of the
+# same budget: -12.06), docs/benchmarks/tuning/intsac-PowerGym-123Bus-v0.yml, the command above with
+# --envs PowerGym-123Bus-v0 --workers 2.
+PowerGym-123Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
+  learning_rate: 0.0010389573679608995
+  buffer_size: 1000000
+  train_freq: 9
+  gradient_steps: 9
+  learning_starts: 2000
+  tau: 0.010343357015901954
+  ent_coef: 0.00495100965782754
+  gamma: 0.9948123930144287
+  batch_size: 1024
+  policy_kwargs: "dict(net_arch=[64, 64], gumbel_temperature=0.9461505688650247, gumbel_rao_samples=1)"
 
-# 8573 observations: SB3's default buffer of 1e6 transitions would take 64 GiB (observations and next
-# observations, float32); 1e5 (the whole budget) takes 6.4 GiB.
+# 8500Node: not tuned (no study; so is ppo.yml's): SB3's SAC defaults (ent_coef 'auto': target_entropy_fraction
+# of the maximal entropy) with a 1e5-step budget. 8573 observations: SB3's default buffer of 1e6 transitions
+# would take 64 GiB (observations and next observations, float32); 1e5 (the whole budget) takes 6.4 GiB.
 PowerGym-8500Node-v0:
-  <<: *powergym-defaults
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
   buffer_size: 100000
