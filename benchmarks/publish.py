@@ -26,18 +26,29 @@ def published(result: dict[str, Any], dest: Path, home: Path) -> dict[str, Any]:
     :param result: a result file's contents
     :param dest: the destination folder, as the command line names it (relative to the repository)
     :param home: the user's home folder, written ``~`` in a checkpoint folder under it
-    :return: a copy, with ``--out`` in ``command`` set to ``dest`` and ``run.checkpoint.run_dir`` under ``~``
+    :return: a copy, with ``--out`` in ``command`` set to ``dest`` and ``run.checkpoint.run_dir`` under ``~``;
+        a ``--checkpoint-dir`` outside the home folder (a campaign's own, on that machine) is left out of
+        ``command`` (the runner's default stands in for it) and written ``<checkpoint-dir>`` in ``run_dir``
     """
     result = {**result, "run": dict(result["run"])}
     command = list(result.get("command", []))
     if "--out" in command[:-1]:
         command[command.index("--out") + 1] = dest.as_posix()
+    elsewhere = None
+    if "--checkpoint-dir" in command[:-1]:
+        at = command.index("--checkpoint-dir")
+        folder = Path(command[at + 1]).expanduser()
+        if not folder.is_relative_to(home):
+            elsewhere = folder
+            del command[at:at + 2]
     result["command"] = command
     checkpoint = result["run"].get("checkpoint")
     if checkpoint and checkpoint.get("run_dir"):
         run_dir = Path(checkpoint["run_dir"])
         if run_dir.is_relative_to(home):
             run_dir = Path("~") / run_dir.relative_to(home)
+        elif elsewhere is not None and run_dir.is_relative_to(elsewhere):
+            run_dir = Path("<checkpoint-dir>") / run_dir.relative_to(elsewhere)
         result["run"]["checkpoint"] = {**checkpoint, "run_dir": run_dir.as_posix()}
     return result
 

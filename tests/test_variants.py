@@ -2,6 +2,7 @@
 comparison of results folders that differ in an env setting (``benchmarks.variants``)."""
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -156,6 +157,14 @@ def test_publish_writes_the_results_as_if_the_sweep_had_written_them_there(tmp_p
     assert str(tmp_path) not in copy["run"]["checkpoint"]["run_dir"]
     original = read_result(path)  # the source is left as it was
     assert original["command"][-1] == str(source)
+    # a campaign's own checkpoint folder (outside the home folder) names that machine: it is not published
+    elsewhere = tmp_path / "disk" / "ckpt"
+    data["command"] = [*data["command"], "--checkpoint-dir", str(elsewhere)]
+    data["run"]["checkpoint"] = {"every": 10000, "run_dir": str(elsewhere / "PowerGym-13Bus-v0" / "seed_0-ab")}
+    write_atomic(path, data)
+    copy = read_result(publish.publish(source, tmp_path / dest, home=home)[0])
+    assert "--checkpoint-dir" not in copy["command"] and str(tmp_path / "disk") not in json.dumps(copy)
+    assert copy["run"]["checkpoint"]["run_dir"] == "<checkpoint-dir>/PowerGym-13Bus-v0/seed_0-ab"
     with pytest.raises(SystemExit) as exit_info:
         publish.main([str(tmp_path / "nothing"), str(tmp_path / dest)])
     assert exit_info.value.code == 2
