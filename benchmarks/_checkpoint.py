@@ -230,7 +230,9 @@ def latest(run_dir: Path, spec: dict[str, Any], budget: int, log: Any = print) -
 
     :param run_dir: the run's checkpoint folder
     :param spec: the run's specification without its budget (see :func:`read`)
-    :param budget: the run's env steps; a checkpoint past them (of a longer run) is not used
+    :param budget: the run's env steps; a checkpoint past them is not used when it is a longer run's (one saved at
+        the end of a run of ``budget`` steps is used: it passes the budget by the last rollout's extra steps when
+        ``train_freq`` does not divide the budget)
     :param log: where the messages go
     :return: the checkpoint, or None when there is none usable
     """
@@ -241,7 +243,7 @@ def latest(run_dir: Path, spec: dict[str, Any], budget: int, log: Any = print) -
         except InvalidCheckpoint as error:
             log(f"checkpoint not usable, trying the one before: {error}")
             continue
-        if checkpoint.num_timesteps <= budget:
+        if checkpoint.num_timesteps <= budget or checkpoint.run.get("timesteps") == budget:
             return checkpoint
         log(f"checkpoint {folder} is past this run's budget of {budget} steps, trying the one before")
     if found:

@@ -340,6 +340,11 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     messages.clear()
     assert _checkpoint.latest(run_dir, run, 50, log=messages.append) is None
     assert "past this run's budget of 50 steps" in messages[0]
+    # but the final checkpoint of a run of that budget is used even past it (train_freq 9 ends 10000 at 10008)
+    model.learn(5, reset_num_timesteps=False)
+    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0)
+    found = _checkpoint.latest(run_dir, run, model.num_timesteps - 3, log=messages.append)
+    assert found is not None and found.num_timesteps == model.num_timesteps
 
 
 def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_dir):
