@@ -17,8 +17,8 @@ replay buffer), it prints and writes (``--out``, JSON):
   afresh), and the integer each prefers. A critic whose spread is a small fraction of the true one cannot steer
   the actor: the straight-through gradient then follows its slight slopes to an end of the grid.
 
-    python -m benchmarks.critic_probe --results docs/benchmarks/powergym-tuned-1e5 --env PowerGym-123Bus-v0 \\
-        --seed 0 --out docs/benchmarks/critic_probe/123Bus.json
+    python -m benchmarks.critic_probe --results docs/benchmarks/critic_probe/tuned --env PowerGym-123Bus-v0 \\
+        --seed 0 --out docs/benchmarks/critic_probe/tuned.json
 """
 
 import argparse
@@ -29,9 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks import _checkpoint
 from benchmarks._results import write_text_atomic
-from benchmarks.policy_day import best_run, checkpoint_spec
+from benchmarks.policy_day import add_run_arguments, best_run, final_checkpoint
 
 # integers of a dimension that the per-dimension probe tries: all of them up to this many, else every other one
 MAX_VALUES = 17
@@ -58,12 +57,7 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.critic_probe``."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.critic_probe", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--results", type=Path, required=True, help="a benchmarks.compare results folder")
-    parser.add_argument("--env", required=True, help="a PowerGym env id of that folder")
-    parser.add_argument("--algo", default="intsac", help="an integer algorithm of the folder (default intsac)")
-    parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
-    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
-                        help="where the run's checkpoints are (default: the runner's)")
+    add_run_arguments(parser)
     parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
     args = parser.parse_args(argv)
 
@@ -72,7 +66,6 @@ def main(argv: list[str] | None = None) -> None:
 
     from sb3_intsac import zoo
     from sb3_intsac.envs.powergym.env import profile_split
-    from sb3_intsac.family import INTEGER_ALGORITHMS
     from sb3_intsac.masks import has_action_masks
     from sb3_intsac.spaces import grid_value
 
@@ -80,17 +73,14 @@ def main(argv: list[str] | None = None) -> None:
     try:
         result = best_run(args.results, args.env, args.algo, args.seed)
         run = result["run"]
-        spec = checkpoint_spec(run)
-        found = _checkpoint.latest(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, spec), spec, run["timesteps"])
-        if found is None or found.replay_buffer is None:
-            raise ValueError(f"no final checkpoint with a replay buffer of {args.env} {args.algo} seed {run['seed']} "
-                             f"under {args.checkpoint_dir}")
+        found, model = final_checkpoint(result, args.checkpoint_dir)
+        if found.replay_buffer is None:
+            raise ValueError(f"the final checkpoint {found.folder} has no replay buffer")
         if found.vecnormalize is not None:
             raise ValueError("the run normalizes its observations; the probe reads raw ones")
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
-    model = INTEGER_ALGORITHMS[zoo_algo(args.algo)].load(found.model, device="cpu")
     model.load_replay_buffer(found.replay_buffer)
     nvec = np.asarray(model.policy.nvec)
     buffer = model.replay_buffer
@@ -169,13 +159,6 @@ def main(argv: list[str] | None = None) -> None:
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(args.out, json.dumps(numbers, indent=1) + "\n")
-
-
-def zoo_algo(name: str) -> str:
-    """The integer algorithm of a benchmark name (``intsac``, ``inttqc-d17``, ...)."""
-    from benchmarks._algos import parse_algo
-
-    return parse_algo(name).zoo
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks import _checkpoint
+from benchmarks._algos import parse_algo
 from benchmarks._results import atomic_path, read_results
 from benchmarks.compare import checkpoint_spec
 
@@ -47,13 +48,23 @@ def best_run(results_dir: Path, env_id: str, algo: str, seed: int | None = None)
     return max(found, key=lambda result: result["curve"][-1]["mean"])
 
 
-def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]:
-    """
-    The model of a run's final checkpoint, and its ``VecNormalize`` statistics (None if it has none).
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments that pick a trained run of a results folder: ``--results --env --algo --seed --checkpoint-dir``."""
+    parser.add_argument("--results", type=Path, required=True, help="a benchmarks.compare results folder")
+    parser.add_argument("--env", required=True, help="a PowerGym env id of that folder")
+    parser.add_argument("--algo", default="intsac", help="the integer learner (default intsac)")
+    parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
+    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
+                        help="where the runs' checkpoints are (benchmarks.compare's --checkpoint-dir)")
 
-    :raise ValueError: the run has no usable checkpoint (made before checkpoints, or deleted)
+
+def final_checkpoint(result: dict[str, Any], checkpoint_dir: Path) -> tuple["_checkpoint.Checkpoint", Any]:
     """
-    from sb3_intsac import IntegerSAC
+    A run's final checkpoint, and its model (the run's integer algorithm, on the CPU).
+
+    :raise ValueError: the run has no usable final checkpoint (made before checkpoints, or deleted)
+    """
+    from sb3_intsac.family import INTEGER_ALGORITHMS
 
     run = result["run"]
     run_dir = _checkpoint.run_checkpoint_dir(checkpoint_dir, checkpoint_spec(run))
@@ -61,7 +72,16 @@ def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]
     if found is None or found.num_timesteps < result["curve"][-1]["timesteps"]:
         raise ValueError(f"no final checkpoint of {run['env']} {run['algo']} seed {run['seed']} in {run_dir} "
                          "(re-run its benchmarks.compare command with checkpoints to make one)")
-    model = IntegerSAC.load(found.model, device="cpu")
+    return found, INTEGER_ALGORITHMS[parse_algo(run["algo"]).zoo].load(found.model, device="cpu")
+
+
+def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]:
+    """
+    The model of a run's final checkpoint, and its ``VecNormalize`` statistics (None if it has none).
+
+    :raise ValueError: the run has no usable checkpoint (made before checkpoints, or deleted)
+    """
+    found, model = final_checkpoint(result, checkpoint_dir)
     statistics = None
     if found.vecnormalize is not None:
         with open(found.vecnormalize, "rb") as file:
@@ -154,15 +174,10 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.policy_day``."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.policy_day", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--results", type=Path, required=True, help="a benchmarks.compare results folder")
-    parser.add_argument("--env", required=True, help="a PowerGym env id of that folder")
-    parser.add_argument("--algo", default="intsac", help="the learner (default intsac)")
-    parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
+    add_run_arguments(parser)
     parser.add_argument("--day", type=int, help="the load profile (default: the first test day)")
     parser.add_argument("--stochastic", action="store_true",
                         help="sample the policy's actions (seeded by --seed's run) instead of taking its argmax")
-    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
-                        help="where the runs' checkpoints are (benchmarks.compare's --checkpoint-dir)")
     parser.add_argument("--out", type=Path, help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV "
                                                  "of the same name goes beside it")
     args = parser.parse_args(argv)
