@@ -618,7 +618,7 @@ def unwritable_folder(folder: Path) -> str | None:
 
 def env_kwarg(text: str) -> tuple[str, Any]:
     """
-    One ``--env-kwargs`` item: ``KEY=VALUE`` with VALUE a Python literal (``2``, ``True``, ``None``,
+    One ``--env-kwargs`` or ``--params`` item: ``KEY=VALUE`` with VALUE a Python literal (``2``, ``True``, ``None``,
     ``'fit'``, ``[0, 1]``); a VALUE that is no literal is kept as a string (``load_profiles=fit``).
 
     :raise argparse.ArgumentTypeError: without ``=`` or with a KEY that is not a Python identifier
