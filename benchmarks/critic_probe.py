@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks import policy_day
 from benchmarks._results import write_text_atomic
 from benchmarks.policy_day import add_run_arguments, best_run, final_checkpoint
 
@@ -112,18 +113,17 @@ def main(argv: list[str] | None = None) -> None:
 
     def run_day(first_hour: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
         """The day's return with ``first_hour``'s integers in the first action; the first state and action."""
-        obs, _ = env.reset(options={"load_profile": day})
-        total, done, first = 0.0, False, None
-        while not done:
+        first: list[np.ndarray] = []
+
+        def act(obs: np.ndarray) -> np.ndarray:
             action = np.asarray(model.predict(obs, deterministic=True)[0]).copy()
-            if first is None:
-                first = (obs.copy(), action.copy())
+            if not first:
+                first.extend((obs.copy(), action.copy()))
                 for k, value in first_hour.items():
                     action[k] = value
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        assert first is not None
+            return action
+
+        total = policy_day.run_day(env, day, act)[1]
         return total, first[0], first[1]
 
     policy_return, first_obs, first_action = run_day({})
