@@ -11,6 +11,11 @@ with ``--trials`` finished (complete or pruned) trials. After each study its tri
 ``sb3_intsac/hyperparams/<algo>.yml``, with a comment naming the study) and the summary of every study to
 ``<out>/summary.md``.
 
+``--discount-range LOW HIGH`` searches the discount over ``[LOW, HIGH]`` in every study (the launcher's option of
+the same name) instead of rl_zoo3's 0.97..0.9999, which is made for long episodes: with 24-step PowerGym days a
+discount near 1 makes the critic's target mostly the value of later days, which no action changes
+(docs/benchmarks.md, "Why integer SAC loses on 123Bus"). Give such a study its own ``--storage-dir``.
+
 ``--workers N`` runs N optimizing processes on one study at once (Optuna's own distributed mode over the
 journal; rl_zoo3 counts running trials, so the study still ends with ``--trials`` trials). Worker ``i`` seeds
 its sampler with ``--seed + i``, so the workers' first random trials differ; the trials themselves are never
@@ -58,6 +63,7 @@ def optimize_command(args: argparse.Namespace, env_id: str, algo: str, worker: i
         "--n-startup-trials", str(args.startup_trials), "--storage", str(storage),
         "--study-name", study_name(env_id, algo), "--seed", str(args.seed + worker), "--num-threads", "1",
         "--no-optim-plots", "-f", str(args.storage_dir / "runs"), *env_kwargs_arguments(env_id),
+        *(["--discount-range", *map(str, args.discount_range)] if args.discount_range else []),
     ]
 
 
@@ -218,6 +224,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="seed of the Optuna sampler (default 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="optimizing processes per study, one core each (default 1)")
+    parser.add_argument("--discount-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
+                        help="search the discount over [LOW, HIGH] for every algorithm (the launcher's "
+                        "--discount-range; default: the samplers' 0.97..0.9999)")
     parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
                         help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
     parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")

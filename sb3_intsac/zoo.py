@@ -24,7 +24,7 @@ import sys
 import types
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import optuna
@@ -343,6 +343,7 @@ class IntegerExperimentManager(ExperimentManager):
             kwargs["config"] = str(HYPERPARAMS_DIR / f"{algo}.yml")
         super().__init__(args, algo, env_id, *args_and_kwargs, **kwargs)
         self.n_bins_argument: int | None = getattr(args, "n_bins", None)
+        self.discount_range: tuple[float, float] | None = getattr(args, "discount_range", None)
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
         """
@@ -522,6 +523,10 @@ class IntegerExperimentManager(ExperimentManager):
           entry written from the trial use it as they would the entry's), for every algorithm alike.
         * For an integer algorithm, ``policy_kwargs`` that the sampler does not touch (``n_bins``) are kept: rl_zoo3
           replaces the entry's ``policy_kwargs`` by the sampled ones.
+        * With ``--discount-range LOW HIGH`` the discount is searched over ``[LOW, HIGH]`` instead of the
+          sampler's own range (rl_zoo3's 0.97..0.9999 for every algorithm), for every algorithm alike: the
+          sampler's ``one_minus_gamma`` draws from ``[1 - HIGH, 1 - LOW]``, log-uniform as before
+          (:class:`DiscountRangeTrial`). A task's horizon decides it: PowerGym's days are 24 steps long.
         """
         with _patched(HYPERPARAMS_SAMPLER, {self.algo: self._sampler()}, item=True):
             return super().hyperparameters_optimization()
@@ -533,8 +538,17 @@ class IntegerExperimentManager(ExperimentManager):
         fixed_policy_kwargs = dict(self._hyperparams.get("policy_kwargs") or {}) if integer else {}
         search_normalize = not self.normalize
 
+        discount_range = self.discount_range
+
         def sample_with_task_params(trial: optuna.Trial, *args: Any) -> dict[str, Any]:
-            sampled = sample(trial, *args)
+            if discount_range is None:
+                sampled = sample(trial, *args)
+            else:
+                ranged = DiscountRangeTrial(trial, *discount_range)
+                sampled = sample(cast(optuna.Trial, ranged), *args)  # the trial, but for the discount
+                if not ranged.searched:
+                    raise HyperparameterError(f"--discount-range: the {self.algo} sampler searches no discount "
+                                              "(no one_minus_gamma)")
             if fixed_policy_kwargs:
                 sampled["policy_kwargs"] = {**fixed_policy_kwargs, **sampled.get("policy_kwargs", {})}
             if search_normalize:
@@ -546,6 +560,46 @@ class IntegerExperimentManager(ExperimentManager):
             return sampled
 
         return sample_with_task_params
+
+
+class DiscountRangeTrial:
+    """
+    An Optuna trial whose ``one_minus_gamma`` (the discount of rl_zoo3's samplers and of
+    :func:`sample_intsac_params`, ``gamma = 1 - one_minus_gamma``) is drawn from ``[1 - high, 1 - low]``.
+
+    Everything else goes to ``trial`` unchanged, so the trial's parameters, the study's journal and a YAML entry
+    written from it are the sampler's own (``one_minus_gamma``, converted to ``gamma`` as always).
+
+    :param trial: the trial the sampler was given
+    :param low: the smallest discount, in (0, 1)
+    :param high: the largest discount, in (low, 1)
+    """
+
+    NAME = "one_minus_gamma"
+
+    def __init__(self, trial: optuna.Trial, low: float, high: float):
+        check_discount_range(low, high)
+        self._trial, self.low, self.high = trial, low, high
+        self.searched = False
+
+    def suggest_float(self, name: str, low: float, high: float, *, step: float | None = None,
+                      log: bool = False) -> float:
+        """``trial.suggest_float``, over ``[1 - self.high, 1 - self.low]`` for the discount."""
+        if name == self.NAME:
+            self.searched = True
+            low, high = 1 - self.high, 1 - self.low
+        return self._trial.suggest_float(name, low, high, step=step, log=log)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._trial, name)
+
+
+def check_discount_range(low: float, high: float) -> None:
+    """
+    :raise HyperparameterError: unless ``0 < low < high < 1``
+    """
+    if not 0 < low < high < 1:
+        raise HyperparameterError(f"--discount-range {low:g} {high:g}: expected 0 < LOW < HIGH < 1")
 
 
 def trained_n_bins(path: str, algo: str) -> int | None:
@@ -620,11 +674,27 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
                     help="Grid points per dimension of a Box action space for intsac, inttqc, intcrossq and ppo "
                     f"(default: the entry's n_bins, else {DEFAULT_N_BINS})",
                 )
+                self.add_argument(
+                    "--discount-range",
+                    type=float,
+                    nargs=2,
+                    metavar=("LOW", "HIGH"),
+                    default=None,
+                    help="With -optimize: search the discount gamma over [LOW, HIGH] (log-uniform in 1 - gamma) "
+                    "instead of the sampler's 0.97..0.9999, for every algorithm",
+                )
             else:
                 self.set_defaults(folder="logs")
             parsed = super().parse_args(args, namespace)
             if command == "train" and parsed.n_bins is not None and parsed.n_bins < 2:
                 self.error("argument --n-bins: must be at least 2")
+            if command == "train" and parsed.discount_range is not None:
+                if not parsed.optimize_hyperparameters:
+                    self.error("argument --discount-range: only with -optimize (a run's discount is its gamma)")
+                try:
+                    check_discount_range(*parsed.discount_range)
+                except HyperparameterError as error:
+                    self.error(f"argument {error}")
             _check_env(self, str(parsed.env), parsed.gym_packages)
             if command == "enjoy":
                 _check_run_exists(self, parsed)

@@ -260,6 +260,37 @@ def test_search_chooses_the_observation_normalization(tmp_path: Path, algo, norm
     eval_env.close()
 
 
+@pytest.mark.parametrize("algo", ["intsac", "ppo"])
+def test_discount_range_is_searched_for_every_algorithm(tmp_path: Path, algo):
+    """--discount-range moves the sampler's one_minus_gamma to [1 - HIGH, 1 - LOW], log-uniform as before."""
+    zoo.register_algorithm()
+    args = argparse.Namespace(n_bins=5, discount_range=(0.8, 0.9))
+    manager = zoo.IntegerExperimentManager(args, algo, "Pendulum-v1", str(tmp_path), n_timesteps=100,
+                                           optimize_hyperparameters=True, verbose=0)
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    extra = {"using_her_replay_buffer": False, "her_kwargs": {}}
+    gammas = []
+    for _ in range(20):
+        trial = study.ask()
+        sampled = manager._sampler()(trial, 1, 1, extra)
+        distribution = trial.distributions["one_minus_gamma"]
+        assert (distribution.low, distribution.high, distribution.log) == (pytest.approx(0.1), pytest.approx(0.2), True)
+        assert sampled["gamma"] == pytest.approx(1 - trial.params["one_minus_gamma"])
+        gammas.append(sampled["gamma"])
+    assert 0.8 <= min(gammas) < 0.83 and 0.87 < max(gammas) <= 0.9  # the whole range, nothing outside it
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["-optimize", "--discount-range", "0.9", "0.8"], "--discount-range 0.9 0.8: expected 0 < LOW < HIGH < 1"),
+    (["--discount-range", "0.8", "0.9"], "--discount-range: only with -optimize"),
+])  # fmt: skip
+def test_discount_range_is_checked(tmp_path: Path, extra: list[str], expected: str):
+    result = train("intsac", "Pendulum-v1", tmp_path / "logs", *extra)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert expected in result.stderr
+    assert not (tmp_path / "logs").exists()
+
+
 def _rl_zoo3_trial_values(sampler) -> dict:
     """Values for every parameter ``sampler`` asks, drawn by a seeded study."""
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
