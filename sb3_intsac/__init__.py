@@ -8,10 +8,11 @@ from sb3_intsac.policies import IntegerCnnPolicy, IntegerMultiInputPolicy, Integ
 from sb3_intsac.spaces import IntegerBox, MixedBox
 from sb3_intsac.tqc import IntegerTQC, IntegerTQCCnnPolicy, IntegerTQCMultiInputPolicy, IntegerTQCPolicy, MixedTQCPolicy
 from sb3_intsac.version import __version__
-from sb3_intsac.wrappers import Discretize, MixedToBox, MultiDiscreteToBox, VecMixedToBox, VecMultiDiscreteToBox
+from sb3_intsac.wrappers import Discretize, FiniteHorizon, MixedToBox, MultiDiscreteToBox, VecMixedToBox, VecMultiDiscreteToBox
 
 __all__ = [
     "Discretize",
+    "FiniteHorizon",
     "IntegerBox",
     "IntegerCnnPolicy",
     "IntegerCrossQ",

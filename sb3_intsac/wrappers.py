@@ -6,6 +6,9 @@
 - :class:`MixedToBox` / :class:`VecMixedToBox`: a ``Tuple``/``Dict`` env of integer and continuous entries seen
   through one :class:`~sb3_intsac.spaces.MixedBox` (integers first, then continuous values).
 
+- :class:`FiniteHorizon`: an episode of fixed length as a finite-horizon problem (the time in the observation, the
+  end a terminal state), for tasks whose episodes are the unit of the objective, such as PowerGym's days.
+
 ``MultiDiscreteToBox(Discretize(env, 17))`` is the reference experiments' d17 setting; ``Discretize(env, 17)`` alone
 is the same grid for algorithms that take ``MultiDiscrete`` actions (PPO).
 """
@@ -15,6 +18,7 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.wrappers import TimeAwareObservation
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
@@ -137,6 +141,34 @@ class Discretize(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         low, high = box.low.astype(np.float64), box.high.astype(np.float64)
         value = low + (high - low) * (a_int / (self.n_bins - 1))
         return np.clip(value, low, high).astype(box.dtype)
+
+
+class FiniteHorizon(TimeAwareObservation):
+    """
+    An episode of fixed length ``T`` as a finite-horizon problem: the observation ends with the time ``t / T``
+    (gymnasium's ``TimeAwareObservation``, normalized and flattened) and the end of the episode at ``t = T``
+    is a terminal state (``terminated=True, truncated=False``) instead of a time limit.
+
+    With the env's time limit (PowerGym's day: ``truncated`` at ``t = 24``) SB3 bootstraps across the end:
+    the target of the last step is ``r + gamma * Q(s_T, .)``, so a value learned by bootstrapping carries the
+    return of every later episode, which no action of this one changes. When each episode is the unit of the
+    objective (a PowerGym day is scored alone and the next starts from its own reset), the terminal end makes
+    ``Q`` the return of the rest of the episode, and the time makes that a function of the observation. The
+    rewards are unchanged. A truncation before ``t = T`` (another time limit) stays a truncation.
+
+    :param env: an env whose spec gives ``max_episode_steps`` (or wrapped in a ``TimeLimit``), a ``Box`` or
+        ``Dict`` observation space
+    """
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)  # first: FiniteHorizon(env) rebuilds it, not the parent's args
+        super().__init__(env, flatten=True, normalize_time=True)
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        obs, reward, terminated, truncated, info = super().step(action)
+        if truncated and self.timesteps >= self.max_timesteps:
+            terminated, truncated = True, False
+        return obs, reward, terminated, truncated, info
 
 
 # ---------------------------------------------------------------------------------------------------------------

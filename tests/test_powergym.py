@@ -535,6 +535,24 @@ def test_integer_sac_trains_on_13bus(data_dir, kind):
     assert env.action_space.contains(np.asarray(action))
 
 
+@pytest.mark.parametrize("finite_horizon", [False, True])
+def test_the_day_end_is_a_time_limit_unless_finite_horizon(data_dir, finite_horizon):
+    """SB3's buffer: the day's end is a timeout (bootstrapped) as upstream has it, a terminal state with FiniteHorizon."""
+    from sb3_intsac import FiniteHorizon, IntegerSAC
+
+    env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
+    env = FiniteHorizon(env) if finite_horizon else env
+    model = IntegerSAC("MlpPolicy", env, learning_starts=100, buffer_size=100, policy_kwargs={"net_arch": [32]}, seed=0)
+    model.learn(48)
+    buffer = model.replay_buffer
+    ends = np.flatnonzero(buffer.dones[:48, 0])
+    assert ends.tolist() == [23, 47]
+    assert buffer.timeouts[ends, 0].tolist() == ([0, 0] if finite_horizon else [1, 1])
+    hours = buffer.observations[:48, 0, -1]  # the time t/24 of each stored state, with FiniteHorizon
+    if finite_horizon:
+        assert np.allclose(hours, np.tile(np.arange(24) / 24, 2)) and np.allclose(buffer.next_observations[ends, 0, -1], 1)
+
+
 def test_tap_rate_limit_masks_and_cuts_tap_moves(data_dir):
     """max_tap_change=k: action_masks() gives the taps within k of the current one; a larger move is cut to k."""
     from sb3_intsac.masks import check_mask

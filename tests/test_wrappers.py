@@ -159,3 +159,31 @@ def test_vec_wrapper_takes_the_envs_own_integer_actions_too():
     with pytest.raises(ValueError, match="not actions of the env's space"):
         venv.step(np.array([[2, 0]], dtype=np.int64))  # 2 is not in 10..12
     assert len(inner.received) == 2
+
+
+def test_finite_horizon_observes_the_time_and_ends_in_a_terminal_state():
+    from sb3_intsac import FiniteHorizon
+
+    env, twin = FiniteHorizon(gym.make("Pendulum-v1")), gym.make("Pendulum-v1")
+    assert env.observation_space.shape == (4,) and env.max_timesteps == 200
+    obs, _ = env.reset(seed=0)
+    twin_obs, _ = twin.reset(seed=0)
+    assert obs[-1] == 0 and np.array_equal(obs[:3], twin_obs)
+    env.action_space.seed(0)
+    for t in range(1, 201):
+        action = env.action_space.sample()
+        obs, reward, terminated, truncated, _ = env.step(action)
+        twin_obs, twin_reward, _, twin_truncated, _ = twin.step(action)
+        assert obs[-1] == pytest.approx(t / 200) and np.array_equal(obs[:3], twin_obs) and reward == twin_reward
+        # the time limit's end is the episode's terminal state; before it, neither
+        assert (terminated, truncated) == ((True, False) if t == 200 else (False, False)) and twin_truncated == (t == 200)
+    obs, _ = env.reset(seed=1)
+    assert obs[-1] == 0  # the clock starts again
+    gym_check_env(FiniteHorizon(gym.make("Pendulum-v1")), skip_render_check=True)
+
+
+def test_finite_horizon_needs_a_time_limit():
+    from sb3_intsac import FiniteHorizon
+
+    with pytest.raises(ValueError, match="TimeLimit"):
+        FiniteHorizon(gym.make("Pendulum-v1").unwrapped)
