@@ -16,6 +16,11 @@ the same name) instead of rl_zoo3's 0.97..0.9999, which is made for long episode
 discount near 1 makes the critic's target mostly the value of later days, which no action changes
 (docs/benchmarks.md, "Why integer SAC loses on 123Bus"). Give such a study its own ``--storage-dir``.
 
+``--params KEY=VALUE ...`` fixes keys in every trial of every study (the launcher's ``-params``, as
+``benchmarks.compare --params``), for every algorithm alike, and the written entries carry them: ``--params
+env_wrapper=sb3_intsac.wrappers.FiniteHorizon`` tunes PowerGym as a finite-horizon problem (the hour in the
+observation, the day's end a terminal state). An entry is written only with the ``--params`` its study ran with.
+
 ``--workers N`` runs N optimizing processes on one study at once (Optuna's own distributed mode over the
 journal; rl_zoo3 counts running trials, so the study still ends with ``--trials`` trials). Worker ``i`` seeds
 its sampler with ``--seed + i``, so the workers' first random trials differ; the trials themselves are never
@@ -35,6 +40,7 @@ from typing import Any
 
 from benchmarks._lifetime import preexec_exit_with_parent
 from benchmarks._results import atomic_path, write_text_atomic
+from benchmarks.compare import env_kwarg
 
 DEFAULT_STORAGE_DIR = Path("logs") / "tuning"
 
@@ -64,7 +70,25 @@ def optimize_command(args: argparse.Namespace, env_id: str, algo: str, worker: i
         "--study-name", study_name(env_id, algo), "--seed", str(args.seed + worker), "--num-threads", "1",
         "--no-optim-plots", "-f", str(args.storage_dir / "runs"), *env_kwargs_arguments(env_id),
         *(["--discount-range", *map(str, args.discount_range)] if args.discount_range else []),
+        *(["-params", *launcher_params(args.params)] if args.params else []),  # last: rl_zoo3's takes every item
     ]
+
+
+def launcher_params(params: list[tuple[str, Any]]) -> list[str]:
+    """The tuner's ``--params`` as the launcher's ``-params`` items (rl_zoo3's ``KEY:VALUE``, VALUE Python)."""
+    return [f"{key}:{value!r}" for key, value in params]
+
+
+def check_study_params(study: Any, name: str, params: list[tuple[str, Any]]) -> None:
+    """
+    :raise ValueError: unless the study's trials ran with these ``--params`` (rl_zoo3 records each study's
+        command): an entry written with other ones would not be the entry the trials scored
+    """
+    command = str(study.user_attrs.get("command", ""))
+    expected = " -params " + " ".join(launcher_params(params))
+    if (expected not in command) if params else (" -params " in command):
+        given = " ".join(f"{key}={value!r}" for key, value in params) or "none"
+        raise ValueError(f"study {name} was not run with these --params ({given}); its command: {command}")
 
 
 def _open_study(storage_path: Path, name: str):
@@ -129,14 +153,15 @@ def python_source(value: Any) -> str:
     raise TypeError(f"cannot write {value!r} into a YAML policy_kwargs string")
 
 
-def tuned_entry(storage_path: Path, name: str, algo: str) -> dict[str, Any]:
+def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str, Any]] | None = None) -> dict[str, Any]:
     """
     The best complete trial of a study as a YAML entry of the launcher: the study's ``n_timesteps`` and
-    ``policy``, the algorithm's converter (rl_zoo3's ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses)
-    applied to the trial's parameters, ``policy_kwargs`` as the string rl_zoo3 evaluates, and ``normalize``
-    where the trial normalized.
+    ``policy``, the tuner's ``--params`` (fixed in every trial), the algorithm's converter (rl_zoo3's
+    ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses) applied to the trial's parameters, ``policy_kwargs``
+    as the string rl_zoo3 evaluates, and ``normalize`` where the trial normalized.
 
-    :raises ValueError: when the study has no complete trial
+    :param params: the tuner's ``--params`` (checked against the study's command, :func:`check_study_params`)
+    :raises ValueError: when the study has no complete trial, or ran with other ``--params``
     """
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
 
@@ -146,13 +171,14 @@ def tuned_entry(storage_path: Path, name: str, algo: str) -> dict[str, Any]:
     study, _ = _open_study(storage_path, name)
     if not any(trial.state.name == "COMPLETE" for trial in study.trials):
         raise ValueError(f"study {name} in {storage_path} has no complete trial")
-    params = dict(study.best_trial.params)
-    normalize = params.pop("normalize", False)
+    check_study_params(study, name, params or [])
+    fixed, sampled = params, dict(study.best_trial.params)
+    normalize = sampled.pop("normalize", False)
     # rl_zoo3 keeps the study's own entry (the keys that were not tuned) as strings in the study's attributes
     untuned = {key: study.user_attrs[key] for key in ("n_timesteps", "policy") if key in study.user_attrs}
     if "policy" not in untuned:
         raise ValueError(f"study {name} in {storage_path} does not record its entry's policy (not made by rl_zoo3?)")
-    entry = {**untuned, **HYPERPARAMS_CONVERTER[algo](params)}
+    entry = {**untuned, **dict(fixed or []), **HYPERPARAMS_CONVERTER[algo](sampled)}
     if "n_timesteps" in entry:
         entry["n_timesteps"] = float(entry["n_timesteps"])
     if "policy_kwargs" in entry:
@@ -162,7 +188,8 @@ def tuned_entry(storage_path: Path, name: str, algo: str) -> dict[str, Any]:
     return entry
 
 
-def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str) -> Path:
+def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str,
+                params: list[tuple[str, Any]] | None = None) -> Path:
     """Write ``<out>/<name>.yml``: ``{env_id: tuned_entry(...)}`` under a comment naming the study and trial."""
     import yaml
 
@@ -172,11 +199,12 @@ def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     header = (f"# {name}: trial {best.number}, validation return {best.value:.3f}, "
               f"the best of {finished} finished trials\n")
     path = out / f"{name}.yml"
-    write_text_atomic(path, header + yaml.safe_dump({env_id: tuned_entry(storage_path, name, algo)}, sort_keys=False))
+    write_text_atomic(path, header + yaml.safe_dump({env_id: tuned_entry(storage_path, name, algo, params)}, sort_keys=False))
     return path
 
 
-def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str) -> dict[str, Any]:
+def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str,
+                params: list[tuple[str, Any]] | None = None) -> dict[str, Any]:
     """Write ``<out>/<name>.csv`` (and ``.yml``, see :func:`write_entry`); return the study's summary."""
     import pandas as pd
 
@@ -185,7 +213,7 @@ def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     with atomic_path(out / f"{name}.csv") as temporary:
         pd.DataFrame(rows).to_csv(temporary, index=False)
     if any(row["state"] == "COMPLETE" for row in rows):
-        write_entry(out, storage_path, name, env_id, algo)
+        write_entry(out, storage_path, name, env_id, algo, params)
     complete = [row for row in rows if row["state"] == "COMPLETE"]
     best = max(complete, key=lambda row: row["value"]) if complete else None
     return dict(name=name, finished=len(rows), complete=len(complete), best=best,
@@ -227,6 +255,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--discount-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
                         help="search the discount over [LOW, HIGH] for every algorithm (the launcher's "
                         "--discount-range; default: the samplers' 0.97..0.9999)")
+    parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
+                        help="keys fixed in every trial of every study, as benchmarks.compare's --params (the "
+                        "launcher's -params), e.g. env_wrapper=sb3_intsac.wrappers.FiniteHorizon")
     parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
                         help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
     parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")
@@ -271,7 +302,7 @@ def main(argv: list[str] | None = None) -> None:
                 if any(codes):
                     print(f"error: study {name} failed (exit codes {codes}); re-run to continue it", file=sys.stderr)
                     sys.exit(1)
-            summaries.append(write_study(args.out, storage_path, name, env_id, algo))
+            summaries.append(write_study(args.out, storage_path, name, env_id, algo, args.params))
             write_summary(args.out, summaries, command)
             best = summaries[-1]["best"]
             print(f"{name}: {summaries[-1]['finished']} trials, best validation return "

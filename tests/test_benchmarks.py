@@ -719,6 +719,39 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
         tune.python_source(dict(features_extractor_class=object))
 
 
+def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_env):
+    import optuna
+
+    from benchmarks import tune
+
+    args = tune.parse_args(["--envs", "PowerGym-13Bus-v0", "--params", "env_wrapper=sb3_intsac.wrappers.FiniteHorizon",
+                            "--discount-range", "0.8", "0.9999", "--storage-dir", str(tmp_path), "--out", str(tmp_path)])
+    command = tune.optimize_command(args, "PowerGym-13Bus-v0", "ppo")
+    assert command[-2:] == ["-params", "env_wrapper:'sb3_intsac.wrappers.FiniteHorizon'"]  # rl_zoo3's syntax, last
+    assert command[command.index("--discount-range") + 1:][:2] == ["0.8", "0.9999"]
+
+    path = tmp_path / "ppo-PowerGym-13Bus-v0.log"
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
+    study = optuna.create_study(study_name="ppo-PowerGym-13Bus-v0", storage=storage, direction="maximize",
+                                sampler=optuna.samplers.RandomSampler(seed=0))
+    for key, value in dict(n_timesteps="100000.0", policy="MlpPolicy", command=" ".join(command)).items():
+        study.set_user_attr(key, value)  # as rl_zoo3 records them
+    trial = study.ask()
+    zoo.HYPERPARAMS_SAMPLER["ppo"](trial, 1, 1, {})
+    study.tell(trial, -7.0)
+    entry = tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "ppo", args.params)
+    assert entry["env_wrapper"] == "sb3_intsac.wrappers.FiniteHorizon" and entry["policy"] == "MlpPolicy"
+    config = tune.write_entry(tmp_path, path, "ppo-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "ppo", args.params)
+    manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=None), "ppo", "PowerGym-13Bus-v0",
+                                           str(tmp_path / "logs"), config=str(config))
+    hyperparams, _ = manager.read_hyperparameters()
+    assert hyperparams["env_wrapper"] == ["sb3_intsac.wrappers.FiniteHorizon"]  # the launcher's list of wrappers
+    # an entry is never written with other --params than its study's trials ran with
+    for other in ([], [("env_wrapper", "sb3_intsac.wrappers.Discretize")]):
+        with pytest.raises(ValueError, match="was not run with these --params"):
+            tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "ppo", other)
+
+
 def test_threads_table_gives_the_ratio_per_condition():
     from benchmarks import threads
 
