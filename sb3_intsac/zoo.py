@@ -115,8 +115,9 @@ def sample_intsac_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     """
     Sampler for IntegerSAC hyperparameters: rl_zoo3's SAC space (learning rate, batch size, gamma, tau,
     train_freq, net_arch) plus the buffer size, ``learning_starts``, a fixed or automatic entropy coefficient
-    (with the fraction of the maximal entropy to target), the Gumbel-Softmax temperature and the
-    straight-through estimator (plain STGS, ``gumbel_rao_samples=1``, or Gumbel-Rao with 8 samples).
+    (with the fraction of the maximal entropy to target), the Gumbel-Softmax temperature, the
+    straight-through estimator (plain STGS, ``gumbel_rao_samples=1``, or Gumbel-Rao with 8 samples) and the
+    critic's n-step return (SB3's ``n_steps``, :data:`N_STEPS_CHOICES`).
 
     Observation normalization is searched for every algorithm alike, by
     :meth:`IntegerExperimentManager.hyperparameters_optimization` (:data:`NORMALIZE_CHOICES`).
@@ -156,6 +157,10 @@ def sample_intcrossq_params(trial: optuna.Trial, n_actions: int, n_envs: int, ad
     return convert_intsac_params(sampled)
 
 
+# The n-step returns searched for the integer algorithms: 1 is the one-step target of SAC's paper.
+N_STEPS_CHOICES = (1, 2, 4, 8)
+
+
 def _sample_integer(trial: optuna.Trial, tau: bool = True) -> dict[str, Any]:
     """The raw values of the integer algorithms' common space (see :func:`sample_intsac_params`)."""
     sampled = {
@@ -171,6 +176,8 @@ def _sample_integer(trial: optuna.Trial, tau: bool = True) -> dict[str, Any]:
         "ent_coef_mode": trial.suggest_categorical("ent_coef_mode", ["fixed", "auto"]),
         "gumbel_temperature": trial.suggest_float("gumbel_temperature", 0.1, 2.0, log=True),
         "gumbel_rao_samples": trial.suggest_categorical("gumbel_rao_samples", [1, 8]),
+        # n-step returns (SB3's NStepReplayBuffer): the critic's target holds the next n rewards themselves
+        "n_steps": trial.suggest_categorical("n_steps", N_STEPS_CHOICES),
     }
     if sampled["ent_coef_mode"] == "fixed":
         sampled["ent_coef"] = trial.suggest_float("ent_coef", 0.001, 0.3, log=True)

@@ -180,11 +180,11 @@ def test_env_without_entry_uses_default(tmp_path: Path):
     assert "n_bins" not in saved_config(log_folder, "intsac", "CartPole-v1")
 
 
-@pytest.mark.parametrize("ent_coef_mode, gumbel_rao_samples", [("fixed", 1), ("auto", 8)])
-def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples):
+@pytest.mark.parametrize("ent_coef_mode, gumbel_rao_samples, n_steps", [("fixed", 1, 1), ("auto", 8, 4)])
+def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples, n_steps):
     values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
                   learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode=ent_coef_mode, gumbel_temperature=0.5,
-                  gumbel_rao_samples=gumbel_rao_samples, ent_coef=0.02, target_entropy_fraction=0.2)
+                  gumbel_rao_samples=gumbel_rao_samples, n_steps=n_steps, ent_coef=0.02, target_entropy_fraction=0.2)
     kwargs = zoo.sample_intsac_params(optuna.trial.FixedTrial(values), 1, 1, {})
     assert kwargs["policy_kwargs"] == dict(net_arch=[64, 64], gumbel_temperature=0.5,
                                            gumbel_rao_samples=gumbel_rao_samples)
@@ -194,6 +194,8 @@ def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples)
     model = IntegerSAC("MlpPolicy", "Pendulum-v1", **kwargs)
     assert model.actor.action_dist.gumbel_rao_samples == gumbel_rao_samples and model.batch_size == 64
     assert model.learning_starts == 500
+    # an n-step trial trains on SB3's n-step buffer: its discount for a full window is gamma ** n
+    assert model.n_steps == n_steps and (type(model.replay_buffer).__name__ == "NStepReplayBuffer") == (n_steps > 1)
 
 
 @pytest.mark.parametrize("algo", ["inttqc", "intcrossq"])
@@ -221,12 +223,12 @@ def test_the_families_search_spaces_reach_the_constructor(algo: str):
     values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
                   learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode="auto", gumbel_temperature=0.5,
                   gumbel_rao_samples=1, target_entropy_fraction=0.2, n_quantiles=10,
-                  top_quantiles_to_drop_per_net=3, policy_delay=1)
+                  top_quantiles_to_drop_per_net=3, policy_delay=1, n_steps=2)
     kwargs = zoo.SAMPLERS[algo](optuna.trial.FixedTrial(values), 1, 1, {})
     kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
     model = ALGO_CLASSES[algo]("MlpPolicy", "Pendulum-v1", **kwargs)
     assert model.batch_size == 64 and model.learning_starts == 500 and model.gradient_steps == 4
-    assert model.actor.action_dist.gumbel_temperature == 0.5
+    assert model.actor.action_dist.gumbel_temperature == 0.5 and model.replay_buffer.n_steps == 2
     if algo == "inttqc":
         assert model.top_quantiles_to_drop_per_net == 3 and model.critic.n_quantiles == 10
         assert model.tau == 0.01
