@@ -77,22 +77,29 @@ PowerGym-13Bus-v0: &powergym-13bus
 PowerGym-34Bus-v0:
   <<: *powergym-13bus
 
-# 123Bus: tuned, the best of 20 trials of 1e4 steps (trial 2, -63.13 on the validation days; PPO's best of the
-# same budget: -12.06), docs/benchmarks/tuning/intsac-PowerGym-123Bus-v0.yml, the command above with
-# --envs PowerGym-123Bus-v0 --workers 2.
+# 123Bus: tuned, the best of its two studies of the same budget as PPO's (20 trials of 1e4 steps, validation
+# days): trial 19 of the finite-horizon study, -16.086 (its first study's best, docs/benchmarks/tuning: -63.13).
+# That study searched the discount over 0.8..0.9999 and the n-step return, with the day's end a terminal state
+# and the hour in the observation (FiniteHorizon), docs/benchmarks/tuning-finite/intsac-PowerGym-123Bus-v0.yml:
+#   python -m benchmarks.tune --envs PowerGym-123Bus-v0 --algos intsac ppo --trials 20 --timesteps 10000 \
+#       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 2 \
+#       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
 PowerGym-123Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
-  learning_rate: 0.0010389573679608995
+  env_wrapper: sb3_intsac.wrappers.FiniteHorizon
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  learning_rate: 0.0009791919250886954
   buffer_size: 1000000
-  train_freq: 9
-  gradient_steps: 9
-  learning_starts: 2000
-  tau: 0.010343357015901954
-  ent_coef: 0.00495100965782754
-  gamma: 0.9948123930144287
-  batch_size: 1024
-  policy_kwargs: "dict(net_arch=[64, 64], gumbel_temperature=0.9461505688650247, gumbel_rao_samples=1)"
+  train_freq: 5
+  gradient_steps: 5
+  learning_starts: 500
+  tau: 0.07293288678329152
+  n_steps: 1
+  ent_coef: 0.027615139462613583
+  gamma: 0.995164719629538
+  batch_size: 256
+  policy_kwargs: "dict(net_arch=[256, 256], gumbel_temperature=0.5572716906130033, gumbel_rao_samples=1)"
 
 # 8500Node: not tuned (no study; so is ppo.yml's): SB3's SAC defaults (ent_coef 'auto': target_entropy_fraction
 # of the maximal entropy) with a 1e5-step budget. 8573 observations: SB3's default buffer of 1e6 transitions
