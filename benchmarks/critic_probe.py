@@ -62,7 +62,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
     args = parser.parse_args(argv)
 
-    import gymnasium as gym
     import torch as th
 
     from sb3_intsac import zoo
@@ -104,7 +103,7 @@ def main(argv: list[str] | None = None) -> None:
         largest_entropy_bonus=alpha * maximal / (1 - model.gamma),
     )
 
-    env = gym.make(args.env, **dict(run["eval_env_kwargs"]))
+    env = policy_day.evaluation_env(result)  # with the entry's env wrappers: the model's own observation
     if has_action_masks(env):
         print(f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
               "every integer, which a mask forbids", file=sys.stderr)

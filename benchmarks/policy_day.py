@@ -89,6 +89,31 @@ def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]
     return model, statistics
 
 
+def evaluation_env(result: dict[str, Any], **env_kwargs: Any) -> Any:
+    """
+    The env a run was evaluated on: ``gym.make`` with the run's evaluation env kwargs (updated by
+    ``env_kwargs``), the env wrappers of its entry (``env_wrapper`` of its ``config.yml``, e.g.
+    :class:`~sb3_intsac.FiniteHorizon`, whose hour is part of the model's observation) and the mask observation
+    where the env has invalid-action masks.
+
+    :param result: a result file's content (``run`` and ``hyperparams``)
+    :param env_kwargs: keys that replace the run's evaluation env kwargs (e.g. ``dss_control=True``)
+    :return: the env, not reset
+    """
+    import gymnasium as gym
+    from rl_zoo3.utils import get_wrapper_class
+
+    from sb3_intsac.masks import ActionMaskObservation, has_action_masks, is_masked_space
+
+    env = gym.make(result["run"]["env"], **{**result["run"]["eval_env_kwargs"], **env_kwargs})
+    wrapper = get_wrapper_class(result.get("hyperparams", {}))
+    if wrapper is not None:
+        env = wrapper(env)
+    if has_action_masks(env) and not is_masked_space(env.observation_space):  # a config.yml that does not list it
+        env = ActionMaskObservation(env)
+    return env
+
+
 def run_day(env: Any, day: int, act: Any) -> tuple[list[dict[str, Any]], float]:
     """
     One episode on load profile ``day``.
@@ -181,11 +206,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV "
                                                  "of the same name goes beside it")
     args = parser.parse_args(argv)
-    import gymnasium as gym
-
     from sb3_intsac import zoo
     from sb3_intsac.envs.powergym.env import profile_split
-    from sb3_intsac.masks import ActionMaskObservation, has_action_masks
 
     zoo.import_env_packages()
     try:
@@ -194,10 +216,7 @@ def main(argv: list[str] | None = None) -> None:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
-    env_kwargs = dict(result["run"]["eval_env_kwargs"])
-    env = gym.make(args.env, **env_kwargs)
-    if has_action_masks(env):  # the model takes the masked observation it was trained and evaluated on
-        env = ActionMaskObservation(env)
+    env = evaluation_env(result)  # the observation the model was trained and evaluated on
     day = args.day if args.day is not None else int(profile_split(env.unwrapped.num_profiles, "test")[0])
     model.set_random_seed(result["run"]["seed"])
 
@@ -208,7 +227,7 @@ def main(argv: list[str] | None = None) -> None:
 
     policy, policy_return = run_day(env, day, act)
     env.close()
-    controlled = gym.make(args.env, **{**env_kwargs, "dss_control": True})
+    controlled = evaluation_env(result, dss_control=True)
     controllers, controllers_return = run_day(controlled, day, lambda obs: None)
     controlled.close()
     run = result["run"]

@@ -372,6 +372,27 @@ def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_d
     assert "| dimension | n | policy | true best | critic best |" in result.stdout
 
 
+@pytest.mark.parametrize("env_kwargs, hyperparams, extra, masked", [
+    ({}, {}, 0, False),
+    ({}, {"env_wrapper": "sb3_intsac.wrappers.FiniteHorizon"}, 1, False),  # the hour of a finite-horizon entry
+    ({"max_tap_change": 2}, {}, 0, True),  # masks even where the config.yml does not list their wrapper
+])
+def test_the_figures_run_a_day_in_the_runs_own_env(powergym_data_env, env_kwargs, hyperparams, extra, masked):
+    from benchmarks.policy_day import evaluation_env
+    from sb3_intsac import zoo
+    from sb3_intsac.masks import is_masked_space
+
+    zoo.import_env_packages()
+    result = {"run": {"env": "PowerGym-13Bus-v0", "eval_env_kwargs": {"load_profiles": "test", **env_kwargs}},
+              "hyperparams": hyperparams}
+    env, plain = evaluation_env(result), evaluation_env({"run": result["run"]}, max_tap_change=None)
+    assert is_masked_space(env.observation_space) == masked
+    if not masked:
+        assert env.observation_space.shape[0] == plain.observation_space.shape[0] + extra
+        assert env.reset(options={"load_profile": 1})[0].shape == env.observation_space.shape
+    assert evaluation_env(result, dss_control=True).unwrapped.dss_control  # the controllers' day, the same env
+
+
 def test_policy_day_figure_of_a_trained_powergym_run(tmp_path, data_dir):
     # A run with the tap-rate limit: its model was trained with masks, and the day is run in the same settings
     out = tmp_path / "pg"
