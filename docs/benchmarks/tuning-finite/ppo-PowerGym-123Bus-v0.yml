@@ -1,4 +1,4 @@
-# ppo-PowerGym-123Bus-v0: trial 3, validation return -11.642, the best of 6 finished trials
+# ppo-PowerGym-123Bus-v0: trial 3, validation return -11.642, the best of 10 finished trials
 PowerGym-123Bus-v0:
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
