@@ -103,13 +103,13 @@ def evaluation_env(result: dict[str, Any], **env_kwargs: Any) -> Any:
     import gymnasium as gym
     from rl_zoo3.utils import get_wrapper_class
 
-    from sb3_intsac.masks import ActionMaskObservation, has_action_masks, is_masked_space
+    from sb3_intsac.masks import ActionMaskObservation, needs_mask_observation
 
     env = gym.make(result["run"]["env"], **{**result["run"]["eval_env_kwargs"], **env_kwargs})
     wrapper = get_wrapper_class(result.get("hyperparams", {}))
     if wrapper is not None:
         env = wrapper(env)
-    if has_action_masks(env) and not is_masked_space(env.observation_space):  # a config.yml that does not list it
+    if needs_mask_observation(env):  # a config.yml that does not list it
         env = ActionMaskObservation(env)
     return env
 

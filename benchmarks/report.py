@@ -238,8 +238,9 @@ def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: st
     import matplotlib.pyplot as plt
 
     n_columns = min(len(envs), 4)
-    n_rows = -(-len(envs) // n_columns)  # a single panel gets the width of its title
-    figure, axes = plt.subplots(n_rows, n_columns, figsize=(max(4.2 * n_columns, 6.0), 3.4 * n_rows), squeeze=False)
+    n_rows = -(-len(envs) // n_columns)
+    width = max(4.2 * n_columns, 6.0)  # a single panel still has room for the figure's title
+    figure, axes = plt.subplots(n_rows, n_columns, figsize=(width, 3.4 * n_rows), squeeze=False)
     for axis, (env, algos) in zip(axes.flat, envs.items()):
         learned_steps = [p["timesteps"] for g in algos.values() for r in g for p in r["curve"] if len(r["curve"]) > 1]
         for algo, group in algos.items():

@@ -22,6 +22,7 @@ from sb3_intsac.masks import (
     has_action_masks,
     is_masked_space,
     masked_observation,
+    needs_mask_observation,
 )
 from sb3_intsac.policies import IntegerPolicyMixin
 from sb3_intsac.spaces import MixedBox, MixedLayout, check_finite, check_finite_box, grid_index, grid_value
@@ -164,7 +165,7 @@ class IntegerActionsMixin:
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
-        if has_action_masks(env) and not is_masked_space(env.observation_space):
+        if needs_mask_observation(env):
             if isinstance(env, VecEnv):
                 raise TypeError(
                     "a VecEnv whose envs have action_masks(): wrap each env with sb3_intsac.masks.ActionMaskObservation "

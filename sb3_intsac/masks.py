@@ -64,6 +64,11 @@ def is_masked_space(space: spaces.Space) -> bool:
     return isinstance(space, spaces.Dict) and MASK_KEY in space.spaces
 
 
+def needs_mask_observation(env: Any) -> bool:
+    """Whether the env has action masks that its observation does not carry yet: it wants :class:`ActionMaskObservation`."""
+    return has_action_masks(env) and not is_masked_space(env.observation_space)
+
+
 class ActionMaskObservation(gym.Wrapper):
     """
     The env's observation with its action mask: a ``Dict`` with the mask under :data:`MASK_KEY` (``MultiBinary``)

@@ -37,7 +37,7 @@ from rl_zoo3.utils import ALGOS, get_wrapper_class
 
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
 from sb3_intsac.family import INTEGER_ALGORITHMS
-from sb3_intsac.masks import has_action_masks, is_masked_space
+from sb3_intsac.masks import needs_mask_observation
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
@@ -387,7 +387,7 @@ class IntegerExperimentManager(ExperimentManager):
             return  # a reused config.yml lists it already
         env = self._probe_env(hyperparams)
         try:
-            masked = has_action_masks(env) and not is_masked_space(env.observation_space)
+            masked = needs_mask_observation(env)
         finally:
             env.close()
         if masked:
