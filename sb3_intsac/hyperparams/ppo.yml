@@ -83,8 +83,8 @@ ReacherBulletEnv-v0:
 # PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions already, nothing to
 # discretize; one episode is one day of 24 steps. Upstream PowerGym (siemens/powergym) ships no training
 # script or hyperparameters.
-# 13Bus and 123Bus: tuned, each the best of 20 trials of 1e4 steps on the validation days (intsac had the same
-# budget), written by the studies (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml):
+# 13Bus: tuned, the best of 20 trials of 1e4 steps on the validation days (intsac had the same budget), written
+# by the study (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml; the same command ran 123Bus's first study):
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo --trials 20 \
 #       --timesteps 10000 --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
 # 34Bus, not tuned itself, takes 13Bus's entry (so does intsac.yml's).
@@ -108,20 +108,29 @@ PowerGym-13Bus-v0: &powergym-13bus
 PowerGym-34Bus-v0:
   <<: *powergym-13bus
 
-# 123Bus trial 5 (-12.061)
+# 123Bus: tuned, the best of its two studies of the same budget as intsac's (20 trials of 1e4 steps, validation
+# days): trial 13 of the finite-horizon study, -8.066 (its first study's best,
+# trial 5 of docs/benchmarks/tuning with the command above: -12.061).
+# That study searched the discount over 0.8..0.9999, with the day's end a terminal state and the hour in the
+# observation (FiniteHorizon), docs/benchmarks/tuning-finite/ppo-PowerGym-123Bus-v0.yml:
+#   python -m benchmarks.tune --envs PowerGym-123Bus-v0 --algos intsac ppo --trials 20 --timesteps 10000 \
+#       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 2 \
+#       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
+# As for 13Bus, the trial's batch_size of 64 is more than a rollout of n_steps 32: batch_size 32 is the same update.
 PowerGym-123Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
-  n_steps: 4096
+  env_wrapper: sb3_intsac.wrappers.FiniteHorizon
+  n_steps: 32
   batch_size: 32
-  n_epochs: 10
-  gamma: 0.9992941724281473
-  gae_lambda: 0.9891882327719905
-  learning_rate: 0.0003864526132219768
-  ent_coef: 0.00021443710576235598
+  n_epochs: 5
+  gamma: 0.8477759546811287
+  gae_lambda: 0.9996009894629158
+  learning_rate: 8.213077198009377e-05
+  ent_coef: 0.0003446257349036663
   clip_range: 0.4
-  max_grad_norm: 0.8219420783066405
-  policy_kwargs: "dict(net_arch=dict(pi=[64], vf=[64]), activation_fn=nn.ReLU)"
+  max_grad_norm: 1.6074622028494616
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), activation_fn=nn.Tanh)"
 
 # Not tuned: SB3's PPO defaults with a 1e5-step budget, the same budget as intsac.yml.
 PowerGym-8500Node-v0:
