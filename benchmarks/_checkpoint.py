@@ -14,11 +14,16 @@ folder holding
   steps at which the run was resumed before, the wall-clock seconds trained so far, and the SHA-256 of every
   other file.
 
-A checkpoint is written into a temporary folder that is renamed into place once complete, so a kill leaves
-either the whole checkpoint or none. The two newest are kept: when the newest cannot be read (a file missing,
-a hash that does not match, another run's), the run falls back to the one before, and says so.
+A checkpoint is written into a temporary folder that is renamed into place once complete, so a kill leaves either
+the whole checkpoint or none. While a process trains the run it holds the run's folder (:func:`claim`: an exclusive
+lock on ``<run folder>/lock``), so two runners on the same checkpoint folder (two sweeps on one ``--out``, or on
+two ``--out`` with one ``--checkpoint-dir``) never train the same run side by side, each writing its checkpoints
+over the other's: the second one leaves the run to the first and says so. The two newest are kept: when the newest
+cannot be read (a file missing, a hash that does not match, another run's), the run falls back to the one before,
+and says so.
 """
 
+import contextlib
 import hashlib
 import json
 import os
@@ -26,15 +31,22 @@ import pickle
 import random
 import shutil
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+try:
+    import fcntl
+except ImportError:  # Windows: no advisory locks, so no claim (see :func:`claim`)
+    fcntl = None  # type: ignore[assignment]
 
 import numpy as np
 
 from sb3_intsac.cache import user_cache_dir
 
 STATE_FILE = "state.json"
+LOCK_FILE = "lock"  # held by the process training the run; holds its pid
 KEEP = 2  # checkpoints kept per run: the newest and the one before, to fall back to
 DEFAULT_EVERY = 10_000
 
@@ -62,6 +74,44 @@ def run_checkpoint_dir(root: Path, spec: dict[str, Any]) -> Path:
 
 class InvalidCheckpoint(ValueError):
     """A checkpoint folder that is incomplete, corrupt, or of another run."""
+
+
+class RunInProgress(RuntimeError):
+    """Another process holds the run's checkpoint folder: it is training the run now."""
+
+
+@contextlib.contextmanager
+def claim(run_dir: Path) -> Iterator[None]:
+    """
+    Hold a run's checkpoint folder for as long as the block runs.
+
+    An exclusive, non-blocking ``flock`` on ``run_dir / LOCK_FILE``, which holds the holder's pid. The kernel
+    releases it when the holder ends, however it ends (a SIGKILL, the end of a session), so a stale lock never
+    keeps a run from being resumed. Where ``fcntl`` does not exist (Windows) nothing is held.
+
+    :param run_dir: the run's checkpoint folder (:func:`run_checkpoint_dir`); created if missing
+    :raise RunInProgress: another process holds it, naming that process's pid
+    """
+    if fcntl is None:
+        yield
+        return
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / LOCK_FILE, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise RunInProgress(f"another process (pid {holder}) is training this run, from {run_dir}; "
+                                "it is left to that process") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 @dataclass

@@ -6,14 +6,16 @@ the same hyperparameter files, ``--n-bins`` logic, wrappers, normalization and s
 ``python -m sb3_intsac.train``), trains for ``--timesteps`` env steps and evaluates the deterministic policy on
 a separate eval env every ``--eval-freq`` steps (SB3's ``EvalCallback``) and once more at the end. Each run's
 curve (timesteps, mean return, std, wall time), its full configuration, the versions and the seed go to its own
-JSON file, written atomically. Re-running the same command skips finished runs and redoes unfinished, corrupt
-or half-written ones. Every ``--checkpoint-every`` env steps (and at its end) a run saves its state
-(``benchmarks._checkpoint``: model and optimizers, replay buffer, ``VecNormalize`` statistics, random states,
-the curve so far) under ``--checkpoint-dir``; re-running the command continues an unfinished run from its last
-checkpoint ("resuming ... at 180000/300000 steps"), so a killed sweep loses at most the steps since each run's
-last checkpoint, and a larger ``--timesteps`` extends finished runs from their final checkpoint. The result file
-records where a run was resumed (``resumed_from``). At the end the report (``benchmarks.report``: figure,
-table, CSV) is written into the results folder and the table printed.
+JSON file, written atomically. Re-running the same command skips finished runs and redoes unfinished, corrupt or
+half-written ones. Every ``--checkpoint-every`` env steps (and at its end) a run saves its state
+(``benchmarks._checkpoint``: model and optimizers, replay buffer, ``VecNormalize`` statistics, random states, the
+curve so far) under ``--checkpoint-dir``; re-running the command continues an unfinished run from its last
+checkpoint ("resuming ... at 180000/300000 steps"), so a killed sweep loses at most the steps since each run's last
+checkpoint, and a larger ``--timesteps`` extends finished runs from their final checkpoint. The result file records
+where a run was resumed (``resumed_from``). A run that another runner is training (on the same
+``--checkpoint-dir``) is left to it: this runner skips it, says so, and counts it neither finished nor failed. At
+the end the report (``benchmarks.report``: figure, table, CSV) is written into the results folder and the table
+printed.
 
     python -m benchmarks.compare --preset quick --seeds 5 --out results/quick
     python -m benchmarks.compare --preset powergym --envs PowerGym-13Bus-v0 --seeds 3 --timesteps 20000
@@ -109,7 +111,9 @@ def run_one(run: Run) -> dict[str, Any]:
     if run.algo in BASELINES:
         curve, hyperparams = _evaluate_baseline(run, start, label), {}
     else:
-        curve, hyperparams, resumed_from, earlier = _train(run, start, label)
+        claim = _checkpoint.claim(Path(run.checkpoint["run_dir"])) if run.checkpoint else contextlib.nullcontext()
+        with claim:  # no other process trains this run beside this one (RunInProgress)
+            curve, hyperparams, resumed_from, earlier = _train(run, start, label)
         start -= earlier  # a resumed run's wall-clock time counts its earlier legs (up to their checkpoint)
     return dict(
         curve=curve,
@@ -567,13 +571,17 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
             run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
           f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
-    failed = 0
+    failed = busy = 0
     if todo:
         execute: Callable[..., Iterator] = (
             (lambda: execute_ray(todo, args.ray_address, args.workers)) if args.ray_address
             else (lambda: execute_local(todo, args.workers)))
         start = time.time()
         for count, (run, output, error) in enumerate(execute(), 1):
+            if isinstance(error, _checkpoint.RunInProgress):  # not ours to run: neither done nor failed
+                busy += 1
+                print(f"[{count}/{len(todo)}] {run.label}: skipped: {error}", flush=True)
+                continue
             if error is not None:  # report it, keep the others going
                 failed += 1
                 print(f"[{count}/{len(todo)}] {run.label} FAILED: "
@@ -585,6 +593,9 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
             print(f"[{done + count}/{len(runs)}] {run.label}: final return "
                   f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
                   f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}", flush=True)
+    if busy:
+        print(f"{busy} runs left to the other processes that are training them; re-run the command after they "
+              "end to include them", flush=True)
     from benchmarks import report
 
     table = report.write_report(args.out)

@@ -303,6 +303,45 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
 
 
+HOLD = """
+import sys
+from pathlib import Path
+from benchmarks._checkpoint import claim
+with claim(Path(sys.argv[1])):
+    print("held", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_a_run_being_trained_is_left_to_its_process(tmp_path, data_dir):
+    """Two runners on one checkpoint folder never train the same run side by side; a killed holder frees it."""
+    from benchmarks import _checkpoint
+
+    out = tmp_path / "busy"
+    args = ["--envs", "Pendulum-v1", "--algos", "random", "intsac-d9", "--seeds", "1", "--workers", "1", *TINY]
+    [run] = [run for run in compare.make_runs(compare.parse_args(args)) if run.algo == "intsac-d9"]
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "busy-checkpoints", compare.checkpoint_spec(run))
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run_dir)], cwd=REPO, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(_checkpoint.RunInProgress, match=f"pid {holder.pid}"):
+            with _checkpoint.claim(run_dir):
+                pass
+        result = run_compare(out, data_dir, *args)
+        assert_ok(result)  # neither done nor failed: left to the holder
+        assert f"skipped: another process (pid {holder.pid}) is training this run" in result.stdout
+        assert "1 runs left to the other processes" in result.stdout
+        assert not result_path(out, "Pendulum-v1", "intsac-d9", 0).exists()
+        assert not _checkpoint.checkpoints(run_dir)
+    finally:
+        holder.kill()  # a SIGKILL: the kernel releases its lock
+        holder.wait()
+    result = run_compare(out, data_dir, *args)
+    assert_ok(result)
+    assert read_result(result_path(out, "Pendulum-v1", "intsac-d9", 0))["curve"][-1]["timesteps"] == 200
+
+
 def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     from stable_baselines3.common.env_util import make_vec_env
 
