@@ -589,7 +589,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
                 continue
             path = finish(run, output, args.out, command)
             elapsed = time.time() - start
-            eta = elapsed / count * (len(todo) - count)
+            eta = elapsed / (count - busy) * (len(todo) - count)  # skipped runs took no time
             print(f"[{done + count}/{len(runs)}] {run.label}: final return "
                   f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
                   f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}", flush=True)
