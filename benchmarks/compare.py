@@ -572,12 +572,14 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
           f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
     failed = busy = 0
+    steps_left, steps_done = sum(steps_trained_here(run) for run in todo), 0
     if todo:
         execute: Callable[..., Iterator] = (
             (lambda: execute_ray(todo, args.ray_address, args.workers)) if args.ray_address
             else (lambda: execute_local(todo, args.workers)))
         start = time.time()
         for count, (run, output, error) in enumerate(execute(), 1):
+            steps_left -= steps_trained_here(run)
             if isinstance(error, _checkpoint.RunInProgress):  # not ours to run: neither done nor failed
                 busy += 1
                 print(f"[{count}/{len(todo)}] {run.label}: skipped: {error}", flush=True)
@@ -589,7 +591,9 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
                 continue
             path = finish(run, output, args.out, command)
             elapsed = time.time() - start
-            eta = elapsed / (count - busy) * (len(todo) - count)  # skipped runs took no time
+            steps_done += steps_trained_here(run, output)
+            eta = (elapsed / steps_done * steps_left if steps_done  # by the env steps trained in this process
+                   else elapsed / (count - busy) * (len(todo) - count))  # only baselines so far: by runs
             print(f"[{done + count}/{len(runs)}] {run.label}: final return "
                   f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
                   f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}", flush=True)
@@ -601,6 +605,21 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     table = report.write_report(args.out)
     print(table)
     return failed
+
+
+def steps_trained_here(run: Run, output: dict[str, Any] | None = None) -> int:
+    """
+    The env steps that ``run`` trains in this process: the progress lines' ETA counts work in these.
+
+    :param run: the run
+    :param output: its result (:func:`run_one`), or None for a run still to do (counted as trained from step 0,
+        though it may resume from a checkpoint)
+    :return: 0 for a baseline; else the run's budget less the step its last leg resumed at
+    """
+    if run.algo in BASELINES:
+        return 0
+    resumed_from = output["resumed_from"] if output else []
+    return run.timesteps - (resumed_from[-1] if resumed_from else 0)
 
 
 def _duration(seconds: float) -> str:

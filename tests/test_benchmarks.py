@@ -303,6 +303,20 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
 
 
+
+@pytest.mark.parametrize("algo, resumed_from, trained", [
+    ("intsac-d9", [], 600),  # from step 0
+    ("intsac-d9", [200, 400], 200),  # its last leg resumed at 400
+    ("intsac-d9", [600], 0),  # finished in its checkpoint, only the result file was missing
+    ("random", [], 0),  # a baseline trains nothing
+])
+def test_progress_counts_the_steps_a_run_trains_in_this_process(algo, resumed_from, trained):
+    args = ["--envs", "Pendulum-v1", "--algos", algo, "--seeds", "1", "--timesteps", "600"]
+    run = compare.make_runs(compare.parse_args(args))[0]
+    assert compare.steps_trained_here(run, dict(resumed_from=resumed_from)) == trained
+    assert compare.steps_trained_here(run) == (0 if algo == "random" else 600)  # still to do: all of its budget
+
+
 HOLD = """
 import sys
 from pathlib import Path
