@@ -303,7 +303,6 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
 
 
-
 @pytest.mark.parametrize("algo, resumed_from, trained", [
     ("intsac-d9", [], 600),  # from step 0
     ("intsac-d9", [200, 400], 200),  # its last leg resumed at 400
