@@ -11,8 +11,9 @@ folder holding
 * ``vecnormalize.pkl``: the ``VecNormalize`` statistics, where the entry normalizes;
 * ``rng.pkl``: the random states of Python, NumPy, PyTorch and of the training and evaluation envs;
 * ``state.json`` (written last): the run's specification, ``num_timesteps``, the evaluation curve so far, the
-  steps at which the run was resumed before, the wall-clock seconds trained so far, and the SHA-256 of every
-  other file.
+  steps at which the run was resumed before, the wall-clock seconds trained so far, the hyperparameters it trains
+  with (its YAML entry, as its result file records them: ``benchmarks.compare`` refuses to resume it with another
+  entry), and the SHA-256 of every other file.
 
 A checkpoint is written into a temporary folder that is renamed into place once complete, so a kill leaves either
 the whole checkpoint or none. While a process trains the run it holds the run's folder (:func:`claim`: an exclusive
@@ -124,6 +125,7 @@ class Checkpoint:
     resumed_from: list[int]
     run: dict[str, Any]
     elapsed: float  # wall-clock seconds the run had trained for when the checkpoint was written
+    hyperparams: dict[str, Any] | None = None  # what it was trained with; None in a checkpoint of an older version
 
     @property
     def model(self) -> Path:
@@ -191,7 +193,7 @@ def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
 
 
 def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: list[dict[str, Any]],
-         resumed_from: list[int], elapsed: float) -> Path:
+         resumed_from: list[int], elapsed: float, hyperparams: dict[str, Any]) -> Path:
     """
     Write one checkpoint atomically and keep the :data:`KEEP` newest.
 
@@ -202,6 +204,7 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
     :param curve: the evaluations so far
     :param resumed_from: the steps at which the run was resumed earlier
     :param elapsed: wall-clock seconds the run has trained for, over all its legs
+    :param hyperparams: the hyperparameters it trains with, as its result file records them
     :return: the checkpoint's folder
     """
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -218,7 +221,7 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
             pickle.dump(rng_states(model.get_env(), eval_env), file)
         files = {path.name: _sha256(path) for path in sorted(temporary.iterdir())}
         state = dict(num_timesteps=steps, curve=curve, resumed_from=resumed_from, run=run, elapsed=elapsed,
-                     files=files)
+                     hyperparams=hyperparams, files=files)
         (temporary / STATE_FILE).write_text(json.dumps(state, indent=1, default=str))
         _fsync_folder(temporary)
         final = run_dir / f"step_{steps}"
@@ -269,7 +272,7 @@ def read(folder: Path, spec: dict[str, Any]) -> Checkpoint:
         raise InvalidCheckpoint(f"{folder}: made for another run ({saved} instead of {spec})")
     try:
         return Checkpoint(folder, int(state["num_timesteps"]), list(state["curve"]), list(state["resumed_from"]),
-                          state["run"], float(state["elapsed"]))
+                          state["run"], float(state["elapsed"]), state.get("hyperparams"))
     except (KeyError, TypeError, ValueError) as error:
         raise InvalidCheckpoint(f"{folder}: {STATE_FILE} lacks {error}") from error
 

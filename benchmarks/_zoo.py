@@ -10,7 +10,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from benchmarks._algos import SAC_ALGOS
 from sb3_intsac.family import INTEGER_ALGORITHMS
-from sb3_intsac.zoo import IntegerExperimentManager
+from sb3_intsac.zoo import IntegerExperimentManager, evaluate_policy_kwargs
 
 
 def scaled_update_schedule(train_freq: Any, gradient_steps: Any, ratio: float) -> tuple[int, int]:
@@ -85,8 +85,9 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
                     target["train_freq"], target["gradient_steps"] = train_freq, gradient_steps
             self.record["update_to_data"] = update_to_data(train_freq, gradient_steps)
         if self.gumbel_rao_samples is not None:
-            # rl_zoo3 has turned a policy_kwargs string of the entry into a dict by now
-            policy_kwargs = {**hyperparams.get("policy_kwargs", {}), "gumbel_rao_samples": self.gumbel_rao_samples}
+            # the entry's policy_kwargs, a string (as rl_zoo3 reads it) or a dict (the launcher's grid evaluated it)
+            policy_kwargs = {**evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {})),
+                             "gumbel_rao_samples": self.gumbel_rao_samples}
             hyperparams["policy_kwargs"], saved_hyperparams["policy_kwargs"] = policy_kwargs, str(policy_kwargs)
             self.record["gumbel_rao_samples"] = self.gumbel_rao_samples
         return hyperparams, saved_hyperparams

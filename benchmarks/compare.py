@@ -13,7 +13,9 @@ curve so far) under ``--checkpoint-dir``; re-running the command continues an un
 checkpoint ("resuming ... at 180000/300000 steps"), so a killed sweep loses at most the steps since each run's last
 checkpoint, and a larger ``--timesteps`` extends finished runs from their final checkpoint. The result file records
 where a run was resumed (``resumed_from``). A run that another runner is training (on the same
-``--checkpoint-dir``) is left to it: this runner skips it, says so, and counts it neither finished nor failed. At
+``--checkpoint-dir``) is left to it: this runner skips it, says so, and counts it neither finished nor failed. A
+finished result or a checkpoint that records other hyperparameters than the run's YAML entry gives now (the entry
+was edited since) is not taken for the run: the folder is refused, or the run fails with :class:`EntryChanged`. At
 the end the report (``benchmarks.report``: figure, table, CSV) is written into the results folder and the table
 printed.
 
@@ -137,39 +139,31 @@ def _train(
     """
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from benchmarks._zoo import BenchmarkExperimentManager, CheckpointEvery, TermsEvalCallback
+    from benchmarks._zoo import CheckpointEvery, TermsEvalCallback
 
-    algo = parse_algo(run.algo)
     curve: list[dict[str, Any]] = []
     resumed_from: list[int] = []
     earlier = 0.0
     checkpointing = run.checkpoint
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
-        args = argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins)
-        manager = BenchmarkExperimentManager(
-            args,
-            algo.zoo,
-            run.env,
-            log_folder,
-            n_timesteps=run.timesteps,
-            eval_freq=-1,  # our own EvalCallback below, on the env rl_zoo3 builds for evaluation
-            seed=run.seed,
-            hyperparams=dict(run.params),
-            env_kwargs=dict(run.env_kwargs),
-            eval_env_kwargs=dict(run.eval_env_kwargs),
-            verbose=0,
-            update_to_data=run.update_to_data,
-            gumbel_rao_samples=algo.gumbel_rao_samples,
-        )
+        manager = _experiment_manager(run, log_folder)
         with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
             model, saved_hyperparams = manager.setup_experiment()  # type: ignore[misc]
-        hyperparams = {**saved_hyperparams, **manager.record}
+        hyperparams = _recorded_hyperparams(manager, saved_hyperparams)
         eval_env = manager.create_envs(manager.n_eval_envs, eval_env=True)
         run_dir = Path(checkpointing["run_dir"]) if checkpointing else None
         if run_dir is not None:
             found = _checkpoint.latest(run_dir, checkpoint_spec(run), run.timesteps,
                                        log=lambda message: print(f"  {label}: {message}", flush=True))
             if found is not None:
+                changed = changed_entry(found.hyperparams, hyperparams)
+                if changed:
+                    raise EntryChanged(f"the checkpoints in {run_dir} were trained with another YAML entry: {changed}; "
+                                       "delete them to train this run from step 0 with the entry it has now, or "
+                                       "use another --checkpoint-dir")
+                if found.hyperparams is None:
+                    print(f"  {label}: {found.folder} records no hyperparameters (an older version made it): "
+                          "resumed without checking them against the entry", flush=True)
                 model = _resume(model, found, eval_env)
                 curve, resumed_from = found.curve, [*found.resumed_from, found.num_timesteps]
                 earlier = found.elapsed
@@ -179,7 +173,8 @@ def _train(
 
         def save_checkpoint() -> None:
             assert run_dir is not None
-            _checkpoint.save(run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start)
+            _checkpoint.save(run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start,
+                             hyperparams)
 
         class Record(BaseCallback):
             """After each evaluation: append it to the curve and print a progress line."""
@@ -215,6 +210,73 @@ def _train(
         model.get_env().close()
         eval_env.close()
     return curve, hyperparams, resumed_from, earlier
+
+
+def _experiment_manager(run: Run, log_folder: str) -> Any:
+    """The RL Zoo experiment manager that builds a run (its YAML entry, ``--params``, wrappers, envs, seed)."""
+    from benchmarks._zoo import BenchmarkExperimentManager
+
+    algo = parse_algo(run.algo)
+    return BenchmarkExperimentManager(
+        argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins),
+        algo.zoo,
+        run.env,
+        log_folder,
+        n_timesteps=run.timesteps,
+        eval_freq=-1,  # the runner's own EvalCallback, on the env rl_zoo3 builds for evaluation
+        seed=run.seed,
+        hyperparams=dict(run.params),
+        env_kwargs=dict(run.env_kwargs),
+        eval_env_kwargs=dict(run.eval_env_kwargs),
+        verbose=0,
+        update_to_data=run.update_to_data,
+        gumbel_rao_samples=algo.gumbel_rao_samples,
+    )
+
+
+def _recorded_hyperparams(manager: Any, saved_hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters as a result file and a checkpoint record them: rl_zoo3's, then the runner's changes."""
+    return json.loads(json.dumps({**saved_hyperparams, **manager.record}, default=str))
+
+
+def entry_hyperparams(run: Run) -> dict[str, Any]:
+    """
+    The hyperparameters a run gets now: its YAML entry (``hyperparams/*.yml``) with ``--params`` and the runner's
+    changes, as its result file and its checkpoints record them (``hyperparams``); none for a baseline.
+
+    A finished result or a checkpoint that records others was made with an entry edited since, so it is not this
+    run's (:func:`plan`, :func:`benchmarks._checkpoint.latest`).
+
+    :param run: the run's specification
+    """
+    if run.algo in BASELINES:
+        return {}
+    with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder, \
+            contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3 says where it reads the entry from
+        manager = _experiment_manager(run, log_folder)
+        _, saved_hyperparams = manager.read_hyperparameters()
+    return _recorded_hyperparams(manager, saved_hyperparams)
+
+
+class EntryChanged(ValueError):
+    """A run's checkpoint was trained with other hyperparameters than its YAML entry gives now."""
+
+
+def changed_entry(recorded: dict[str, Any] | None, now: dict[str, Any]) -> str | None:
+    """
+    How the hyperparameters a result or checkpoint recorded differ from those the run gets now.
+
+    Not the entry's ``n_timesteps``: the runner's ``--timesteps`` is the budget.
+
+    :param recorded: its ``hyperparams``; None where it recorded none (made by an older version)
+    :param now: :func:`entry_hyperparams`
+    :return: the keys that differ, as ``key <recorded> (now <now>)``; None when none does, or none were recorded
+    """
+    if recorded is None:
+        return None
+    before, after = ({key: value for key, value in record.items() if key != "n_timesteps"}
+                     for record in (recorded, now))
+    return _differences(before, after, "now") or None
 
 
 def checkpoint_spec(run: Run) -> dict[str, Any]:
@@ -410,9 +472,11 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
     :param runs: every run of the sweep
     :param results_dir: the sweep's folder
     :return: the runs to do and the number already finished
-    :raise ValueError: a finished result was made with another specification (another budget, say)
+    :raise ValueError: a finished result was made with another specification (another budget, say), or with other
+        hyperparameters than the run's YAML entry gives now (:func:`entry_hyperparams`)
     """
     todo, done, mismatched = [], 0, []
+    entries: dict[str, dict[str, Any]] = {}  # the seeds of a learner share its entry
     for run in runs:
         path = result_path(results_dir, run.env, run.algo, run.seed)
         if not path.exists():
@@ -425,6 +489,14 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
             todo.append(run)
             continue
         old, new = json.loads(json.dumps(spec_key(result["run"]))), json.loads(json.dumps(spec_key(run)))
+        if run.algo not in BASELINES and {**old, "timesteps": None} == {**new, "timesteps": None}:
+            entry = json.dumps({**new, "seed": None, "timesteps": None}, sort_keys=True)
+            entries.setdefault(entry, entry_hyperparams(run))
+            changed = changed_entry(result.get("hyperparams"), entries[entry])
+            if changed:
+                mismatched.append(f"  {path}: made with another YAML entry (commit {result.get('git_commit')}): "
+                                  f"{changed}")
+                continue
         if old == new:
             done += 1
         elif ({**old, "timesteps": None} == {**new, "timesteps": None} and old["timesteps"] < new["timesteps"]
@@ -432,18 +504,18 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
             print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps", flush=True)
             todo.append(run)
         else:
-            mismatched.append(f"  {path}: {_difference(result['run'], run)}")
+            mismatched.append(f"  {path}: {_differences(spec_key(result['run']), spec_key(run), 'asked')}")
     if mismatched:
         raise ValueError("finished runs were made with other settings; use another --out, or delete them to redo "
                          "them:\n" + "\n".join(mismatched))
     return todo, done
 
 
-def _difference(old: dict[str, Any], new: Run) -> str:
-    before, asked = spec_key(old), spec_key(new)
-    keys = sorted(set(before) | set(asked))
-    return ", ".join(f"{key} {before.get(key)!r} (asked {asked.get(key)!r})" for key in keys
-                     if before.get(key) != asked.get(key))
+def _differences(before: dict[str, Any], after: dict[str, Any], word: str) -> str:
+    """The keys on which two records differ, as ``key <before> (<word> <after>)``."""
+    keys = sorted(set(before) | set(after))
+    return ", ".join(f"{key} {before.get(key)!r} ({word} {after.get(key)!r})" for key in keys
+                     if before.get(key) != after.get(key))
 
 
 def finish(run: Run, output: dict[str, Any], results_dir: Path, command: list[str]) -> Path:

@@ -303,6 +303,36 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
 
 
+def test_a_result_or_checkpoint_of_another_yaml_entry_is_not_taken_for_this_run(tmp_path, data_dir):
+    """After an edit to hyperparams/*.yml a finished run is not counted as done, nor its checkpoint resumed."""
+    from benchmarks import _checkpoint
+
+    out = tmp_path / "entry"
+    args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", *TINY,
+            "--checkpoint-every", "100"]
+    assert_ok(run_compare(out, data_dir, *args))
+    run = compare.make_runs(compare.parse_args(args))[0]
+    result_file = result_path(out, "Pendulum-v1", "intsac-d9", 0)
+    data = read_result(result_file)
+    entry = compare.entry_hyperparams(run)
+    assert data["hyperparams"] == entry and entry["learning_rate"] == 0.001  # what the run recorded, read again
+    # The run as if it had been made when the entry said another learning rate
+    write_atomic(result_file, {**data, "hyperparams": {**entry, "learning_rate": 0.5}})
+    result = run_compare(out, data_dir, *args)
+    assert result.returncode == 2 and "made with another YAML entry" in result.stderr
+    assert "learning_rate 0.5 (now 0.001)" in result.stderr
+    # Its checkpoint: not resumed, the run fails and says why (the checkpoints are kept)
+    result_file.unlink()
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "entry-checkpoints", compare.checkpoint_spec(run))
+    state_file = _checkpoint.checkpoints(run_dir)[0] / _checkpoint.STATE_FILE
+    state = json.loads(state_file.read_text())
+    assert state["hyperparams"] == entry
+    state_file.write_text(json.dumps({**state, "hyperparams": {**entry, "learning_rate": 0.5}}))
+    result = run_compare(out, data_dir, *args)
+    assert result.returncode != 0 and "FAILED: EntryChanged" in result.stdout
+    assert "learning_rate 0.5 (now 0.001)" in result.stdout and not result_file.exists() and state_file.exists()
+
+
 @pytest.mark.parametrize("algo, resumed_from, trained", [
     ("intsac-d9", [], 600),  # from step 0
     ("intsac-d9", [200, 400], 200),  # its last leg resumed at 400
@@ -368,7 +398,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     run_dir = tmp_path / "run"
     for steps in (20, 40, 60):
         model.learn(20, reset_num_timesteps=False)
-        _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0)
+        _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0, {})
     assert [p.name for p in _checkpoint.checkpoints(run_dir)] == ["step_60", "step_40"]  # the two newest are kept
     (run_dir / ".step_80.half-written").mkdir()  # a checkpoint whose writer was killed is never read
     messages: list[str] = []
@@ -385,7 +415,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert _checkpoint.latest(run_dir, run, 100, log=messages.append) is None
     assert "no readable state.json" in messages[1] and "starts from step 0" in messages[-1]
     # Another run's checkpoint, or one past the budget, is not used either
-    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0)
+    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0, {})
     messages.clear()
     assert _checkpoint.latest(run_dir, {**run, "seed": 1}, 100, log=messages.append) is None
     assert "made for another run" in messages[0]
@@ -394,7 +424,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert "past this run's budget of 50 steps" in messages[0]
     # but the final checkpoint of a run of that budget is used even past it (train_freq 9 ends 10000 at 10008)
     model.learn(5, reset_num_timesteps=False)
-    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0)
+    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0, {})
     found = _checkpoint.latest(run_dir, run, model.num_timesteps - 3, log=messages.append)
     assert found is not None and found.num_timesteps == model.num_timesteps
 
@@ -559,17 +589,30 @@ def test_algorithm_names(name, expected):
     assert tuple(compare.parse_algo(name)) == expected
 
 
-@pytest.mark.parametrize("gumbel_rao_samples, n_bins", [(None, 5), (3, 5), (3, None)])
-def test_gumbel_rao_samples_reach_the_policy(tmp_path, gumbel_rao_samples, n_bins):
-    """The benchmark's -gr<R> setting is in the model rl_zoo3 builds, next to the grid, and in the record."""
+@pytest.mark.parametrize("env_id, gumbel_rao_samples, n_bins", [
+    ("Pendulum-v1", None, 5), ("Pendulum-v1", 3, 5), ("Pendulum-v1", 3, None),
+    ("PowerGym-13Bus-v0", 3, None),  # its entry gives policy_kwargs as a string, and no grid
+])
+def test_gumbel_rao_samples_reach_the_policy(tmp_path, request, env_id, gumbel_rao_samples, n_bins):
+    """The benchmark's -gr<R> setting is in the model rl_zoo3 builds, next to the grid and the entry's
+    policy_kwargs, and in the record."""
+    import gymnasium as gym
+
     zoo.register_algorithm()
-    args = argparse.Namespace(algo="intsac", env="Pendulum-v1", seed=0, n_bins=n_bins)
-    manager = BenchmarkExperimentManager(args, "intsac", "Pendulum-v1", str(tmp_path), n_timesteps=10, seed=0,
+    if env_id.startswith("PowerGym-"):
+        request.getfixturevalue("powergym_data_env")
+        zoo.import_env_packages()
+    args = argparse.Namespace(algo="intsac", env=env_id, seed=0, n_bins=n_bins)
+    manager = BenchmarkExperimentManager(args, "intsac", env_id, str(tmp_path), n_timesteps=10, seed=0,
                                          verbose=0, gumbel_rao_samples=gumbel_rao_samples)
     with contextlib.redirect_stdout(io.StringIO()):
         model, saved_hyperparams = manager.setup_experiment()
     assert model.actor.action_dist.gumbel_rao_samples == (gumbel_rao_samples or 1)
-    assert model.actor.nvec.tolist() == [n_bins or 17]  # the YAML entry has no grid: the launcher's default
+    if env_id == "Pendulum-v1":
+        assert model.actor.nvec.tolist() == [n_bins or 17]  # the YAML entry has no grid: the launcher's default
+    else:
+        assert model.actor.nvec.tolist() == gym.make(env_id).action_space.nvec.tolist()
+        assert model.policy_kwargs["net_arch"] == [256, 256]  # the entry's, kept beside the benchmark's setting
     assert manager.record.get("gumbel_rao_samples") == gumbel_rao_samples
     assert ("gumbel_rao_samples" in str(saved_hyperparams.get("policy_kwargs"))) == (gumbel_rao_samples is not None)
 
