@@ -245,7 +245,7 @@ def entry_hyperparams(run: Run) -> dict[str, Any]:
     changes, as its result file and its checkpoints record them (``hyperparams``); none for a baseline.
 
     A finished result or a checkpoint that records others was made with an entry edited since, so it is not this
-    run's (:func:`plan`, :func:`benchmarks._checkpoint.latest`).
+    run's (:func:`plan` refuses the result, :func:`_train` the checkpoint).
 
     :param run: the run's specification
     """
@@ -491,7 +491,8 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
         old, new = json.loads(json.dumps(spec_key(result["run"]))), json.loads(json.dumps(spec_key(run)))
         if run.algo not in BASELINES and {**old, "timesteps": None} == {**new, "timesteps": None}:
             entry = json.dumps({**new, "seed": None, "timesteps": None}, sort_keys=True)
-            entries.setdefault(entry, entry_hyperparams(run))
+            if entry not in entries:
+                entries[entry] = entry_hyperparams(run)
             changed = changed_entry(result.get("hyperparams"), entries[entry])
             if changed:
                 mismatched.append(f"  {path}: made with another YAML entry (commit {result.get('git_commit')}): "
