@@ -591,7 +591,7 @@ def test_algorithm_names(name, expected):
 
 @pytest.mark.parametrize("env_id, gumbel_rao_samples, n_bins", [
     ("Pendulum-v1", None, 5), ("Pendulum-v1", 3, 5), ("Pendulum-v1", 3, None),
-    ("PowerGym-13Bus-v0", 3, None),  # its entry gives policy_kwargs as a string, and no grid
+    ("PowerGym-13Bus-v0", 3, None),  # no grid, and policy_kwargs as a string (the override below)
 ])
 def test_gumbel_rao_samples_reach_the_policy(tmp_path, request, env_id, gumbel_rao_samples, n_bins):
     """The benchmark's -gr<R> setting is in the model rl_zoo3 builds, next to the grid and the entry's
@@ -603,8 +603,9 @@ def test_gumbel_rao_samples_reach_the_policy(tmp_path, request, env_id, gumbel_r
         request.getfixturevalue("powergym_data_env")
         zoo.import_env_packages()
     args = argparse.Namespace(algo="intsac", env=env_id, seed=0, n_bins=n_bins)
+    overrides = {} if env_id == "Pendulum-v1" else {"policy_kwargs": "dict(net_arch=[32, 32])"}
     manager = BenchmarkExperimentManager(args, "intsac", env_id, str(tmp_path), n_timesteps=10, seed=0,
-                                         verbose=0, gumbel_rao_samples=gumbel_rao_samples)
+                                         hyperparams=overrides, verbose=0, gumbel_rao_samples=gumbel_rao_samples)
     with contextlib.redirect_stdout(io.StringIO()):
         model, saved_hyperparams = manager.setup_experiment()
     assert model.actor.action_dist.gumbel_rao_samples == (gumbel_rao_samples or 1)
@@ -612,7 +613,7 @@ def test_gumbel_rao_samples_reach_the_policy(tmp_path, request, env_id, gumbel_r
         assert model.actor.nvec.tolist() == [n_bins or 17]  # the YAML entry has no grid: the launcher's default
     else:
         assert model.actor.nvec.tolist() == gym.make(env_id).action_space.nvec.tolist()
-        assert model.policy_kwargs["net_arch"] == [256, 256]  # the entry's, kept beside the benchmark's setting
+        assert model.policy_kwargs["net_arch"] == [32, 32]  # the entry's, kept beside the benchmark's setting
     assert manager.record.get("gumbel_rao_samples") == gumbel_rao_samples
     assert ("gumbel_rao_samples" in str(saved_hyperparams.get("policy_kwargs"))) == (gumbel_rao_samples is not None)
 
