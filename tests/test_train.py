@@ -514,7 +514,8 @@ def test_tuned_powergym_entry_reaches_the_model(tmp_path: Path, powergym_data_en
     else:
         assert model.policy.net_arch == policy_kwargs["net_arch"] and model.n_epochs == entry["n_epochs"]
         assert model.ent_coef == entry["ent_coef"] and model.gae_lambda == entry["gae_lambda"]
-        assert (run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0" / "vecnormalize.pkl").exists()
+    normalized = (run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0" / "vecnormalize.pkl").exists()
+    assert normalized == bool(entry.get("normalize", False))
     for key in ("learning_starts", "tau", "n_steps", "batch_size", "gamma", "max_grad_norm"):
         if key in entry:
             assert getattr(model, key) == entry[key], key

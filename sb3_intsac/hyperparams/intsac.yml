@@ -58,8 +58,10 @@ ReacherBulletEnv-v0:
 # budget), written by the study (docs/benchmarks/tuning, intsac-PowerGym-13Bus-v0.yml):
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos ppo intsac --trials 20 --timesteps 10000 \
 #       --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
-# 34Bus, not tuned itself, takes 13Bus's entry (so does ppo.yml's). The tuned buffer of 1e4 transitions was the
-# whole of a trial; over 1e5 steps it keeps the last 1e4 (417 days).
+# 13Bus's finite-horizon study (the same budget as PPO's, docs/benchmarks/tuning-finite, the command in ppo.yml)
+# scored lower (-5.760), so this entry stays. 34Bus, not tuned itself, takes 13Bus's entry (ppo.yml's 34Bus takes
+# its 13Bus first-study entry). The tuned buffer of 1e4 transitions was the whole of a trial; over 1e5 steps it
+# keeps the last 1e4 (417 days).
 PowerGym-13Bus-v0: &powergym-13bus
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'

@@ -83,14 +83,39 @@ ReacherBulletEnv-v0:
 # PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions already, nothing to
 # discretize; one episode is one day of 24 steps. Upstream PowerGym (siemens/powergym) ships no training
 # script or hyperparameters.
-# 13Bus: tuned, the best of 20 trials of 1e4 steps on the validation days (intsac had the same budget), written
-# by the study (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml; the same command ran 123Bus's first study):
+# 13Bus: tuned, the best of its two studies of the same budget as intsac's (20 trials of 1e4 steps, validation
+# days): trial 12 of the finite-horizon study, -4.973 (its first study's best, trial 12 of docs/benchmarks/tuning
+# with the command below, -5.341, is 34Bus's entry). The finite-horizon study searched the discount over
+# 0.8..0.9999, with the day's end a terminal state and the hour in the observation (FiniteHorizon),
+# docs/benchmarks/tuning-finite/ppo-PowerGym-13Bus-v0.yml:
+#   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos intsac ppo --trials 20 --timesteps 10000 \
+#       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 1 \
+#       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
+# The trial's batch_size of 8 divides its rollout of n_steps 256.
+PowerGym-13Bus-v0:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  env_wrapper: sb3_intsac.wrappers.FiniteHorizon
+  n_steps: 256
+  batch_size: 8
+  n_epochs: 10
+  gamma: 0.8852638609512825
+  gae_lambda: 0.9977729874898156
+  learning_rate: 0.00012279591027015524
+  ent_coef: 1.056053362224332e-05
+  clip_range: 0.3
+  max_grad_norm: 0.745269693854206
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)"
+
+# 34Bus, not tuned itself, takes 13Bus's first-study entry, as intsac.yml's 34Bus takes its 13Bus entry (the
+# first study's: its finite-horizon study scored lower): the best of 20 trials of 1e4 steps on 13Bus's
+# validation days, written by the study (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml; the same
+# command ran 123Bus's first study):
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo --trials 20 \
 #       --timesteps 10000 --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
-# 34Bus, not tuned itself, takes 13Bus's entry (so does intsac.yml's).
 # 13Bus trial 12 (-5.341): its batch_size of 128 is more than a rollout of n_steps 32, so each epoch is one
 # mini-batch of the 32 transitions; batch_size 32 below is that same update, without SB3's warning.
-PowerGym-13Bus-v0: &powergym-13bus
+PowerGym-34Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
   normalize: true
@@ -104,9 +129,6 @@ PowerGym-13Bus-v0: &powergym-13bus
   clip_range: 0.3
   max_grad_norm: 1.3376559010680171
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)"
-
-PowerGym-34Bus-v0:
-  <<: *powergym-13bus
 
 # 123Bus: tuned, the best of its two studies of the same budget as intsac's (20 trials of 1e4 steps, validation
 # days): trial 13 of the finite-horizon study, -8.066 (its first study's best,
