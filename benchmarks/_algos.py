@@ -103,20 +103,36 @@ PRESETS = {
 }
 
 
-def env_settings(env_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+EVAL_DAYS = ("test", "validation")  # what ``--eval-days`` takes: the days PowerGym runs are evaluated on
+
+
+def env_settings(env_id: str, eval_days: str = "test") -> tuple[dict[str, Any], dict[str, Any]]:
     """
     The env keyword arguments of training and evaluation for an env id.
 
     PowerGym envs are trained on the training split of their load profiles and evaluated on the test split
-    (``load_profiles="test"``); 8500Node uses the substitute load shape (its daily shape is not in every data
-    copy, see docs/powergym.md).
+    (``load_profiles="test"``), the days of the final numbers. With ``eval_days="validation"`` they are trained
+    on the ``fit`` split (the training days without the validation days) and evaluated on the ``validation``
+    split, the splits ``benchmarks.tune`` scores its trials on: for choosing between entries at a run's full
+    budget without looking at the test days. 8500Node uses the substitute load shape (its daily shape is not in
+    every data copy, see docs/powergym.md).
 
     :param env_id: gymnasium id
+    :param eval_days: ``"test"`` or ``"validation"`` (:data:`EVAL_DAYS`)
     :return: ``(env_kwargs, eval_env_kwargs)``
+    :raise ValueError: another ``eval_days``, or ``"validation"`` for an env without load-profile splits (not
+        PowerGym)
     """
+    if eval_days not in EVAL_DAYS:
+        raise ValueError(f"eval_days must be one of {', '.join(EVAL_DAYS)}, not {eval_days!r}")
     if not env_id.startswith("PowerGym-"):
+        if eval_days != "test":
+            raise ValueError(f"--eval-days {eval_days} needs the load-profile splits of a PowerGym env; {env_id} "
+                             "has none (its runs are evaluated on the env itself)")
         return {}, {}
     env_kwargs = {"substitute_load_shape": True} if env_id == "PowerGym-8500Node-v0" else {}
+    if eval_days == "validation":
+        return {**env_kwargs, "load_profiles": "fit"}, {**env_kwargs, "load_profiles": "validation"}
     return env_kwargs, {**env_kwargs, "load_profiles": "test"}
 
 

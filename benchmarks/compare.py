@@ -30,6 +30,12 @@ printed.
 anything starts); like ``--env-kwargs`` they are part of each run's specification, so such a variant belongs in
 its own ``--out`` folder.
 
+``--eval-days validation`` (PowerGym) trains on the fit days and evaluates on the validation days, the splits
+``benchmarks.tune`` scores its trials on, instead of training on the training days and evaluating on the test
+days: for choosing between entries at a run's full budget without looking at the test days. The days are part of
+each run's specification (``env_kwargs``, ``eval_env_kwargs``), so such runs belong in their own ``--out``
+folder; ``--env-kwargs`` cannot set ``load_profiles``.
+
 ``--env-kwargs KEY=VALUE ...`` passes keyword arguments to every env of the sweep, training and evaluation
 alike (values are Python literals: ``2``, ``True``, ``'fit'``); they are part of each run's specification, so a
 variant belongs in its own ``--out`` folder (``benchmarks.variants`` compares such folders). Each evaluation
@@ -74,6 +80,7 @@ from benchmarks import _checkpoint, _results
 from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also read from here)
     BASELINES,
     BULLET_ENVS,
+    EVAL_DAYS,
     POWERGYM_ENVS,
     PRESETS,
     SAC_ALGOS,
@@ -397,7 +404,7 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
         eval_episodes = args.eval_episodes or defaults.eval_episodes
         if min(timesteps, eval_freq, eval_episodes) < 1:
             raise ValueError("--timesteps, --eval-freq and --eval-episodes must be positive")
-        env_kwargs, eval_env_kwargs = env_settings(env_id)
+        env_kwargs, eval_env_kwargs = env_settings(env_id, args.eval_days)
         env_kwargs, eval_env_kwargs = {**env_kwargs, **args.env_kwargs}, {**eval_env_kwargs, **args.env_kwargs}
         for algo in algos:
             zoo_algo = parse_algo(algo).zoo
@@ -752,6 +759,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env-kwargs", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
                         help="keyword arguments of every env, training and evaluation (VALUE a Python literal, "
                              "e.g. max_tap_change=2); put such a variant in its own --out folder")
+    parser.add_argument("--eval-days", choices=EVAL_DAYS, default="test",
+                        help="PowerGym: the days runs are evaluated on (default test, the final numbers); "
+                             "validation trains on the fit days and evaluates on the validation days, the splits "
+                             "of benchmarks.tune, to choose between entries without the test days")
     parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
                         help="overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
                              "ent_coef=\"'auto_0.01'\"); put such a variant in its own --out folder")
@@ -771,6 +782,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             parser.error(f"argument --{option.replace('_', '-')}: a key given twice in "
                          f"{' '.join(sys.argv[1:] if argv is None else argv)}")
         setattr(args, option, dict(getattr(args, option)))
+    if "load_profiles" in args.env_kwargs:  # it would set the training and the evaluation days alike
+        parser.error("argument --env-kwargs: load_profiles is set by --eval-days (training and evaluation days "
+                     "differ); --env-kwargs would give both envs the same days")
     if args.out is None:
         args.out = Path("logs") / "benchmarks" / args.preset
     if args.workers < 1:

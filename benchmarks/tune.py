@@ -38,6 +38,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from benchmarks._algos import env_settings
 from benchmarks._lifetime import preexec_exit_with_parent
 from benchmarks._results import atomic_path, write_text_atomic
 from benchmarks.compare import env_kwarg
@@ -51,12 +52,18 @@ def study_name(env_id: str, algo: str) -> str:
 
 
 def env_kwargs_arguments(env_id: str) -> list[str]:
-    """The launcher's env arguments of a trial: PowerGym trains on the fit days and is scored on validation days."""
+    """
+    The launcher's env arguments of a trial: those of a ``benchmarks.compare --eval-days validation`` run
+    (:func:`benchmarks._algos.env_settings`), so PowerGym trains on the fit days and is scored on validation days.
+    """
     if not env_id.startswith("PowerGym-"):
         return []
-    substitute = ["substitute_load_shape:True"] if env_id == "PowerGym-8500Node-v0" else []
-    return ["--env-kwargs", "load_profiles:'fit'", *substitute,
-            "--eval-env-kwargs", "load_profiles:'validation'", *substitute]
+
+    def launcher(kwargs: dict[str, Any]) -> list[str]:  # load_profiles first, as the committed journals have it
+        return [f"{key}:{value!r}" for key, value in sorted(kwargs.items(), key=lambda item: item[0] != "load_profiles")]
+
+    env_kwargs, eval_env_kwargs = env_settings(env_id, "validation")
+    return ["--env-kwargs", *launcher(env_kwargs), "--eval-env-kwargs", *launcher(eval_env_kwargs)]
 
 
 def optimize_command(args: argparse.Namespace, env_id: str, algo: str, worker: int = 0) -> list[str]:

@@ -709,6 +709,41 @@ def test_where_the_cost_goes(tmp_path):
     assert rows[0]["power losses (the rest)"] == "-4.25 ± 0.25"
 
 
+@pytest.mark.parametrize("env_id", ["PowerGym-13Bus-v0", "PowerGym-8500Node-v0"])
+def test_eval_days_validation_trains_on_fit_days_and_evaluates_on_validation_days(tmp_path, powergym_data_env,
+                                                                                  env_id):
+    from sb3_intsac.envs.powergym.env import profile_split
+
+    args = ["--preset", "powergym", "--envs", env_id, "--algos", "intsac", "--seeds", "1", "--out", str(tmp_path)]
+    test_run, = compare.make_runs(compare.parse_args(args))
+    run, = compare.make_runs(compare.parse_args([*args, "--eval-days", "validation"]))
+    substitute = {"substitute_load_shape": True} if env_id == "PowerGym-8500Node-v0" else {}
+    assert test_run.env_kwargs == substitute and test_run.eval_env_kwargs == {**substitute, "load_profiles": "test"}
+    assert run.env_kwargs == {**substitute, "load_profiles": "fit"}
+    assert run.eval_env_kwargs == {**substitute, "load_profiles": "validation"}
+    assert compare.checkpoint_spec(run) != compare.checkpoint_spec(test_run)  # never resumed or taken for the other
+    if env_id != "PowerGym-13Bus-v0":
+        return
+    # the envs the run trains and evaluates on (rl_zoo3's, built from the run) draw from those days
+    manager = compare._experiment_manager(run, str(tmp_path / "logs"))
+    manager.setup_experiment()
+    env, eval_env = manager.create_envs(1, no_log=True), manager.create_envs(1, eval_env=True)
+    n = env.get_attr("num_profiles")[0]
+    assert list(env.get_attr("profile_pool")[0]) == list(profile_split(n, "fit"))
+    assert list(eval_env.get_attr("profile_pool")[0]) == list(profile_split(n, "validation"))
+    assert not set(profile_split(n, "validation")) & set(profile_split(n, "test"))
+    env.close()
+    eval_env.close()
+
+
+def test_eval_days_are_refused_where_they_cannot_hold(tmp_path, capsys):
+    with pytest.raises(ValueError, match="--eval-days validation needs the load-profile splits"):
+        compare.make_runs(compare.parse_args(["--envs", "Pendulum-v1", "--algos", "sac", "--eval-days", "validation",
+                                              "--out", str(tmp_path)]))
+    with pytest.raises(SystemExit) as exit_info:  # the days of one env setting for both envs: refused
+        compare.parse_args(["--envs", "PowerGym-13Bus-v0", "--env-kwargs", "load_profiles='fit'"])
+    assert exit_info.value.code == 2 and "load_profiles is set by --eval-days" in capsys.readouterr().err
+
 def test_presets_and_overrides(tmp_path, powergym_data_env):
     runs = compare.make_runs(compare.parse_args(["--preset", "powergym", "--envs", "PowerGym-8500Node-v0",
                                                  "--seeds", "2", "--update-to-data", "0.25"]))
