@@ -744,6 +744,7 @@ def test_eval_days_are_refused_where_they_cannot_hold(tmp_path, capsys):
         compare.parse_args(["--envs", "PowerGym-13Bus-v0", "--env-kwargs", "load_profiles='fit'"])
     assert exit_info.value.code == 2 and "load_profiles is set by --eval-days" in capsys.readouterr().err
 
+
 def test_presets_and_overrides(tmp_path, powergym_data_env):
     runs = compare.make_runs(compare.parse_args(["--preset", "powergym", "--envs", "PowerGym-8500Node-v0",
                                                  "--seeds", "2", "--update-to-data", "0.25"]))
