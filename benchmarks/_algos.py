@@ -59,6 +59,7 @@ class Run:
     update_to_data: float | None  # gradient steps per env step of the SAC family, None to keep the entry's
     checkpoint: dict[str, Any] | None = None  # ``every`` and ``run_dir``, or None (not part of what must match)
     params: dict[str, Any] = dataclasses.field(default_factory=dict)  # overrides of the YAML entry (``--params``)
+    entry: dict[str, Any] | None = None  # the YAML entry instead of ``hyperparams/<algo>.yml``'s (``--entry``)
 
     @property
     def label(self) -> str:

@@ -30,6 +30,13 @@ printed.
 anything starts); like ``--env-kwargs`` they are part of each run's specification, so such a variant belongs in
 its own ``--out`` folder.
 
+``--entry FILE`` gives the learner its YAML entry from FILE (``{env id: entry}``, the launcher's ``-conf``
+format, as ``benchmarks.tune`` writes one per trial) instead of from ``hyperparams/<algo>.yml``: for scoring a
+tuning study's trials at a run's full budget (with ``--eval-days validation``). It takes one learning algorithm
+(the baselines need no entry) and must hold an entry for every env; ``--params`` still override it. The entry is
+part of each run's specification (and recorded in its result file), so such runs belong in their own ``--out``
+folder.
+
 ``--eval-days validation`` (PowerGym) trains on the fit days and evaluates on the validation days, the splits
 ``benchmarks.tune`` scores its trials on, instead of training on the training days and evaluating on the test
 days: for choosing between entries at a run's full budget without looking at the test days. The days are part of
@@ -224,11 +231,19 @@ def _experiment_manager(run: Run, log_folder: str) -> Any:
     from benchmarks._zoo import BenchmarkExperimentManager
 
     algo = parse_algo(run.algo)
+    config = None
+    if run.entry is not None:  # rl_zoo3's -conf: a file of {env id: entry}, in the run's own (temporary) folder
+        import yaml
+
+        config = os.path.join(log_folder, "entry.yml")
+        with open(config, "w") as file:
+            yaml.safe_dump({run.env: run.entry}, file, sort_keys=False)
     return BenchmarkExperimentManager(
         argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins),
         algo.zoo,
         run.env,
         log_folder,
+        config=config,
         n_timesteps=run.timesteps,
         eval_freq=-1,  # the runner's own EvalCallback, on the env rl_zoo3 builds for evaluation
         seed=run.seed,
@@ -414,9 +429,33 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
                     eval_episodes=eval_episodes, env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs,
                     update_to_data=args.update_to_data if zoo_algo in SAC_ALGOS else None,
                     params=dict(args.params) if algo not in BASELINES else {},
+                    entry=None if args.entry is None or algo in BASELINES else given_entry(args.entry, env_id),
                 ))
+    learners = sorted({run.algo for run in runs if run.algo not in BASELINES})
+    if args.entry is not None and len(learners) != 1:
+        raise ValueError(f"--entry {args.entry} is the entry of one learning algorithm; the sweep has "
+                         f"{', '.join(learners) or 'none'}")
     _check_runs(runs)
     return runs
+
+
+def given_entry(path: Path, env_id: str) -> dict[str, Any]:
+    """
+    The YAML entry of ``env_id`` in an ``--entry`` file (``{env id: entry}``, the launcher's ``-conf`` format).
+
+    :raise ValueError: a file that cannot be read, is no such mapping, or has no entry for the env
+    """
+    import yaml
+
+    try:
+        entries = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ValueError(f"--entry {path}: cannot read it ({error})") from error
+    if not isinstance(entries, dict) or not all(isinstance(entry, dict) for entry in entries.values()):
+        raise ValueError(f"--entry {path}: not a YAML mapping of env ids to entries (what benchmarks.tune writes)")
+    if env_id not in entries:
+        raise ValueError(f"--entry {path} has no entry for {env_id} (it has {', '.join(map(str, entries)) or 'none'})")
+    return json.loads(json.dumps(entries[env_id]))  # as a result file records it
 
 
 def _check_runs(runs: list[Run]) -> None:
@@ -431,12 +470,13 @@ def _check_runs(runs: list[Run]) -> None:
     action_spaces: dict[str, spaces.Space] = {}
     for run in runs:
         env_id, algo = run.env, run.algo
-        if run.params:  # checked as the launcher checks an entry (the keys every entry has filled in)
-            try:
-                zoo.check_entry({"policy": "MlpPolicy", "n_timesteps": run.timesteps, **run.params},
-                                parse_algo(algo).zoo)
+        if run.params or run.entry is not None:  # checked as the launcher checks an entry
+            source = "--params" if run.entry is None else f"--entry ({env_id}, with --params)"
+            try:  # the keys every entry has filled in, where only --params are given
+                zoo.check_entry({"policy": "MlpPolicy", "n_timesteps": run.timesteps, **(run.entry or {}),
+                                 **run.params}, parse_algo(algo).zoo)
             except zoo.HyperparameterError as error:
-                raise ValueError(f"--params for {algo}: {error}") from error
+                raise ValueError(f"{source} for {algo}: {error}") from error
         if env_id not in action_spaces:
             if env_id not in gym.registry:
                 raise ValueError(f"unknown environment {env_id!r} (is its package installed?)")
@@ -464,9 +504,9 @@ def spec_key(run: Run | dict[str, Any]) -> dict[str, Any]:
     :param run: a run, or the ``run`` entry of a result file
     """
     entries = run.as_dict() if isinstance(run, Run) else run
-    # no ``params`` is the same as none given (result files written before ``--params`` have no such key)
+    # no ``params`` / ``entry`` is the same as none given (result files written before them have no such key)
     return {key: value for key, value in entries.items()
-            if key not in ("preset", "checkpoint") and not (key == "params" and not value)}
+            if key not in ("preset", "checkpoint") and not (key in ("params", "entry") and not value)}
 
 
 def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
@@ -766,6 +806,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
                         help="overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
                              "ent_coef=\"'auto_0.01'\"); put such a variant in its own --out folder")
+    parser.add_argument("--entry", type=Path, metavar="FILE",
+                        help="the learner's YAML entries from FILE ({env id: entry}, as benchmarks.tune writes one "
+                             "per trial) instead of hyperparams/<algo>.yml; one learning algorithm; put such runs "
+                             "in their own --out folder")
     parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
     parser.add_argument("--checkpoint-every", type=int, default=_checkpoint.DEFAULT_EVERY, metavar="N",
                         help="save each run's state every N env steps, and at its end, so that re-running the "

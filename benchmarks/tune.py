@@ -11,6 +11,12 @@ with ``--trials`` finished (complete or pruned) trials. After each study its tri
 ``sb3_intsac/hyperparams/<algo>.yml``, with a comment naming the study) and the summary of every study to
 ``<out>/summary.md``.
 
+``--top K`` also writes the entries of the next best complete trials, to ``<out>/<study>-trial<N>.yml`` (N the
+trial's number): a trial scored after a few env steps is chosen for what it learns early, so a study's few best
+can be scored again at a run's full budget, on the validation days, before one is chosen (``python -m
+benchmarks.compare --eval-days validation --entry <out>/<study>-trial<N>.yml``). With ``--report-only`` this
+writes them from the studies' journals without running a trial.
+
 ``--discount-range LOW HIGH`` searches the discount over ``[LOW, HIGH]`` in every study (the launcher's option of
 the same name) instead of rl_zoo3's 0.97..0.9999, which is made for long episodes: with 24-step PowerGym days a
 discount near 1 makes the critic's target mostly the value of later days, which no action changes
@@ -160,15 +166,37 @@ def python_source(value: Any) -> str:
     raise TypeError(f"cannot write {value!r} into a YAML policy_kwargs string")
 
 
-def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str, Any]] | None = None) -> dict[str, Any]:
+def ranked_trials(study: Any) -> list[Any]:
+    """A study's complete trials, the best (highest validation return) first; among equals the earlier first."""
+    complete = [trial for trial in study.trials if trial.state.name == "COMPLETE"]
+    return sorted(complete, key=lambda trial: (-trial.value, trial.number))
+
+
+def _complete_trial(study: Any, storage_path: Path, name: str, number: int | None) -> Any:
+    """The complete trial ``number`` of a study (its best where None)."""
+    ranked = ranked_trials(study)
+    if not ranked:
+        raise ValueError(f"study {name} in {storage_path} has no complete trial")
+    if number is None:
+        return ranked[0]
+    found = [trial for trial in ranked if trial.number == number]
+    if not found:
+        raise ValueError(f"study {name} in {storage_path} has no complete trial {number} (complete: "
+                         f"{', '.join(str(trial.number) for trial in sorted(ranked, key=lambda t: t.number))})")
+    return found[0]
+
+
+def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str, Any]] | None = None,
+                trial: int | None = None) -> dict[str, Any]:
     """
-    The best complete trial of a study as a YAML entry of the launcher: the study's ``n_timesteps`` and
-    ``policy``, the tuner's ``--params`` (fixed in every trial), the algorithm's converter (rl_zoo3's
-    ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses) applied to the trial's parameters, ``policy_kwargs``
-    as the string rl_zoo3 evaluates, and ``normalize`` where the trial normalized.
+    A complete trial of a study (its best by default) as a YAML entry of the launcher: the study's
+    ``n_timesteps`` and ``policy``, the tuner's ``--params`` (fixed in every trial), the algorithm's converter
+    (rl_zoo3's ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses) applied to the trial's parameters,
+    ``policy_kwargs`` as the string rl_zoo3 evaluates, and ``normalize`` where the trial normalized.
 
     :param params: the tuner's ``--params`` (checked against the study's command, :func:`check_study_params`)
-    :raises ValueError: when the study has no complete trial, or ran with other ``--params``
+    :param trial: the trial's number, or None for the best
+    :raises ValueError: when the study has no such complete trial, or ran with other ``--params``
     """
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
 
@@ -176,10 +204,9 @@ def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str
 
     register_algorithm()
     study, _ = _open_study(storage_path, name)
-    if not any(trial.state.name == "COMPLETE" for trial in study.trials):
-        raise ValueError(f"study {name} in {storage_path} has no complete trial")
+    chosen = _complete_trial(study, storage_path, name, trial)
     check_study_params(study, name, params or [])
-    fixed, sampled = params, dict(study.best_trial.params)
+    fixed, sampled = params, dict(chosen.params)
     normalize = sampled.pop("normalize", False)
     # rl_zoo3 keeps the study's own entry (the keys that were not tuned) as strings in the study's attributes
     untuned = {key: study.user_attrs[key] for key in ("n_timesteps", "policy") if key in study.user_attrs}
@@ -196,23 +223,35 @@ def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str
 
 
 def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str,
-                params: list[tuple[str, Any]] | None = None) -> Path:
-    """Write ``<out>/<name>.yml``: ``{env_id: tuned_entry(...)}`` under a comment naming the study and trial."""
+                params: list[tuple[str, Any]] | None = None, trial: int | None = None) -> Path:
+    """
+    Write ``{env_id: tuned_entry(...)}`` under a comment naming the study, the trial and its rank: the best
+    trial to ``<out>/<name>.yml``, another one to ``<out>/<name>-trial<N>.yml``.
+
+    :param trial: the trial's number, or None for the best
+    """
     import yaml
 
     study, _ = _open_study(storage_path, name)
-    best = study.best_trial
-    finished = sum(trial.state.name in ("COMPLETE", "PRUNED") for trial in study.trials)
-    header = (f"# {name}: trial {best.number}, validation return {best.value:.3f}, "
-              f"the best of {finished} finished trials\n")
-    path = out / f"{name}.yml"
-    write_text_atomic(path, header + yaml.safe_dump({env_id: tuned_entry(storage_path, name, algo, params)}, sort_keys=False))
+    chosen = _complete_trial(study, storage_path, name, trial)
+    ranked = ranked_trials(study)
+    rank = [t.number for t in ranked].index(chosen.number) + 1
+    finished = sum(t.state.name in ("COMPLETE", "PRUNED") for t in study.trials)
+    place = "the best" if rank == 1 else f"number {rank} by validation return"
+    header = (f"# {name}: trial {chosen.number}, validation return {chosen.value:.3f}, "
+              f"{place} of {finished} finished trials\n")
+    path = out / (f"{name}.yml" if rank == 1 else f"{name}-trial{chosen.number}.yml")
+    entry = tuned_entry(storage_path, name, algo, params, chosen.number)
+    write_text_atomic(path, header + yaml.safe_dump({env_id: entry}, sort_keys=False))
     return path
 
 
 def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str,
-                params: list[tuple[str, Any]] | None = None) -> dict[str, Any]:
-    """Write ``<out>/<name>.csv`` (and ``.yml``, see :func:`write_entry`); return the study's summary."""
+                params: list[tuple[str, Any]] | None = None, top: int = 1) -> dict[str, Any]:
+    """
+    Write ``<out>/<name>.csv`` and the entries of the ``top`` best complete trials (:func:`write_entry`);
+    return the study's summary.
+    """
     import pandas as pd
 
     rows = trials_table(storage_path, name)
@@ -220,7 +259,9 @@ def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     with atomic_path(out / f"{name}.csv") as temporary:
         pd.DataFrame(rows).to_csv(temporary, index=False)
     if any(row["state"] == "COMPLETE" for row in rows):
-        write_entry(out, storage_path, name, env_id, algo, params)
+        study, _ = _open_study(storage_path, name)
+        for trial in ranked_trials(study)[:top]:
+            write_entry(out, storage_path, name, env_id, algo, params, trial.number)
     complete = [row for row in rows if row["state"] == "COMPLETE"]
     best = max(complete, key=lambda row: row["value"]) if complete else None
     return dict(name=name, finished=len(rows), complete=len(complete), best=best,
@@ -268,10 +309,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
                         help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
     parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")
+    parser.add_argument("--top", type=int, default=1, metavar="K",
+                        help="write the entries of the K best complete trials of each study (default 1: the best)")
     parser.add_argument("--report-only", action="store_true",
                         help="write the tables of the studies as they are (finished or not), run no trial")
     args = parser.parse_args(argv)
-    for name in ("trials", "timesteps", "evaluations", "eval_episodes", "workers"):
+    for name in ("trials", "timesteps", "evaluations", "eval_episodes", "workers", "top"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1")
     if args.out.exists() and not args.out.is_dir():
@@ -309,7 +352,7 @@ def main(argv: list[str] | None = None) -> None:
                 if any(codes):
                     print(f"error: study {name} failed (exit codes {codes}); re-run to continue it", file=sys.stderr)
                     sys.exit(1)
-            summaries.append(write_study(args.out, storage_path, name, env_id, algo, args.params))
+            summaries.append(write_study(args.out, storage_path, name, env_id, algo, args.params, args.top))
             write_summary(args.out, summaries, command)
             best = summaries[-1]["best"]
             print(f"{name}: {summaries[-1]['finished']} trials, best validation return "

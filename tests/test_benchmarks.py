@@ -572,6 +572,40 @@ def test_params_override_the_entry_and_keep_variants_apart(tmp_path, data_dir):
     assert "params" not in compare.spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
 
 
+def test_an_entry_file_replaces_the_yaml_entry_and_is_part_of_the_run(tmp_path, data_dir):
+    """``--entry``: the learner's entry from a file (as benchmarks.tune writes one per trial), not from
+    hyperparams/<algo>.yml: keys the YAML entry has and the file lacks do not leak in."""
+    entry_file = tmp_path / "trial.yml"  # the YAML entry has learning_rate 1e-3; this one leaves it at SB3's
+    entry_file.write_text("Pendulum-v1:\n  n_timesteps: 20000\n  policy: MlpPolicy\n  batch_size: 32\n")
+    out = tmp_path / "entry"
+    args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "random", "--seeds", "1", "--workers", "1", *TINY]
+    assert_ok(run_compare(out, data_dir, *args, "--entry", str(entry_file), "--params", "gamma=0.9"))
+    data = read_result(result_path(out, "Pendulum-v1", "intsac-d9", 0))
+    assert data["run"]["entry"] == {"n_timesteps": 20000, "policy": "MlpPolicy", "batch_size": 32}
+    assert data["hyperparams"]["batch_size"] == 32 and data["hyperparams"]["gamma"] == 0.9  # --params on top
+    assert "learning_rate" not in data["hyperparams"]
+    assert "entry" not in compare.spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
+    # the same folder with the YAML entry: another specification, refused
+    result = run_compare(out, data_dir, *args, "--params", "gamma=0.9")
+    assert result.returncode == 2 and "finished runs were made with other settings" in result.stderr
+
+
+@pytest.mark.parametrize("text, algos, message", [
+    ("HopperBulletEnv-v0:\n  policy: MlpPolicy\n", ["intsac-d9"], "has no entry for Pendulum-v1"),
+    ("- policy\n", ["intsac-d9"], "not a YAML mapping of env ids to entries"),
+    ("Pendulum-v1: [\n", ["intsac-d9"], "cannot read it"),
+    ("Pendulum-v1:\n  policy: MlpPolicy\n  batch_sise: 32\n", ["intsac-d9"], "batch_sise"),
+    ("Pendulum-v1:\n  policy: MlpPolicy\n", ["intsac-d9", "sac"], "one learning algorithm"),
+    ("Pendulum-v1:\n  policy: MlpPolicy\n", ["random"], "one learning algorithm; the sweep has none"),
+], ids=["env-missing", "not-a-mapping", "not-yaml", "unknown-key", "two-learners", "no-learner"])
+def test_a_bad_entry_file_is_refused_before_anything_runs(tmp_path, text, algos, message):
+    entry_file = tmp_path / "trial.yml"
+    entry_file.write_text(text)
+    args = compare.parse_args(["--envs", "Pendulum-v1", "--algos", *algos, "--entry", str(entry_file), *TINY])
+    with pytest.raises(ValueError, match=message):
+        compare.make_runs(args)
+
+
 @pytest.mark.parametrize("algo", ["sac-d9", "intsac-d1", "td3", "intsac-9", "sac-gr8", "ppo-d9-gr2", "intsac-gr0",
                                   "intsac-gr8-d17"])
 def test_unknown_algorithms_are_refused(algo, capsys):
@@ -889,6 +923,21 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
     assert {key: hyperparams[key] for key in sampled[1]} == sampled[1]
     with pytest.raises(TypeError, match="cannot write"):
         tune.python_source(dict(features_extractor_class=object))
+
+    # --top 2: the next best trial's entry too, under its number (to be scored again at a full budget)
+    tune.write_study(tmp_path / "top", path, "intsac-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "intsac", top=2)
+    assert sorted(p.name for p in (tmp_path / "top").glob("*.yml")) == [
+        "intsac-PowerGym-13Bus-v0-trial0.yml", "intsac-PowerGym-13Bus-v0.yml"]
+    second = tmp_path / "top" / "intsac-PowerGym-13Bus-v0-trial0.yml"
+    assert second.read_text().startswith("# intsac-PowerGym-13Bus-v0: trial 0, validation return -9.000, "
+                                         "number 2 by validation return of 2 finished trials")
+    manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=None), "intsac", "PowerGym-13Bus-v0",
+                                           str(tmp_path / "logs"), config=str(second))
+    hyperparams, _ = manager.read_hyperparameters()
+    assert zoo.evaluate_policy_kwargs(hyperparams.pop("policy_kwargs")) == sampled[0].pop("policy_kwargs")
+    assert {key: hyperparams[key] for key in sampled[0]} == sampled[0]
+    with pytest.raises(ValueError, match=r"no complete trial 2 \(complete: 0, 1\)"):  # trial 2 failed
+        tune.tuned_entry(path, "intsac-PowerGym-13Bus-v0", "intsac", trial=2)
 
 
 def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_env):
