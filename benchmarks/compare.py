@@ -472,9 +472,10 @@ def _check_runs(runs: list[Run]) -> None:
         env_id, algo = run.env, run.algo
         if run.params or run.entry is not None:  # checked as the launcher checks an entry
             source = "--params" if run.entry is None else f"--entry ({env_id}, with --params)"
-            try:  # the keys every entry has filled in, where only --params are given
-                zoo.check_entry({"policy": "MlpPolicy", "n_timesteps": run.timesteps, **(run.entry or {}),
-                                 **run.params}, parse_algo(algo).zoo)
+            # --params alone: on an entry that has the keys every entry has
+            entry = {"policy": "MlpPolicy", "n_timesteps": run.timesteps} if run.entry is None else run.entry
+            try:
+                zoo.check_entry({**entry, **run.params}, parse_algo(algo).zoo)
             except zoo.HyperparameterError as error:
                 raise ValueError(f"{source} for {algo}: {error}") from error
         if env_id not in action_spaces:

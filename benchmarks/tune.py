@@ -186,13 +186,33 @@ def _complete_trial(study: Any, storage_path: Path, name: str, number: int | Non
     return found[0]
 
 
-def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str, Any]] | None = None,
+def launcher_budget(env_id: str, algo: str) -> float:
+    """
+    ``n_timesteps`` of the launcher's YAML entry for an env (``sb3_intsac/hyperparams/<algo>.yml``, the entry a
+    study starts from): the budget a tuned entry is run at. rl_zoo3 does not record it in the study.
+
+    :raises ValueError: the file has no entry for the env, or the entry no ``n_timesteps``
+    """
+    import yaml
+
+    from sb3_intsac.zoo import HYPERPARAMS_DIR, HyperparameterError, _select_entry
+
+    path = HYPERPARAMS_DIR / f"{algo}.yml"
+    try:
+        _, entry = _select_entry(yaml.safe_load(path.read_text()), env_id, is_atari=False)
+        return float(entry["n_timesteps"])
+    except (HyperparameterError, KeyError) as error:
+        raise ValueError(f"{path}: no n_timesteps for {env_id} ({error})") from error
+
+
+def tuned_entry(storage_path: Path, name: str, env_id: str, algo: str, params: list[tuple[str, Any]] | None = None,
                 trial: int | None = None) -> dict[str, Any]:
     """
-    A complete trial of a study (its best by default) as a YAML entry of the launcher: the study's
-    ``n_timesteps`` and ``policy``, the tuner's ``--params`` (fixed in every trial), the algorithm's converter
-    (rl_zoo3's ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses) applied to the trial's parameters,
-    ``policy_kwargs`` as the string rl_zoo3 evaluates, and ``normalize`` where the trial normalized.
+    A complete trial of a study (its best by default) as a YAML entry of the launcher: the study's ``policy``
+    and ``n_timesteps`` (where the study has none, :func:`launcher_budget`), the tuner's ``--params`` (fixed in
+    every trial), the algorithm's converter (rl_zoo3's ``HYPERPARAMS_CONVERTER``, the one ``--trial-id`` uses)
+    applied to the trial's parameters, ``policy_kwargs`` as the string rl_zoo3 evaluates, and ``normalize``
+    where the trial normalized.
 
     :param params: the tuner's ``--params`` (checked against the study's command, :func:`check_study_params`)
     :param trial: the trial's number, or None for the best
@@ -212,9 +232,8 @@ def tuned_entry(storage_path: Path, name: str, algo: str, params: list[tuple[str
     untuned = {key: study.user_attrs[key] for key in ("n_timesteps", "policy") if key in study.user_attrs}
     if "policy" not in untuned:
         raise ValueError(f"study {name} in {storage_path} does not record its entry's policy (not made by rl_zoo3?)")
-    entry = {**untuned, **dict(fixed or []), **HYPERPARAMS_CONVERTER[algo](sampled)}
-    if "n_timesteps" in entry:
-        entry["n_timesteps"] = float(entry["n_timesteps"])
+    budget = float(untuned.pop("n_timesteps")) if "n_timesteps" in untuned else launcher_budget(env_id, algo)
+    entry = {"n_timesteps": budget, **untuned, **dict(fixed or []), **HYPERPARAMS_CONVERTER[algo](sampled)}
     if "policy_kwargs" in entry:
         entry["policy_kwargs"] = python_source(entry["policy_kwargs"])
     if normalize:
@@ -241,7 +260,7 @@ def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     header = (f"# {name}: trial {chosen.number}, validation return {chosen.value:.3f}, "
               f"{place} of {finished} finished trials\n")
     path = out / (f"{name}.yml" if rank == 1 else f"{name}-trial{chosen.number}.yml")
-    entry = tuned_entry(storage_path, name, algo, params, chosen.number)
+    entry = tuned_entry(storage_path, name, env_id, algo, params, chosen.number)
     write_text_atomic(path, header + yaml.safe_dump({env_id: entry}, sort_keys=False))
     return path
 

@@ -594,10 +594,11 @@ def test_an_entry_file_replaces_the_yaml_entry_and_is_part_of_the_run(tmp_path, 
     ("HopperBulletEnv-v0:\n  policy: MlpPolicy\n", ["intsac-d9"], "has no entry for Pendulum-v1"),
     ("- policy\n", ["intsac-d9"], "not a YAML mapping of env ids to entries"),
     ("Pendulum-v1: [\n", ["intsac-d9"], "cannot read it"),
-    ("Pendulum-v1:\n  policy: MlpPolicy\n  batch_sise: 32\n", ["intsac-d9"], "batch_sise"),
+    ("Pendulum-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n  batch_sise: 32\n", ["intsac-d9"], "batch_sise"),
+    ("Pendulum-v1:\n  policy: MlpPolicy\n", ["intsac-d9"], "'n_timesteps': missing"),
     ("Pendulum-v1:\n  policy: MlpPolicy\n", ["intsac-d9", "sac"], "one learning algorithm"),
     ("Pendulum-v1:\n  policy: MlpPolicy\n", ["random"], "one learning algorithm; the sweep has none"),
-], ids=["env-missing", "not-a-mapping", "not-yaml", "unknown-key", "two-learners", "no-learner"])
+], ids=["env-missing", "not-a-mapping", "not-yaml", "unknown-key", "no-budget", "two-learners", "no-learner"])
 def test_a_bad_entry_file_is_refused_before_anything_runs(tmp_path, text, algos, message):
     entry_file = tmp_path / "trial.yml"
     entry_file.write_text(text)
@@ -892,8 +893,7 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
     study = optuna.create_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage, direction="maximize",
                                 sampler=optuna.samplers.RandomSampler(seed=0))
-    for key, value in dict(n_timesteps="100000.0", policy="MlpPolicy").items():  # rl_zoo3 keeps the entry so
-        study.set_user_attr(key, value)
+    study.set_user_attr("policy", "MlpPolicy")  # rl_zoo3 keeps the entry so, without its n_timesteps
     sampled = []
     for value in (-9.0, -6.0, None):  # the last one is left running
         trial = study.ask()
@@ -915,6 +915,7 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
     assert config.read_text().startswith("# intsac-PowerGym-13Bus-v0: trial 1, validation return -6.000, the best of 2")
     entry = yaml.safe_load(config.read_text())["PowerGym-13Bus-v0"]
     zoo.check_entry(dict(entry), "intsac")
+    assert entry["n_timesteps"] == tune.launcher_budget("PowerGym-13Bus-v0", "intsac") == 1e5  # the YAML entry's
     assert entry.get("normalize", False) == study.trials[1].params["normalize"]
     manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=None), "intsac", "PowerGym-13Bus-v0",
                                            str(tmp_path / "logs"), config=str(config))
@@ -937,7 +938,7 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
     assert zoo.evaluate_policy_kwargs(hyperparams.pop("policy_kwargs")) == sampled[0].pop("policy_kwargs")
     assert {key: hyperparams[key] for key in sampled[0]} == sampled[0]
     with pytest.raises(ValueError, match=r"no complete trial 2 \(complete: 0, 1\)"):  # trial 2 failed
-        tune.tuned_entry(path, "intsac-PowerGym-13Bus-v0", "intsac", trial=2)
+        tune.tuned_entry(path, "intsac-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "intsac", trial=2)
 
 
 def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_env):
@@ -955,12 +956,12 @@ def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_e
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
     study = optuna.create_study(study_name="ppo-PowerGym-13Bus-v0", storage=storage, direction="maximize",
                                 sampler=optuna.samplers.RandomSampler(seed=0))
-    for key, value in dict(n_timesteps="100000.0", policy="MlpPolicy", command=" ".join(command)).items():
+    for key, value in dict(policy="MlpPolicy", command=" ".join(command)).items():
         study.set_user_attr(key, value)  # as rl_zoo3 records them
     trial = study.ask()
     zoo.HYPERPARAMS_SAMPLER["ppo"](trial, 1, 1, {})
     study.tell(trial, -7.0)
-    entry = tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "ppo", args.params)
+    entry = tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "ppo", args.params)
     assert entry["env_wrapper"] == "sb3_intsac.wrappers.FiniteHorizon" and entry["policy"] == "MlpPolicy"
     config = tune.write_entry(tmp_path, path, "ppo-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "ppo", args.params)
     manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=None), "ppo", "PowerGym-13Bus-v0",
@@ -970,7 +971,7 @@ def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_e
     # an entry is never written with other --params than its study's trials ran with
     for other in ([], [("env_wrapper", "sb3_intsac.wrappers.Discretize")]):
         with pytest.raises(ValueError, match="was not run with these --params"):
-            tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "ppo", other)
+            tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "ppo", other)
 
 
 def test_threads_table_gives_the_ratio_per_condition():

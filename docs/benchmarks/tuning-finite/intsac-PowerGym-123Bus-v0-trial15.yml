@@ -1,5 +1,6 @@
 # intsac-PowerGym-123Bus-v0: trial 15, validation return -23.350, number 2 by validation return of 20 finished trials
 PowerGym-123Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
   learning_rate: 0.0003864667556581392

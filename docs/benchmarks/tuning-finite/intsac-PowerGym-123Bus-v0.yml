@@ -1,5 +1,6 @@
 # intsac-PowerGym-123Bus-v0: trial 19, validation return -16.086, the best of 20 finished trials
 PowerGym-123Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
   learning_rate: 0.0009791919250886954

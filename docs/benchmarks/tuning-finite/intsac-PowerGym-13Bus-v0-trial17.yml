@@ -1,5 +1,6 @@
 # intsac-PowerGym-13Bus-v0: trial 17, validation return -5.936, number 2 by validation return of 20 finished trials
 PowerGym-13Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
   learning_rate: 0.00037970985355867626

@@ -1,5 +1,6 @@
 # intsac-PowerGym-13Bus-v0: trial 15, validation return -5.760, the best of 20 finished trials
 PowerGym-13Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
   learning_rate: 0.0007416650541058643

@@ -1,5 +1,6 @@
 # ppo-PowerGym-123Bus-v0: trial 3, validation return -11.642, number 2 by validation return of 20 finished trials
 PowerGym-123Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
   policy_kwargs: dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), activation_fn=nn.Tanh)

@@ -1,5 +1,6 @@
 # ppo-PowerGym-13Bus-v0: trial 12, validation return -4.973, the best of 20 finished trials
 PowerGym-13Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   env_wrapper: sb3_intsac.wrappers.FiniteHorizon
   policy_kwargs: dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)

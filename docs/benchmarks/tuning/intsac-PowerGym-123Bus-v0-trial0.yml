@@ -1,5 +1,6 @@
 # intsac-PowerGym-123Bus-v0: trial 0, validation return -82.587, number 2 by validation return of 20 finished trials
 PowerGym-123Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   learning_rate: 0.00045445225843295585
   buffer_size: 10000

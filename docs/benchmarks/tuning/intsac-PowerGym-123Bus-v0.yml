@@ -1,5 +1,6 @@
 # intsac-PowerGym-123Bus-v0: trial 2, validation return -63.130, the best of 20 finished trials
 PowerGym-123Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   learning_rate: 0.0010389573679608995
   buffer_size: 1000000

@@ -1,5 +1,6 @@
 # intsac-PowerGym-13Bus-v0: trial 7, validation return -5.358, number 2 by validation return of 20 finished trials
 PowerGym-13Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   learning_rate: 0.00021053555407514308
   buffer_size: 10000

@@ -1,5 +1,6 @@
 # intsac-PowerGym-13Bus-v0: trial 6, validation return -5.015, the best of 20 finished trials
 PowerGym-13Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   learning_rate: 0.0017654788473821781
   buffer_size: 10000

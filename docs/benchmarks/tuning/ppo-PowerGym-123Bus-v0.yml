@@ -1,5 +1,6 @@
 # ppo-PowerGym-123Bus-v0: trial 5, validation return -12.061, the best of 20 finished trials
 PowerGym-123Bus-v0:
+  n_timesteps: 100000.0
   policy: MlpPolicy
   policy_kwargs: dict(net_arch=dict(pi=[64], vf=[64]), activation_fn=nn.ReLU)
   learning_rate: 0.0003864526132219768
