@@ -1,6 +1,7 @@
 """
-Compare ``benchmarks.compare`` results folders that differ in one env setting (``--env-kwargs``): the same envs,
-algorithms and seeds, run once per variant, each variant in its own folder.
+Compare ``benchmarks.compare`` results folders that differ in one setting (an env setting ``--env-kwargs``, or
+the entry: ``--params``, ``--entry``): the same envs, algorithms and seeds, run once per variant, each variant in
+its own folder.
 
     python -m benchmarks.variants "no limit=results/taps" "2 taps/h=results/taps2" --out results/tap_rate
 
