@@ -277,12 +277,12 @@ def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / f"{name}.csv") as temporary:
         pd.DataFrame(rows).to_csv(temporary, index=False)
-    if any(row["state"] == "COMPLETE" for row in rows):
-        study, _ = _open_study(storage_path, name)
-        for trial in ranked_trials(study)[:top]:
-            write_entry(out, storage_path, name, env_id, algo, params, trial.number)
+    study, _ = _open_study(storage_path, name)
+    ranked = ranked_trials(study)
+    for trial in ranked[:top]:
+        write_entry(out, storage_path, name, env_id, algo, params, trial.number)
     complete = [row for row in rows if row["state"] == "COMPLETE"]
-    best = max(complete, key=lambda row: row["value"]) if complete else None
+    best = next(row for row in complete if row["number"] == ranked[0].number) if ranked else None
     return dict(name=name, finished=len(rows), complete=len(complete), best=best,
                 minutes=sum(row["minutes"] for row in rows))
 
