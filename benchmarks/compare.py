@@ -314,10 +314,16 @@ def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
     from stable_baselines3.common.vec_env import VecNormalize
 
     env = model.get_env()
+    normalize = model.get_vec_normalize_env()  # not always the outermost wrapper: integer actions wrap it
     if found.vecnormalize is not None:
-        if not isinstance(env, VecNormalize):
+        if normalize is None:
             raise _checkpoint.InvalidCheckpoint(f"{found.folder}: has VecNormalize statistics, the run has none")
-        env = VecNormalize.load(str(found.vecnormalize), env.venv)
+        # The statistics go into the run's own VecNormalize; its settings are the entry's (checked against the
+        # checkpoint's hyperparameters before this)
+        saved = VecNormalize.load(str(found.vecnormalize), normalize.venv)
+        normalize.obs_rms, normalize.ret_rms = saved.obs_rms, saved.ret_rms
+    elif normalize is not None:
+        raise _checkpoint.InvalidCheckpoint(f"{found.folder}: has no VecNormalize statistics, the run normalizes")
     resumed = type(model).load(found.model, env=env, device=model.device)
     if found.replay_buffer is not None:
         resumed.load_replay_buffer(found.replay_buffer)
@@ -692,6 +698,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
             run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
           f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
+    stamps = {run.label: _stamp(result_path(args.out, run.env, run.algo, run.seed)) for run in todo}
     failed = busy = 0
     steps_left, steps_done = sum(steps_trained_here(run) for run in todo), 0
     if todo:
@@ -710,6 +717,10 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
                 print(f"[{count}/{len(todo)}] {run.label} FAILED: "
                       f"{type(error).__name__}: {error}", flush=True)
                 continue
+            if finished_meanwhile(run, args.out, stamps[run.label]):  # by another runner on this folder
+                print(f"[{count}/{len(todo)}] {run.label}: finished meanwhile by another process; its result is kept",
+                      flush=True)
+                continue
             path = finish(run, output, args.out, command)
             elapsed = time.time() - start
             steps_done += steps_trained_here(run, output)
@@ -726,6 +737,29 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     table = report.write_report(args.out)
     print(table)
     return failed
+
+
+def _stamp(path: Path) -> int | None:
+    """A file's modification time (ns), None where there is none: whether it was written since."""
+    try:
+        return path.stat().st_mtime_ns
+    except FileNotFoundError:
+        return None
+
+
+def finished_meanwhile(run: Run, results_dir: Path, stamp: int | None) -> bool:
+    """
+    Whether another process wrote this run's finished result since the sweep planned it (``stamp``, its file's
+    :func:`_stamp` then): two runners on one folder, the other one first. Its file is then kept, not replaced.
+    """
+    path = result_path(results_dir, run.env, run.algo, run.seed)
+    if _stamp(path) == stamp:
+        return False
+    try:
+        result = read_result(path)
+    except InvalidResult:  # gone again, or half written: this run's result replaces it
+        return False
+    return json.loads(json.dumps(spec_key(result["run"]))) == json.loads(json.dumps(spec_key(run)))
 
 
 def steps_trained_here(run: Run, output: dict[str, Any] | None = None) -> int:

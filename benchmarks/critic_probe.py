@@ -17,6 +17,10 @@ replay buffer), it prints and writes (``--out``, JSON):
   afresh), and the integer each prefers. A critic whose spread is a small fraction of the true one cannot steer
   the actor: the straight-through gradient then follows its slight slopes to an end of the grid.
 
+A run that normalizes (``VecNormalize``) is probed as it acts: its observations are normalized with the final
+checkpoint's statistics, and where it normalizes rewards too its Q values are multiplied by the return scale of
+those statistics (``reward_scale`` in the numbers), so that they are in the env's units.
+
     python -m benchmarks.critic_probe --results docs/benchmarks/critic_probe/tuned --env PowerGym-123Bus-v0 \\
         --seed 0 --out docs/benchmarks/critic_probe/tuned.json
 """
@@ -31,7 +35,7 @@ import numpy as np
 
 from benchmarks import policy_day
 from benchmarks._results import write_text_atomic
-from benchmarks.policy_day import add_run_arguments, best_run, final_checkpoint
+from benchmarks.policy_day import add_run_arguments, best_run, checkpoint_statistics, final_checkpoint
 
 # integers of a dimension that the per-dimension probe tries: all of them up to this many, else every other one
 MAX_VALUES = 17
@@ -76,11 +80,19 @@ def main(argv: list[str] | None = None) -> None:
         found, model = final_checkpoint(result, args.checkpoint_dir)
         if found.replay_buffer is None:
             raise ValueError(f"the final checkpoint {found.folder} has no replay buffer")
-        if found.vecnormalize is not None:
-            raise ValueError("the run normalizes its observations; the probe reads raw ones")
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
+    statistics = checkpoint_statistics(found)  # the buffer holds raw observations and rewards
+
+    def normalized(obs: np.ndarray) -> np.ndarray:
+        """Observations (one or a batch) as the model sees them."""
+        return obs if statistics is None else statistics.normalize_obs(obs).astype(np.float32)
+
+    # The critic of a run that normalizes rewards learned returns in units of VecNormalize's return scale: its Q
+    # in the env's units is Q times that scale (its statistics at the end of training, before clipping)
+    reward_scale = (float(np.sqrt(statistics.ret_rms.var + statistics.epsilon))
+                    if statistics is not None and statistics.norm_reward else 1.0)
     model.load_replay_buffer(found.replay_buffer)
     nvec = np.asarray(model.policy.nvec)
     buffer = model.replay_buffer
@@ -88,10 +100,10 @@ def main(argv: list[str] | None = None) -> None:
     rewards = buffer.rewards[:size, 0]
     alpha = float(th.exp(model.log_ent_coef).item()) if model.log_ent_coef is not None else float(model.ent_coef_tensor)
     batch = np.arange(0, size, max(1, size // 2000))
-    observations = th.as_tensor(buffer.observations[batch, 0])
+    observations = th.as_tensor(normalized(buffer.observations[batch, 0]))
     actions = th.as_tensor(buffer.actions[batch, 0])
     with th.no_grad():
-        q = th.cat(model.critic(observations, actions), 1).min(1).values.numpy()
+        q = th.cat(model.critic(observations, actions), 1).min(1).values.numpy() * reward_scale
         logits = model.actor.get_logits(observations)
         entropy = float(model.actor.action_dist.proba_distribution(logits).entropy().mean())
     maximal = float(np.log(nvec).sum())
@@ -100,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
         target_entropy=float(model.target_entropy) if model.log_ent_coef is not None else None,
         maximal_entropy=maximal, policy_entropy=entropy, gamma=model.gamma,
         soft_q=float(q.mean()), discounted_return=float(discounted_returns(rewards, model.gamma)[batch].mean()),
-        largest_entropy_bonus=alpha * maximal / (1 - model.gamma),
+        largest_entropy_bonus=alpha * maximal / (1 - model.gamma) * reward_scale, reward_scale=reward_scale,
     )
 
     env = policy_day.evaluation_env(result)  # with the entry's env wrappers: the model's own observation
@@ -115,7 +127,7 @@ def main(argv: list[str] | None = None) -> None:
         first: list[np.ndarray] = []
 
         def act(obs: np.ndarray) -> np.ndarray:
-            action = np.asarray(model.predict(obs, deterministic=True)[0]).copy()
+            action = np.asarray(model.predict(normalized(obs), deterministic=True)[0]).copy()
             if not first:
                 first.extend((obs.copy(), action.copy()))
                 for k, value in first_hour.items():
@@ -127,7 +139,7 @@ def main(argv: list[str] | None = None) -> None:
 
     policy_return, first_obs, first_action = run_day({})
     numbers.update(day=day, policy_return=policy_return, policy_action=first_action.tolist(), dimensions=[])
-    obs_tensor = th.as_tensor(first_obs[None], dtype=th.float32)
+    obs_tensor = th.as_tensor(normalized(first_obs[None]), dtype=th.float32)
     for k, n in enumerate(nvec):
         values = probe_values(int(n))
         true = [run_day({k: v})[0] for v in values]
@@ -136,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
         with th.no_grad():
             critic = th.cat(model.critic(obs_tensor.repeat(len(values), 1),
                                          th.as_tensor(grid_value(held, nvec.astype(np.float32)))), 1)
-        critic_q = critic.min(1).values.numpy()
+        critic_q = critic.min(1).values.numpy() * reward_scale
         numbers["dimensions"].append(dict(
             dimension=k, n=int(n), policy=int(first_action[k]), values=values,
             true_returns=[round(t, 3) for t in true], critic_q=[round(float(c), 3) for c in critic_q],

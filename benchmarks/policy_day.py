@@ -82,11 +82,15 @@ def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]
     :raise ValueError: the run has no usable checkpoint (made before checkpoints, or deleted)
     """
     found, model = final_checkpoint(result, checkpoint_dir)
-    statistics = None
-    if found.vecnormalize is not None:
-        with open(found.vecnormalize, "rb") as file:
-            statistics = pickle.load(file)
-    return model, statistics
+    return model, checkpoint_statistics(found)
+
+
+def checkpoint_statistics(found: "_checkpoint.Checkpoint") -> Any:
+    """A checkpoint's ``VecNormalize`` (its observation and return statistics); None where the run has none."""
+    if found.vecnormalize is None:
+        return None
+    with open(found.vecnormalize, "rb") as file:
+        return pickle.load(file)
 
 
 def evaluation_env(result: dict[str, Any], **env_kwargs: Any) -> Any:
@@ -143,7 +147,7 @@ def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], pa
     hours = np.arange(1, len(policy) + 1)
     first = policy[0]
     panels = [("regulator tap (0..32)", "taps", first["regulator_names"]),
-              ("capacitor (1 = closed)", "capacitors", first["capacitor_names"]),
+              ("capacitor", "capacitors", first["capacitor_names"]),
               ("battery power kW (+ discharge)", "battery_kw", first["battery_names"])]
     panels = [panel for panel in panels if panel[2]]
     figure, axes = plt.subplots(len(panels) + 1, 1, figsize=(8, 2.3 * (len(panels) + 1)), sharex=True)
@@ -157,6 +161,9 @@ def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], pa
             if key != "battery_kw":  # OpenDSS's controllers leave the batteries idle
                 axis.step(hours, [s[key][k] + offset for s in controllers], where="mid", color=colour,
                           linestyle="--", alpha=0.8, label=f"{name.split('.', 1)[-1]} (OpenDSS)")
+        if key == "capacitors":  # both states on the axis, also when every capacitor stays in one all day
+            axis.set_yticks([0, 1], ["open", "closed"])
+            axis.set_ylim(-0.15, 1.15 + 0.04 * (len(names) - 1))
         axis.set_ylabel(ylabel)
         axis.grid(alpha=0.3)
         axis.legend(fontsize=6, ncol=4, loc="best")

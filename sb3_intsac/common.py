@@ -15,6 +15,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_intsac.buffers import DictNStepReplayBuffer
 from sb3_intsac.masks import (
     MASK_KEY,
     ActionMaskObservation,
@@ -111,6 +112,8 @@ class IntegerActionsMixin:
     action_space: spaces.Space
     observation_space: spaces.Space
     replay_buffer_class: type[ReplayBuffer] | None
+    replay_buffer_kwargs: dict[str, Any]
+    gamma: float
     num_timesteps: int
     _last_obs: Any
     target_entropy: Any
@@ -215,10 +218,20 @@ class IntegerActionsMixin:
         auto_target = self.target_entropy == "auto"
         # whether the target is the automatic one (a loaded model's target is already a number: keep its flag)
         self._auto_target = auto_target or getattr(self, "_auto_target", False)
-        if (self.dict_replay_buffer_class is not None and self.replay_buffer_class is None
-                and isinstance(self.observation_space, spaces.Dict)):
-            self.replay_buffer_class = self.dict_replay_buffer_class  # instead of SB3's DictReplayBuffer
-        super()._setup_model()  # type: ignore[misc]
+        n_steps = int(getattr(self, "n_steps", 1))
+        if self.replay_buffer_class is None and isinstance(self.observation_space, spaces.Dict):
+            if n_steps > 1:  # SB3 sets up n-step returns for flat observations only (masks make them Dict)
+                if self.dict_replay_buffer_class is not None:
+                    raise ValueError(f"{type(self).__name__}: n-step returns (n_steps={n_steps}) with Dict "
+                                     "observations (an env with action masks) are not supported; use n_steps=1")
+                self.replay_buffer_class = DictNStepReplayBuffer
+                self.replay_buffer_kwargs.update({"n_steps": n_steps, "gamma": self.gamma})
+            elif self.dict_replay_buffer_class is not None:
+                self.replay_buffer_class = self.dict_replay_buffer_class  # instead of SB3's DictReplayBuffer
+        with warnings.catch_warnings():
+            if self.replay_buffer_class is DictNStepReplayBuffer:  # it has n_steps (SB3 warns of its own class only)
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+            super()._setup_model()  # type: ignore[misc]
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
             n_continuous = int(self.policy.actor.n_continuous)
             max_entropy = float(self.policy.actor.action_dist.max_entropy)

@@ -64,6 +64,20 @@ def is_masked_space(space: spaces.Space) -> bool:
     return isinstance(space, spaces.Dict) and MASK_KEY in space.spaces
 
 
+def unmasked_keys(space: spaces.Dict) -> list[str]:
+    """
+    The keys of a masked observation space (:func:`is_masked_space`) that hold the env's own observation: all
+    but :data:`MASK_KEY`. What ``VecNormalize`` normalizes (``norm_obs_keys``): the mask is 0/1 flags that the
+    policy reads as they are (and ``VecNormalize`` refuses a ``MultiBinary`` key).
+
+    :param space: a masked observation space
+    :raise ValueError: the space has no mask key
+    """
+    if not is_masked_space(space):
+        raise ValueError(f"not a masked observation space (a Dict with the key {MASK_KEY!r}): {space}")
+    return [key for key in space.spaces if key != MASK_KEY]
+
+
 def needs_mask_observation(env: Any) -> bool:
     """Whether the env has action masks that its observation does not carry yet: it wants :class:`ActionMaskObservation`."""
     return has_action_masks(env) and not is_masked_space(env.observation_space)

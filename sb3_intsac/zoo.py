@@ -37,7 +37,7 @@ from rl_zoo3.utils import ALGOS, get_wrapper_class
 
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
 from sb3_intsac.family import INTEGER_ALGORITHMS
-from sb3_intsac.masks import needs_mask_observation
+from sb3_intsac.masks import is_masked_space, needs_mask_observation, unmasked_keys
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
@@ -362,6 +362,16 @@ class IntegerExperimentManager(ExperimentManager):
         if eval_env and self.algo in INTEGER_ALGORITHMS:
             return INTEGER_ALGORITHMS[self.algo].wrap_eval_env(env)
         return env
+
+    def _maybe_normalize(self, env: Any, eval_env: bool) -> Any:
+        """
+        rl_zoo3's ``VecNormalize`` wrapping; of a masked observation (:meth:`_apply_masks`) it normalizes the env's
+        own observation and not the mask (``norm_obs_keys``, unless the entry names them).
+        """
+        if (self.normalize and is_masked_space(env.observation_space)
+                and "norm_obs_keys" not in self.normalize_kwargs):
+            self.normalize_kwargs = {**self.normalize_kwargs, "norm_obs_keys": unmasked_keys(env.observation_space)}
+        return super()._maybe_normalize(env, eval_env)
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         is_yaml = self.config.endswith((".yml", ".yaml"))

@@ -12,6 +12,7 @@ import io
 import json
 import os
 import pickle
+import re
 import signal
 import subprocess
 import sys
@@ -303,6 +304,29 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
 
 
+def test_a_normalizing_run_of_integer_actions_resumes_with_its_statistics(tmp_path, powergym_data_env):
+    """The run's VecNormalize sits under the integer-action wrapper; a resumed run goes on with its statistics."""
+    from benchmarks import _checkpoint
+
+    out = tmp_path / "normalized"
+    args = ["--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac", "--seeds", "1",
+            "--workers", "1", *TINY, "--checkpoint-every", "100", "--params", "normalize=True"]
+    assert_ok(run_compare(out, powergym_data_env, *args))
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "normalized-checkpoints",
+                                             compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0]))
+
+    def observations_counted() -> float:
+        with open(_checkpoint.checkpoints(run_dir)[0] / "vecnormalize.pkl", "rb") as file:
+            return pickle.load(file).obs_rms.count
+
+    assert 200 <= observations_counted() < 215  # one per step, and one per reset (24-step episodes)
+    result = run_compare(out, powergym_data_env, *[("300" if a == "200" else a) for a in args])  # extended: resumed at 200
+    assert_ok(result)
+    resumed = re.search(r"resuming at (\d+)/300 steps", result.stdout)
+    assert resumed and 200 <= int(resumed.group(1)) < 210  # the entry's train_freq may end the run a few steps late
+    assert 300 <= observations_counted() < 325  # went on from the checkpoint's, not from 0
+
+
 def test_a_result_or_checkpoint_of_another_yaml_entry_is_not_taken_for_this_run(tmp_path, data_dir):
     """After an edit to hyperparams/*.yml a finished run is not counted as done, nor its checkpoint resumed."""
     from benchmarks import _checkpoint
@@ -385,6 +409,26 @@ def test_a_run_being_trained_is_left_to_its_process(tmp_path, data_dir):
     assert read_result(result_path(out, "Pendulum-v1", "intsac-d9", 0))["curve"][-1]["timesteps"] == 200
 
 
+def test_a_run_finished_meanwhile_by_another_runner_keeps_its_result(tmp_path, monkeypatch, capsys):
+    """Two runners on one folder: the one that gets to a run after the other finished it does not overwrite it."""
+    out = tmp_path / "shared"
+    args = compare.parse_args(["--envs", "Pendulum-v1", "--algos", "random", "--seeds", "2", "--workers", "1",
+                               *TINY, "--out", str(out), "--checkpoint-every", "0"])
+
+    def other_runner_first(todo, workers):
+        for run in todo:
+            output = compare.run_one(run)
+            if run.seed == 1:  # the other runner writes this run's result while this one evaluates it too
+                compare.finish(run, output, out, ["the other runner"])
+            yield run, output, None
+
+    monkeypatch.setattr(compare, "execute_local", other_runner_first)
+    assert compare.sweep(args, ["this runner"]) == 0
+    assert "random seed 1: finished meanwhile by another process; its result is kept" in capsys.readouterr().out
+    assert read_result(result_path(out, "Pendulum-v1", "random", 1))["command"] == ["the other runner"]
+    assert read_result(result_path(out, "Pendulum-v1", "random", 0))["command"] == ["this runner"]
+
+
 def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     from stable_baselines3.common.env_util import make_vec_env
 
@@ -440,7 +484,8 @@ def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_d
                             timeout=TIMEOUT)
     assert_ok(result)
     data = json.loads(numbers.read_text())
-    assert data["timesteps"] == 200 and data["maximal_entropy"] == pytest.approx(2 * np.log(2) + 4 * np.log(33))
+    final = read_result(result_path(out, "PowerGym-13Bus-v0", "intsac", 0))["curve"][-1]["timesteps"]
+    assert data["timesteps"] == final >= 200 and data["maximal_entropy"] == pytest.approx(2 * np.log(2) + 4 * np.log(33))
     assert 0 < data["policy_entropy"] <= data["maximal_entropy"] + 1e-4
     assert data["discounted_return"] < 0  # PowerGym's rewards are costs
     assert [row["n"] for row in data["dimensions"]] == [2, 2, 33, 33, 33, 33]

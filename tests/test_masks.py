@@ -12,6 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_intsac import IntegerCrossQ, IntegerDistribution, IntegerSAC, IntegerTQC
+from sb3_intsac.buffers import DictNStepReplayBuffer
 from sb3_intsac.crossq import CatDict, CrossQDictReplayBuffer, IntegerCrossQMultiInputPolicy
 from sb3_intsac.masks import MASK_KEY, ActionMaskObservation, check_mask
 from sb3_intsac.spaces import grid_index
@@ -84,6 +85,27 @@ def test_a_masked_integer_is_never_sampled_stored_or_predicted(algorithm):
     for deterministic in (True, False):
         actions, _ = model.predict(obs, deterministic=deterministic, action_masks=mask)
         assert feasible(mask, actions)
+
+
+@pytest.mark.parametrize("algorithm", [IntegerSAC, IntegerTQC])
+def test_n_step_returns_with_masks(algorithm, tmp_path, recwarn):
+    """Masks make the observation a Dict, for which SB3 has no n-step buffer: the model gets the project's."""
+    model = algorithm("MlpPolicy", MaskedBandit(), n_steps=3, **TINY)
+    assert type(model.replay_buffer) is DictNStepReplayBuffer and model.replay_buffer.n_steps == 3
+    model.learn(300)
+    samples = model.replay_buffer.sample(32)
+    assert MASK_KEY in samples.next_observations
+    np.testing.assert_allclose(samples.discounts.numpy(), model.gamma)  # one-step episodes: one reward each
+    model.save(tmp_path / "model.zip")
+    loaded = algorithm.load(tmp_path / "model.zip", env=MaskedBandit())
+    assert type(loaded.replay_buffer) is DictNStepReplayBuffer and loaded.replay_buffer.n_steps == 3
+    loaded.learn(50, reset_num_timesteps=False)
+    assert not [w for w in recwarn if "is ignored because a custom" in str(w.message)]  # SB3's, of its own class
+
+
+def test_n_step_returns_with_masks_are_refused_where_not_supported():
+    with pytest.raises(ValueError, match=r"IntegerCrossQ: n-step returns \(n_steps=3\) with Dict observations"):
+        IntegerCrossQ("MlpPolicy", MaskedBandit(), n_steps=3, **TINY)
 
 
 def test_warm_up_is_uniform_among_the_feasible_integers():
@@ -225,8 +247,10 @@ gym.register("MaskedTest-v0", entry_point=Masked, max_episode_steps=20)
 '''
 
 
-def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path):
+@pytest.mark.parametrize("normalize", [False, True])
+def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path, normalize):
     import os
+    import pickle
     import subprocess
     import sys
 
@@ -241,8 +265,14 @@ def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path):
         return result
 
     out = run("sb3_intsac.train", "--algo", "intsac", *common, "-n", "300", "--eval-freq", "150",
-              "--eval-episodes", "2", "-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[16])")
+              "--eval-episodes", "2", "-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[16])",
+              *(["normalize:True"] if normalize else []))
     assert "MaskedTest-v0 has action masks: training with them" in out.stdout
+    statistics = tmp_path / "logs" / "intsac" / "MaskedTest-v0_1" / "MaskedTest-v0" / "vecnormalize.pkl"
+    assert statistics.exists() == normalize
+    if normalize:  # the observation is normalized, the mask is not (VecNormalize refuses its MultiBinary)
+        with open(statistics, "rb") as file:
+            assert list(pickle.load(file).obs_rms) == ["observation"]
     # (the env asserted that no masked integer reached it, in training and in the evaluations)
     model = IntegerSAC.load(tmp_path / "logs" / "intsac" / "MaskedTest-v0_1" / "MaskedTest-v0.zip", buffer_size=1)
     assert MASK_KEY in model.observation_space.spaces

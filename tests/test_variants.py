@@ -85,7 +85,7 @@ def test_evaluations_record_the_terms_of_the_env(tmp_path, data_dir):
             # 24 hours, at most one tap per hour per regulator (unlimited, random actions move many)
             assert 0 <= terms["av_reg_err"] <= 24 and terms["converged"] == 24
         if algo == "intsac":  # trained with the limit's masks
-            assert data["hyperparams"]["env_wrapper"] == [MASK_WRAPPER]
+            assert data["hyperparams"]["env_wrapper"][-1] == MASK_WRAPPER  # after the entry's own wrappers
 
 
 def fake_result(out: Path, algo: str, seed: int, final: float, terms: dict[str, float]) -> None:
