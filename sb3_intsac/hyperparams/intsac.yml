@@ -54,15 +54,42 @@ ReacherBulletEnv-v0:
 # PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions (capacitors, regulator taps,
 # discrete batteries), so no n_bins; one episode is one day of 24 steps. Upstream PowerGym (siemens/powergym)
 # ships no training script or hyperparameters.
-# 13Bus: tuned, the best of 20 trials of 1e4 steps (trial 6, -5.015 on the validation days; PPO had the same
-# budget), written by the study (docs/benchmarks/tuning, intsac-PowerGym-13Bus-v0.yml):
+# 13Bus: tuned, then chosen at the budget it runs at. Two equal-budget studies (PPO's the same), 20 trials of
+# 1e4 steps each on the validation days: the first (docs/benchmarks/tuning) and one with the day's end a
+# terminal state and the hour in the observation (FiniteHorizon, docs/benchmarks/tuning-finite):
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos ppo intsac --trials 20 --timesteps 10000 \
 #       --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
-# 13Bus's finite-horizon study (the same budget as PPO's, docs/benchmarks/tuning-finite, the command in ppo.yml)
-# scored lower (-5.760), so this entry stays. 34Bus, not tuned itself, takes 13Bus's entry (ppo.yml's 34Bus takes
-# its 13Bus first-study entry). The tuned buffer of 1e4 transitions was the whole of a trial; over 1e5 steps it
-# keeps the last 1e4 (417 days).
-PowerGym-13Bus-v0: &powergym-13bus
+#   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos intsac ppo --trials 20 --timesteps 10000 \
+#       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 1 \
+#       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
+# The two best trials of each (written by --report-only --top 2) were scored again at 1e5 steps on the
+# validation days, one seed each, for both learners alike (docs/benchmarks/powergym-13bus-rescore; the
+# commands in docs/benchmarks.md, "Entries chosen at the budget they are run at"). This is the best of them:
+# trial 15 of the finite-horizon study, -5.27 at 1e5 steps (-5.760 in its study), where the first study's
+# best (trial 6, -5.015 in its study, 34Bus's entry below) ends at -5.53. The file it came from is
+# docs/benchmarks/tuning-finite/intsac-PowerGym-13Bus-v0.yml.
+PowerGym-13Bus-v0:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  env_wrapper: sb3_intsac.wrappers.FiniteHorizon
+  normalize: true
+  learning_rate: 0.0007416650541058643
+  buffer_size: 10000
+  train_freq: 6
+  gradient_steps: 6
+  learning_starts: 100
+  tau: 0.03049856021733065
+  n_steps: 2
+  ent_coef: 0.012145778960468895
+  gamma: 0.9998662370701503
+  batch_size: 256
+  policy_kwargs: "dict(net_arch=[256, 256], gumbel_temperature=0.11614504325185679, gumbel_rao_samples=1)"
+
+# 34Bus, not tuned itself, takes 13Bus's first-study entry (ppo.yml's 34Bus takes its 13Bus first-study entry
+# too), with which its 1e5-step runs were made: trial 6 of docs/benchmarks/tuning/intsac-PowerGym-13Bus-v0.yml,
+# the best of 20 trials of 1e4 steps (-5.015 on 13Bus's validation days). Its buffer of 1e4 transitions was
+# the whole of a trial; over 1e5 steps it keeps the last 1e4 (417 days).
+PowerGym-34Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
   learning_rate: 0.0017654788473821781
@@ -75,9 +102,6 @@ PowerGym-13Bus-v0: &powergym-13bus
   gamma: 0.999826999479913
   batch_size: 128
   policy_kwargs: "dict(net_arch=[256, 256], gumbel_temperature=0.22145204148792186, gumbel_rao_samples=1)"
-
-PowerGym-34Bus-v0:
-  <<: *powergym-13bus
 
 # 123Bus: tuned, the best of its two studies of the same budget as PPO's (20 trials of 1e4 steps, validation
 # days): trial 19 of the finite-horizon study, -16.086 (its first study's best, docs/benchmarks/tuning: -63.13).

@@ -91,6 +91,8 @@ ReacherBulletEnv-v0:
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos intsac ppo --trials 20 --timesteps 10000 \
 #       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 1 \
 #       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
+# Scored again at 1e5 steps on the validation days with the two best trials of each study (both learners
+# alike, docs/benchmarks/powergym-13bus-rescore), it is still the best: -5.23 (intsac.yml's 13Bus entry changed).
 # The trial's batch_size of 8 divides its rollout of n_steps 256.
 PowerGym-13Bus-v0:
   n_timesteps: !!float 1e5
@@ -107,8 +109,8 @@ PowerGym-13Bus-v0:
   max_grad_norm: 0.745269693854206
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)"
 
-# 34Bus, not tuned itself, takes 13Bus's first-study entry, as intsac.yml's 34Bus takes its 13Bus entry (the
-# first study's: its finite-horizon study scored lower): the best of 20 trials of 1e4 steps on 13Bus's
+# 34Bus, not tuned itself, takes 13Bus's first-study entry, as intsac.yml's 34Bus takes integer SAC's 13Bus
+# first-study entry (its 1e5-step runs were made with these): the best of 20 trials of 1e4 steps on 13Bus's
 # validation days, written by the study (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml; the same
 # command ran 123Bus's first study):
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo --trials 20 \
