@@ -22,6 +22,8 @@ printed.
     python -m benchmarks.compare --preset quick --seeds 5 --out results/quick
     python -m benchmarks.compare --preset powergym --envs PowerGym-13Bus-v0 --seeds 3 --timesteps 20000
     python -m benchmarks.compare --preset bullet --ray-address auto      # the runs as tasks of a Ray cluster
+    python -m benchmarks.compare --preset bullet --envs HopperBulletEnv-v0 --algos sac --seeds 1 --first-seed 2 \
+        --timesteps 200000                                                # seed 2 alone, grown from its checkpoint
     python -m benchmarks.compare --envs PowerGym-13Bus-v0 --algos intsac --env-kwargs max_tap_change=2 \
         --out results/tap2                                                # an env setting, in its own folder
 
@@ -412,6 +414,8 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
     seeds = preset.seeds if args.seeds is None else args.seeds
     if seeds < 1:
         raise ValueError("--seeds must be at least 1")
+    if args.first_seed < 0:
+        raise ValueError(f"--first-seed must be at least 0, not {args.first_seed}")
     envs = args.envs or [env for group in preset.groups for env in group.envs]
     runs = []
     for env_id in envs:
@@ -429,7 +433,7 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
         env_kwargs, eval_env_kwargs = {**env_kwargs, **args.env_kwargs}, {**eval_env_kwargs, **args.env_kwargs}
         for algo in algos:
             zoo_algo = parse_algo(algo).zoo
-            for seed in range(seeds):
+            for seed in range(args.first_seed, args.first_seed + seeds):
                 runs.append(Run(
                     preset=args.preset, env=env_id, algo=algo, seed=seed, timesteps=timesteps, eval_freq=eval_freq,
                     eval_episodes=eval_episodes, env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs,
@@ -825,6 +829,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--envs", nargs="+", help="env ids (default: the preset's)")
     parser.add_argument("--algos", nargs="+", help="algorithms (default: the preset's for each env)")
     parser.add_argument("--seeds", type=int, help="seeds 0..N-1 (default: the preset's)")
+    parser.add_argument("--first-seed", type=int, default=0, metavar="K",
+                        help="the first seed: --seeds N runs seeds K..K+N-1 (default 0); e.g. to grow one seed of a "
+                             "campaign to a larger budget, or to share a campaign's seeds among machines")
     parser.add_argument("--timesteps", type=int, help="env steps per run (default: the preset's)")
     parser.add_argument("--eval-freq", type=int, help="env steps between evaluations (default: the preset's)")
     parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (default: the preset's)")

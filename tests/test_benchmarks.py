@@ -592,6 +592,7 @@ def test_ray_local_instance(tmp_path, data_dir):
         (["--envs", "NoSuchEnv-v0", "--algos", "intsac"], "unknown environment"),
         (["--envs", "Pendulum-v1", "--algos", "ppo", "--params", "tau=0.01"], "--params for ppo: key 'tau'"),
         (["--envs", "Pendulum-v1", "--algos", "intsac", "--params", "batch_size=0"], "key 'batch_size': invalid"),
+        (["--envs", "Pendulum-v1", "--algos", "sac", "--first-seed", "-1"], "--first-seed must be at least 0"),
     ],
 )
 def test_runs_that_cannot_work_are_refused_up_front(tmp_path, args, message, request):
@@ -838,6 +839,11 @@ def test_presets_and_overrides(tmp_path, powergym_data_env):
     bullet = compare.make_runs(compare.parse_args(["--preset", "bullet", "--envs", "ReacherBulletEnv-v0"]))
     assert {r.algo for r in bullet} == {"sac", "intsac-d9", "intsac-d17"} and len(bullet) == 9
     assert {(r.timesteps, r.eval_freq) for r in bullet} == {(1_000_000, 10_000)}
+    later = compare.make_runs(compare.parse_args(["--preset", "bullet", "--envs", "ReacherBulletEnv-v0", "--algos",
+                                                  "sac", "--seeds", "2", "--first-seed", "3"]))
+    assert [r.seed for r in later] == [3, 4]
+    assert later[0] == next(r for r in compare.make_runs(compare.parse_args(
+        ["--preset", "bullet", "--envs", "ReacherBulletEnv-v0", "--algos", "sac", "--seeds", "5"])) if r.seed == 3)
 
 
 @pytest.mark.parametrize(
