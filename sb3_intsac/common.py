@@ -229,7 +229,9 @@ class IntegerActionsMixin:
             elif self.dict_replay_buffer_class is not None:
                 self.replay_buffer_class = self.dict_replay_buffer_class  # instead of SB3's DictReplayBuffer
         with warnings.catch_warnings():
-            if self.replay_buffer_class is DictNStepReplayBuffer:  # it has n_steps (SB3 warns of its own class only)
+            # SB3 warns that n_steps is ignored whenever a buffer class is set, so also for the project's Dict buffer
+            # and on every load (the saved class is SB3's NStepReplayBuffer): true only if the kwargs lack n_steps
+            if n_steps > 1 and self.replay_buffer_kwargs.get("n_steps") == n_steps:
                 warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
             super()._setup_model()  # type: ignore[misc]
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action

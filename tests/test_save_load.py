@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.envs import IdentityEnvMultiDiscrete
 
 from sb3_intsac import Discretize, IntegerSAC, IntegerSACPolicy, MultiDiscreteToBox
@@ -64,6 +65,26 @@ def test_save_load_continue(kind, tmp_path):
     subprocess.run([sys.executable, "-c", script, str(tmp_path / "model.zip"), str(tmp_path / "obs.npy"),
                     str(tmp_path / "out.npy")], check=True)
     assert np.array_equal(np.load(tmp_path / "out.npy"), before)
+
+
+IGNORED = "is ignored because a custom"  # SB3's warning that a buffer class set by hand gets no n-step returns
+
+
+def test_n_step_returns_survive_a_load_without_sb3s_warning(tmp_path, recwarn):
+    model = IntegerSAC("MlpPolicy", "Pendulum-v1", n_steps=2, policy_kwargs=dict(net_arch=[32], n_bins=5), **TINY)
+    model.learn(100)
+    model.save(tmp_path / "model.zip")
+    loaded = IntegerSAC.load(tmp_path / "model.zip", env=model.get_env())
+    assert type(loaded.replay_buffer) is NStepReplayBuffer and loaded.replay_buffer.n_steps == 2
+    loaded.learn(100, reset_num_timesteps=False)
+    assert loaded.replay_buffer.sample(8).discounts is not None
+    assert not [w for w in recwarn if IGNORED in str(w.message)]
+
+
+def test_sb3s_warning_stays_where_n_steps_is_really_ignored():
+    with pytest.warns(UserWarning, match=IGNORED):
+        IntegerSAC("MlpPolicy", "Pendulum-v1", n_steps=2, replay_buffer_class=ReplayBuffer,
+                   policy_kwargs=dict(n_bins=5), **TINY)
 
 
 def test_corrupt_file_gives_sb3_error(tmp_path):
