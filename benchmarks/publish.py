@@ -1,9 +1,11 @@
 """
 Copy the finished result files of a ``benchmarks.compare`` folder into another folder (the docs), as if the
 sweep had written them there: the command's ``--out`` becomes the destination, and a checkpoint folder under
-the user's home is written with ``~``, so that no file names the machine it ran on.
+the user's home is written with ``~``, and a file named by its absolute path in the checkout the campaign ran from
+(``--root``, default the current folder) is named relative to it, so that no file names the machine it ran on; a
+command that names any other absolute path is refused, naming it.
 
-    python -m benchmarks.publish ../campaign-results/tap2 docs/benchmarks/tap_rate/tap2
+    python -m benchmarks.publish ../campaign-results/tap2 docs/benchmarks/tap_rate/tap2 --root ../campaign
 
 Campaigns run from a pinned checkout into a folder outside the repository (so that edits never change code under
 a running job); this brings their results back. Invalid (unfinished, corrupt) files are left out and named; a
@@ -19,16 +21,19 @@ from typing import Any
 from benchmarks._results import read_results, result_path, write_atomic
 
 
-def published(result: dict[str, Any], dest: Path, home: Path) -> dict[str, Any]:
+def published(result: dict[str, Any], dest: Path, home: Path, root: Path) -> dict[str, Any]:
     """
     ``result`` as the sweep would have written it into ``dest``.
 
     :param result: a result file's contents
     :param dest: the destination folder, as the command line names it (relative to the repository)
-    :param home: the user's home folder, written ``~`` in a checkpoint folder under it
+    :param home: the user's home folder, written ``~`` in a checkpoint folder or a command argument under it
+    :param root: the checkout the sweep ran from (absolute): an argument under it (``--entry /.../x.yml``) is
+        written relative to it, as if the command had been typed there
     :return: a copy, with ``--out`` in ``command`` set to ``dest`` and ``run.checkpoint.run_dir`` under ``~``;
         a ``--checkpoint-dir`` outside the home folder (a campaign's own, on that machine) is left out of
         ``command`` (the runner's default stands in for it) and written ``<checkpoint-dir>`` in ``run_dir``
+    :raise ValueError: when another argument of ``command`` is an absolute path outside ``root`` and ``home``
     """
     result = {**result, "run": dict(result["run"])}
     command = list(result.get("command", []))
@@ -41,6 +46,16 @@ def published(result: dict[str, Any], dest: Path, home: Path) -> dict[str, Any]:
         if not folder.is_relative_to(home):
             elsewhere = folder
             del command[at:at + 2]
+    for at, argument in enumerate(command):
+        if at > 0 and command[at - 1] == "--out" or not Path(argument).is_absolute():
+            continue
+        if Path(argument).is_relative_to(root):
+            command[at] = Path(argument).relative_to(root).as_posix()
+        elif Path(argument).is_relative_to(home):
+            command[at] = (Path("~") / Path(argument).relative_to(home)).as_posix()
+        else:
+            raise ValueError(f"its command names {argument}, a path of the machine it ran on (outside the checkout "
+                             f"{root} and the home folder): pass --root the checkout it ran from")
     result["command"] = command
     checkpoint = result["run"].get("checkpoint")
     if checkpoint and checkpoint.get("run_dir"):
@@ -53,26 +68,33 @@ def published(result: dict[str, Any], dest: Path, home: Path) -> dict[str, Any]:
     return result
 
 
-def publish(source: Path, dest: Path, home: Path | None = None) -> list[Path]:
+def publish(source: Path, dest: Path, home: Path | None = None, root: Path | None = None) -> list[Path]:
     """
     Copy every finished result of ``source`` into ``dest`` (see :func:`published`).
 
+    :param root: the checkout the sweep ran from (default: the current folder)
     :return: the files written
-    :raise ValueError: when ``source`` holds no finished result
+    :raise ValueError: when ``source`` holds no finished result, or a result whose command names a path of the
+        machine (see :func:`published`); then nothing is written
     """
     home = Path.home() if home is None else home
+    root = (Path.cwd() if root is None else root).resolve()
     results, problems = read_results(source)
     for problem in problems:
         print(f"left out: {problem}", file=sys.stderr)
     if not results:
         raise ValueError(f"no finished result file under {source}")
-    written = []
+    copies = {}
     for result in results:
         run = result["run"]
         path = result_path(dest, run["env"], run["algo"], run["seed"])
-        write_atomic(path, published(result, dest, home))
-        written.append(path)
-    return written
+        try:
+            copies[path] = published(result, dest, home, root)
+        except ValueError as error:
+            raise ValueError(f"{result_path(source, run['env'], run['algo'], run['seed'])}: {error}") from error
+    for path, copy in copies.items():
+        write_atomic(path, copy)
+    return list(copies)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -81,9 +103,10 @@ def main(argv: list[str] | None = None) -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", type=Path, help="a folder written by benchmarks.compare")
     parser.add_argument("dest", type=Path, help="where the result files go (e.g. docs/benchmarks/NAME)")
+    parser.add_argument("--root", type=Path, help="the checkout the sweep ran from, if not the current folder")
     args = parser.parse_args(argv)
     try:
-        written = publish(args.source, args.dest)
+        written = publish(args.source, args.dest, root=args.root)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

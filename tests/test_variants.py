@@ -168,3 +168,27 @@ def test_publish_writes_the_results_as_if_the_sweep_had_written_them_there(tmp_p
     with pytest.raises(SystemExit) as exit_info:
         publish.main([str(tmp_path / "nothing"), str(tmp_path / dest)])
     assert exit_info.value.code == 2
+
+
+@pytest.mark.parametrize("entry, published", [
+    ("campaign/docs/tuning/x.yml", "docs/tuning/x.yml"),  # in the checkout the sweep ran from: relative to it
+    ("home/tuning/x.yml", "~/tuning/x.yml"),
+    ("disk/x.yml", None),  # anywhere else on that machine: refused, and nothing is written
+])
+def test_publish_names_no_path_of_the_machine_in_the_command(tmp_path, entry, published):
+    from benchmarks import publish
+
+    home, root, source = tmp_path / "home", tmp_path / "campaign", tmp_path / "results" / "run"
+    fake_result(source, "intsac", 0, -5.0, {"ctrl_reward": -1.0})
+    path = result_path(source, "PowerGym-13Bus-v0", "intsac", 0)
+    data = read_result(path)
+    data["command"] = ["python", "-m", "benchmarks.compare", "--entry", str(tmp_path / entry), "--out", str(source)]
+    write_atomic(path, data)
+    dest = tmp_path / "docs" / "run"
+    if published is None:
+        with pytest.raises(ValueError, match=f"names {tmp_path / entry}, a path of the machine"):
+            publish.publish(source, dest, home=home, root=root)
+        assert not dest.exists()
+    else:
+        copy = read_result(publish.publish(source, dest, home=home, root=root)[0])
+        assert copy["command"][3:5] == ["--entry", published]
