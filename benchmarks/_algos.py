@@ -104,6 +104,11 @@ PRESETS = {
 }
 
 
+def is_powergym(env_id: str) -> bool:
+    """Whether ``env_id`` is one of the PowerGym feeders (``PowerGym-<feeder>-v0``, :mod:`sb3_intsac.envs.powergym`)."""
+    return env_id.startswith("PowerGym-")
+
+
 EVAL_DAYS = ("test", "validation")  # what ``--eval-days`` takes: the days PowerGym runs are evaluated on
 
 
@@ -126,7 +131,7 @@ def env_settings(env_id: str, eval_days: str = "test") -> tuple[dict[str, Any], 
     """
     if eval_days not in EVAL_DAYS:
         raise ValueError(f"eval_days must be one of {', '.join(EVAL_DAYS)}, not {eval_days!r}")
-    if not env_id.startswith("PowerGym-"):
+    if not is_powergym(env_id):
         if eval_days != "test":
             raise ValueError(f"--eval-days {eval_days} needs the load-profile splits of a PowerGym env; {env_id} "
                              "has none (its runs are evaluated on the env itself)")

@@ -99,6 +99,7 @@ from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also rea
     Run,
     env_settings,
     gumbel_rao_twin,
+    is_powergym,
     parse_algo,
 )
 from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
@@ -498,7 +499,7 @@ def _check_runs(runs: list[Run]) -> None:
             action_spaces[env_id] = env.action_space
             env.close()
         is_box = isinstance(action_spaces[env_id], spaces.Box)
-        if algo == "dss" and not env_id.startswith("PowerGym-"):
+        if algo == "dss" and not is_powergym(env_id):
             raise ValueError(f"algorithm 'dss' (OpenDSS's own controllers) is for PowerGym envs, not {env_id}")
         if algo == "sac" and not is_box:
             raise ValueError(f"algorithm 'sac' needs a Box action space; {env_id} has {action_spaces[env_id]}")

@@ -1,16 +1,17 @@
 """
-What the critic of a trained PowerGym run has learned: its scale against the returns, and whether it tells one
-integer from another.
+What the critic of a trained integer SAC run has learned: its scale against the returns, and (PowerGym) whether it
+tells one integer from another.
 
 For a run of a ``benchmarks.compare`` results folder (the final checkpoint of ``--algo``'s ``--seed``, with its
 replay buffer), it prints and writes (``--out``, JSON):
 
 * the entropy coefficient, the entropy target, the maximal entropy ``sum_k log n_k`` and the policy's mean
-  entropy on the buffer's states;
+  entropy on the buffer's states, in all and per action dimension;
 * the critic's soft value on the buffer, ``mean min_i Q_i(s, a)``, next to the discounted return of the buffer's
-  rewards (in buffer order, continuing across days as the critic's bootstrap does at a time limit) and the
+  rewards (in buffer order; across a time limit it continues, as the critic's bootstrap does there, e.g. from one
+  PowerGym day to the next; at a terminal state, such as a fall of a PyBullet walker, it starts again) and the
   largest discounted entropy bonus, ``alpha * H / (1 - gamma)``: a soft Q above ``return + bonus`` overestimates;
-* per action dimension, on the first state of a test day: the spread (max - min) of the critic's Q over the
+* on a PowerGym env, per action dimension, on the first state of a test day: the spread (max - min) of the critic's Q over the
   dimension's integers (the other dimensions at the policy's argmax) next to the spread of what it estimates,
   the day's true return when the first hour's action has that integer in that dimension (the policy's argmax
   everywhere else and in the later hours; a day's choices do not reach the next day, whose devices start
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks import policy_day
+from benchmarks._algos import is_powergym
 from benchmarks._results import write_text_atomic
 from benchmarks.policy_day import add_run_arguments, best_run, checkpoint_statistics, final_checkpoint
 
@@ -48,14 +50,89 @@ def probe_values(n: int) -> list[int]:
     return sorted({int(round(v)) for v in np.linspace(0, n - 1, MAX_VALUES)})
 
 
-def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
-    """``G_t = r_t + gamma G_{t+1}`` over the whole sequence (no episode ends: time limits are bootstrapped)."""
+def discounted_returns(rewards: np.ndarray, gamma: float, terminals: np.ndarray | None = None) -> np.ndarray:
+    """
+    ``G_t = r_t + gamma (1 - terminal_t) G_{t+1}`` over the whole sequence, shape ``(T,)``.
+
+    :param rewards: the rewards in order, shape ``(T,)``
+    :param gamma: the discount
+    :param terminals: 1 where step ``t`` ended its episode in a terminal state (the return does not go on past it),
+        shape ``(T,)``; None: no terminal states (time limits are bootstrapped, so the return goes on across them)
+    """
     returns = np.empty(len(rewards))
     running = 0.0
     for t in range(len(rewards) - 1, -1, -1):
-        running = float(rewards[t]) + gamma * running
+        go_on = 1.0 if terminals is None else 1.0 - float(terminals[t])
+        running = float(rewards[t]) + gamma * go_on * running
         returns[t] = running
     return returns
+
+
+def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: Any, normalized: Any,
+                     reward_scale: float) -> dict[str, Any]:
+    """
+    PowerGym: per action dimension, the critic's Q and the true return of the first test day with the first hour's
+    integer held at each of the dimension's values (:func:`probe_values`); prints the table.
+
+    :return: ``day``, ``policy_return``, ``policy_action`` and ``dimensions`` (one dict per dimension)
+    """
+    import torch as th
+
+    from sb3_intsac.envs.powergym.env import profile_split
+    from sb3_intsac.masks import has_action_masks
+    from sb3_intsac.spaces import grid_value
+
+    run, nvec = result["run"], np.asarray(model.policy.nvec)
+    env = policy_day.evaluation_env(result)  # with the entry's env wrappers: the model's own observation
+    if has_action_masks(env):
+        print(f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
+              "every integer, which a mask forbids", file=sys.stderr)
+        sys.exit(2)
+    day = int(profile_split(env.unwrapped.num_profiles, "test")[0])
+
+    def run_day(first_hour: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
+        """The day's return with ``first_hour``'s integers in the first action; the first state and action."""
+        first: list[np.ndarray] = []
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            action = np.asarray(model.predict(normalized(obs), deterministic=True)[0]).copy()
+            if not first:
+                first.extend((obs.copy(), action.copy()))
+                for k, value in first_hour.items():
+                    action[k] = value
+            return action
+
+        total = policy_day.run_day(env, day, act)[1]
+        return total, first[0], first[1]
+
+    policy_return, first_obs, first_action = run_day({})
+    numbers: dict[str, Any] = dict(day=day, policy_return=policy_return, policy_action=first_action.tolist(),
+                                   dimensions=[])
+    obs_tensor = th.as_tensor(normalized(first_obs[None]), dtype=th.float32)
+    for k, n in enumerate(nvec):
+        values = probe_values(int(n))
+        true = [run_day({k: v})[0] for v in values]
+        held = np.repeat(first_action[None].astype(np.float32), len(values), 0)
+        held[:, k] = values
+        with th.no_grad():
+            critic = th.cat(model.critic(obs_tensor.repeat(len(values), 1),
+                                         th.as_tensor(grid_value(held, nvec.astype(np.float32)))), 1)
+        critic_q = critic.min(1).values.numpy() * reward_scale
+        numbers["dimensions"].append(dict(
+            dimension=k, n=int(n), policy=int(first_action[k]), values=values,
+            true_returns=[round(t, 3) for t in true], critic_q=[round(float(c), 3) for c in critic_q],
+            true_best=values[int(np.argmax(true))], critic_best=values[int(np.argmax(critic_q))],
+            true_spread=float(max(true) - min(true)), critic_spread=float(critic_q.max() - critic_q.min()),
+        ))
+    env.close()
+
+    print(f"test day {day}: policy return {policy_return:.2f}")
+    print("| dimension | n | policy | true best | critic best | true spread | critic spread |")
+    print("|---|---|---|---|---|---|---|")
+    for row in numbers["dimensions"]:
+        print(f"| {row['dimension']} | {row['n']} | {row['policy']} | {row['true_best']} | {row['critic_best']} | "
+              f"{row['true_spread']:.1f} | {row['critic_spread']:.2f} |")
+    return numbers
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -69,9 +146,6 @@ def main(argv: list[str] | None = None) -> None:
     import torch as th
 
     from sb3_intsac import zoo
-    from sb3_intsac.envs.powergym.env import profile_split
-    from sb3_intsac.masks import has_action_masks
-    from sb3_intsac.spaces import grid_value
 
     zoo.import_env_packages()
     try:
@@ -98,6 +172,8 @@ def main(argv: list[str] | None = None) -> None:
     buffer = model.replay_buffer
     size = buffer.size()
     rewards = buffer.rewards[:size, 0]
+    # a terminal state: an episode's end that is not a time limit (SB3 keeps the time limits apart in ``timeouts``)
+    terminals = buffer.dones[:size, 0] * (1 - buffer.timeouts[:size, 0])
     alpha = float(th.exp(model.log_ent_coef).item()) if model.log_ent_coef is not None else float(model.ent_coef_tensor)
     batch = np.arange(0, size, max(1, size // 2000))
     observations = th.as_tensor(normalized(buffer.observations[batch, 0]))
@@ -105,68 +181,26 @@ def main(argv: list[str] | None = None) -> None:
     with th.no_grad():
         q = th.cat(model.critic(observations, actions), 1).min(1).values.numpy() * reward_scale
         logits = model.actor.get_logits(observations)
-        entropy = float(model.actor.action_dist.proba_distribution(logits).entropy().mean())
+        distribution = model.actor.action_dist.proba_distribution(logits)
+        entropy = float(distribution.entropy().mean())
+        per_dimension = distribution.entropy_per_dimension().mean(0).tolist()
     maximal = float(np.log(nvec).sum())
     numbers: dict[str, Any] = dict(
         env=args.env, algo=args.algo, seed=run["seed"], timesteps=found.num_timesteps, ent_coef=alpha,
         target_entropy=float(model.target_entropy) if model.log_ent_coef is not None else None,
-        maximal_entropy=maximal, policy_entropy=entropy, gamma=model.gamma,
-        soft_q=float(q.mean()), discounted_return=float(discounted_returns(rewards, model.gamma)[batch].mean()),
+        maximal_entropy=maximal, policy_entropy=entropy, policy_entropy_per_dimension=per_dimension, gamma=model.gamma,
+        soft_q=float(q.mean()),
+        discounted_return=float(discounted_returns(rewards, model.gamma, terminals)[batch].mean()),
         largest_entropy_bonus=alpha * maximal / (1 - model.gamma) * reward_scale, reward_scale=reward_scale,
     )
 
-    env = policy_day.evaluation_env(result)  # with the entry's env wrappers: the model's own observation
-    if has_action_masks(env):
-        print(f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
-              "every integer, which a mask forbids", file=sys.stderr)
-        sys.exit(2)
-    day = int(profile_split(env.unwrapped.num_profiles, "test")[0])
-
-    def run_day(first_hour: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
-        """The day's return with ``first_hour``'s integers in the first action; the first state and action."""
-        first: list[np.ndarray] = []
-
-        def act(obs: np.ndarray) -> np.ndarray:
-            action = np.asarray(model.predict(normalized(obs), deterministic=True)[0]).copy()
-            if not first:
-                first.extend((obs.copy(), action.copy()))
-                for k, value in first_hour.items():
-                    action[k] = value
-            return action
-
-        total = policy_day.run_day(env, day, act)[1]
-        return total, first[0], first[1]
-
-    policy_return, first_obs, first_action = run_day({})
-    numbers.update(day=day, policy_return=policy_return, policy_action=first_action.tolist(), dimensions=[])
-    obs_tensor = th.as_tensor(normalized(first_obs[None]), dtype=th.float32)
-    for k, n in enumerate(nvec):
-        values = probe_values(int(n))
-        true = [run_day({k: v})[0] for v in values]
-        held = np.repeat(first_action[None].astype(np.float32), len(values), 0)
-        held[:, k] = values
-        with th.no_grad():
-            critic = th.cat(model.critic(obs_tensor.repeat(len(values), 1),
-                                         th.as_tensor(grid_value(held, nvec.astype(np.float32)))), 1)
-        critic_q = critic.min(1).values.numpy() * reward_scale
-        numbers["dimensions"].append(dict(
-            dimension=k, n=int(n), policy=int(first_action[k]), values=values,
-            true_returns=[round(t, 3) for t in true], critic_q=[round(float(c), 3) for c in critic_q],
-            true_best=values[int(np.argmax(true))], critic_best=values[int(np.argmax(critic_q))],
-            true_spread=float(max(true) - min(true)), critic_spread=float(critic_q.max() - critic_q.min()),
-        ))
-    env.close()
-
     print(f"{args.env} {args.algo} seed {run['seed']} at {found.num_timesteps} steps: ent_coef {alpha:.4g}, "
-          f"entropy {entropy:.2f} nats (target {numbers['target_entropy']}, maximal {maximal:.2f})")
+          f"entropy {entropy:.2f} nats (target {numbers['target_entropy']}, maximal {maximal:.2f}; per dimension "
+          f"{', '.join(f'{h:.2f}' for h in per_dimension)} of {', '.join(f'{np.log(n):.2f}' for n in nvec)})")
     print(f"soft Q on the buffer {numbers['soft_q']:.1f}; discounted return {numbers['discounted_return']:.1f}, "
           f"at most {numbers['largest_entropy_bonus']:.1f} of entropy bonus on top")
-    print(f"test day {day}: policy return {policy_return:.2f}")
-    print("| dimension | n | policy | true best | critic best | true spread | critic spread |")
-    print("|---|---|---|---|---|---|---|")
-    for row in numbers["dimensions"]:
-        print(f"| {row['dimension']} | {row['n']} | {row['policy']} | {row['true_best']} | {row['critic_best']} | "
-              f"{row['true_spread']:.1f} | {row['critic_spread']:.2f} |")
+    if is_powergym(args.env):
+        numbers.update(probe_dimensions(args, result, model, normalized, reward_scale))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(args.out, json.dumps(numbers, indent=1) + "\n")

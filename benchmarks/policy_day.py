@@ -51,7 +51,7 @@ def best_run(results_dir: Path, env_id: str, algo: str, seed: int | None = None)
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments that pick a trained run of a results folder: ``--results --env --algo --seed --checkpoint-dir``."""
     parser.add_argument("--results", type=Path, required=True, help="a benchmarks.compare results folder")
-    parser.add_argument("--env", required=True, help="a PowerGym env id of that folder")
+    parser.add_argument("--env", required=True, help="an env id of that folder")
     parser.add_argument("--algo", default="intsac", help="the integer learner (default intsac)")
     parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
     parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),

@@ -44,7 +44,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from benchmarks._algos import env_settings
+from benchmarks._algos import env_settings, is_powergym
 from benchmarks._lifetime import preexec_exit_with_parent
 from benchmarks._results import atomic_path, write_text_atomic
 from benchmarks.compare import env_kwarg
@@ -62,7 +62,7 @@ def env_kwargs_arguments(env_id: str) -> list[str]:
     The launcher's env arguments of a trial: those of a ``benchmarks.compare --eval-days validation`` run
     (:func:`benchmarks._algos.env_settings`), so PowerGym trains on the fit days and is scored on validation days.
     """
-    if not env_id.startswith("PowerGym-"):
+    if not is_powergym(env_id):
         return []
 
     def launcher(kwargs: dict[str, Any]) -> list[str]:  # load_profiles first, as the committed journals have it

@@ -217,10 +217,14 @@ class IntegerDistribution(Distribution):
             raise ValueError(f"actions are not on the integer grid of nvec={self.nvec.tolist()}")
         return self.index_log_prob(a_int.long())
 
+    def entropy_per_dimension(self) -> th.Tensor:
+        """Analytic entropy of each dimension ``-sum_j p_kj log p_kj``, shape ``(batch, K)``."""
+        log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
+        return -(log_softmax.exp() * log_softmax).sum(dim=-1)
+
     def entropy(self) -> th.Tensor:
         """Analytic entropy ``-sum_k sum_j p_kj log p_kj``, shape ``(batch,)``."""
-        log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
-        return -(log_softmax.exp() * log_softmax).sum(dim=(-2, -1))
+        return self.entropy_per_dimension().sum(dim=-1)
 
     def actions_from_params(
         self, logits: th.Tensor, deterministic: bool = False, mask: th.Tensor | None = None

@@ -499,6 +499,33 @@ def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_d
     assert "| dimension | n | policy | true best | critic best |" in result.stdout
 
 
+def test_critic_probe_discounts_up_to_a_terminal_state_and_through_a_time_limit():
+    from benchmarks.critic_probe import discounted_returns
+
+    rewards = np.array([1.0, 2.0, 4.0, 8.0])
+    assert discounted_returns(rewards, 0.5) == pytest.approx([1 + 1 + 1 + 1, 2 + 2 + 2, 4 + 4, 8])
+    # step 1 ends its episode in a terminal state: steps 0 and 1 do not see what comes after
+    assert discounted_returns(rewards, 0.5, np.array([0, 1, 0, 0])) == pytest.approx([2, 2, 8, 8])
+
+
+def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
+    out = tmp_path / "pendulum"
+    assert_ok(run_compare(out, data_dir, "--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1",
+                          "--workers", "1", *TINY))
+    numbers = tmp_path / "probe.json"
+    command = [sys.executable, "-m", "benchmarks.critic_probe", "--results", str(out), "--env", "Pendulum-v1",
+               "--algo", "intsac-d9", "--checkpoint-dir", str(tmp_path / "pendulum-checkpoints"), "--out", str(numbers)]
+    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                            timeout=TIMEOUT)
+    assert_ok(result)
+    data = json.loads(numbers.read_text())
+    assert data["maximal_entropy"] == pytest.approx(np.log(9)) and len(data["policy_entropy_per_dimension"]) == 1
+    assert data["policy_entropy_per_dimension"][0] == pytest.approx(data["policy_entropy"])
+    assert 0 < data["policy_entropy"] <= np.log(9) + 1e-4
+    assert data["discounted_return"] < 0  # Pendulum's rewards are costs
+    assert "dimensions" not in data and "| dimension |" not in result.stdout  # the day probe is PowerGym's
+
+
 @pytest.mark.parametrize("env_kwargs, hyperparams, extra, masked", [
     ({}, {}, 0, False),
     ({}, {"env_wrapper": "sb3_intsac.wrappers.FiniteHorizon"}, 1, False),  # the hour of a finite-horizon entry

@@ -106,6 +106,9 @@ def test_entropy_is_minus_expected_log_prob(nvec):
     assert abs(entropy + log_prob.mean()) < 4 * log_prob.std() / np.sqrt(len(log_prob)) + 1e-4
     uniform = IntegerDistribution(nvec).proba_distribution(th.zeros(1, int(np.sum(nvec))))
     assert th.allclose(uniform.entropy(), th.tensor(uniform.max_entropy), atol=1e-5)
+    per_dimension = dist.entropy_per_dimension()
+    assert per_dimension.shape == (50_000, len(nvec)) and th.allclose(per_dimension.sum(-1), dist.entropy())
+    assert th.allclose(uniform.entropy_per_dimension()[0], th.log(th.tensor(nvec, dtype=th.float32)), atol=1e-5)
 
 
 @pytest.mark.parametrize("nvec", NVECS)
