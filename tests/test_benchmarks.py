@@ -473,17 +473,24 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert found is not None and found.num_timesteps == model.num_timesteps
 
 
-def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_dir):
-    out = tmp_path / "pg"
-    assert_ok(run_compare(out, data_dir, "--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac",
-                          "--seeds", "1", "--workers", "1", *TINY))
+def critic_probe(tmp_path: Path, data_dir: Path, env_id: str, algo: str,
+                 *compare_args: str) -> tuple[dict, subprocess.CompletedProcess]:
+    """A tiny ``benchmarks.compare`` run of ``algo`` (seed 0), then ``benchmarks.critic_probe`` on it: its numbers."""
+    out = tmp_path / "runs"
+    assert_ok(run_compare(out, data_dir, "--envs", env_id, "--algos", algo, "--seeds", "1", "--workers", "1",
+                          *compare_args, *TINY))
     numbers = tmp_path / "probe.json"
-    command = [sys.executable, "-m", "benchmarks.critic_probe", "--results", str(out), "--env", "PowerGym-13Bus-v0",
-               "--seed", "0", "--checkpoint-dir", str(tmp_path / "pg-checkpoints"), "--out", str(numbers)]
+    command = [sys.executable, "-m", "benchmarks.critic_probe", "--results", str(out), "--env", env_id, "--algo", algo,
+               "--seed", "0", "--checkpoint-dir", str(tmp_path / "runs-checkpoints"), "--out", str(numbers)]
     result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
                             timeout=TIMEOUT)
     assert_ok(result)
-    data = json.loads(numbers.read_text())
+    return json.loads(numbers.read_text()), result
+
+
+def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_dir):
+    data, result = critic_probe(tmp_path, data_dir, "PowerGym-13Bus-v0", "intsac", "--preset", "powergym")
+    out = tmp_path / "runs"
     final = read_result(result_path(out, "PowerGym-13Bus-v0", "intsac", 0))["curve"][-1]["timesteps"]
     assert data["timesteps"] == final >= 200 and data["maximal_entropy"] == pytest.approx(2 * np.log(2) + 4 * np.log(33))
     assert 0 < data["policy_entropy"] <= data["maximal_entropy"] + 1e-4
@@ -509,16 +516,7 @@ def test_critic_probe_discounts_up_to_a_terminal_state_and_through_a_time_limit(
 
 
 def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
-    out = tmp_path / "pendulum"
-    assert_ok(run_compare(out, data_dir, "--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1",
-                          "--workers", "1", *TINY))
-    numbers = tmp_path / "probe.json"
-    command = [sys.executable, "-m", "benchmarks.critic_probe", "--results", str(out), "--env", "Pendulum-v1",
-               "--algo", "intsac-d9", "--checkpoint-dir", str(tmp_path / "pendulum-checkpoints"), "--out", str(numbers)]
-    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
-                            timeout=TIMEOUT)
-    assert_ok(result)
-    data = json.loads(numbers.read_text())
+    data, result = critic_probe(tmp_path, data_dir, "Pendulum-v1", "intsac-d9")
     assert data["maximal_entropy"] == pytest.approx(np.log(9)) and len(data["policy_entropy_per_dimension"]) == 1
     assert data["policy_entropy_per_dimension"][0] == pytest.approx(data["policy_entropy"])
     assert 0 < data["policy_entropy"] <= np.log(9) + 1e-4
