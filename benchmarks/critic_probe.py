@@ -12,8 +12,8 @@ replay buffer), it prints and writes (``--out``, JSON):
   PowerGym day to the next; at a terminal state, such as a fall of a PyBullet walker, it starts again) and the
   largest discounted entropy bonus, ``alpha * H / (1 - gamma)``: a soft Q above ``return + bonus`` overestimates;
 * on a PowerGym env, per action dimension, on the first state of a test day: the spread (max - min) of the
-  critic's Q over the dimension's integers (the other dimensions at the policy's argmax) next to the spread of what it estimates,
-  the day's true return when the first hour's action has that integer in that dimension (the policy's argmax
+  critic's Q over the dimension's integers (the other dimensions at the policy's argmax) next to the spread of
+  what it estimates, the day's true return when the first hour's action has that integer in that dimension (the policy's argmax
   everywhere else and in the later hours; a day's choices do not reach the next day, whose devices start
   afresh), and the integer each prefers. A critic whose spread is a small fraction of the true one cannot steer
   the actor: the straight-through gradient then follows its slight slopes to an end of the grid.
