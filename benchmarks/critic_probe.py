@@ -8,9 +8,12 @@ replay buffer), it prints and writes (``--out``, JSON):
 * the entropy coefficient, the entropy target, the maximal entropy ``sum_k log n_k`` and the policy's mean
   entropy on the buffer's states, in all and per action dimension;
 * the critic's soft value on the buffer, ``mean min_i Q_i(s, a)``, next to the discounted return of the buffer's
-  rewards (in buffer order; across a time limit it continues, as the critic's bootstrap does there, e.g. from one
+  rewards (in the order they were played; across a time limit it continues, as the critic's bootstrap does there, e.g. from one
   PowerGym day to the next; at a terminal state, such as a fall of a PyBullet walker, it starts again) and the
   largest discounted entropy bonus, ``alpha * H / (1 - gamma)``: a soft Q above ``return + bonus`` overestimates;
+* the episodes of the buffer, the policy as it acted in training (sampled actions, where the evaluations take the
+  argmax): per window of env steps, how many ended in it, their mean and best return, their mean length and the
+  fraction that reached a time limit; a stochastic policy that does better than its argmax shows here;
 * on a PowerGym env, per action dimension, on the first state of a test day: the spread (max - min) of the
   critic's Q over the dimension's integers (the other dimensions at the policy's argmax) next to the spread of
   what it estimates, the day's true return when the first hour's action has that integer in that dimension (the policy's argmax
@@ -66,6 +69,36 @@ def discounted_returns(rewards: np.ndarray, gamma: float, terminals: np.ndarray 
         running = float(rewards[t]) + gamma * go_on * running
         returns[t] = running
     return returns
+
+
+def training_episodes(rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarray, first_step: int,
+                      window: int) -> list[dict[str, Any]]:
+    """
+    The episodes of a buffer (in the order they were played), per window of ``window`` env steps by where they ended.
+
+    :param rewards: the rewards in order, shape ``(T,)``
+    :param dones: 1 where step ``t`` ended its episode (a terminal state or a time limit), shape ``(T,)``
+    :param timeouts: 1 where that end was a time limit, shape ``(T,)``
+    :param first_step: the env step of ``rewards[0]`` (the run's steps before it are no longer in the buffer)
+    :param window: env steps per window, > 0
+    :return: per window that some episode ended in: ``steps`` (its first and one past its last env step),
+        ``episodes``, ``mean_return``, ``best_return``, ``mean_length``, ``time_limits`` (the fraction of them that
+        ended at a time limit). An episode that began before ``first_step`` counts only its steps in the buffer.
+    """
+    if window <= 0:
+        raise ValueError(f"window must be > 0, got {window}")
+    ends = np.flatnonzero(np.asarray(dones) > 0)
+    starts = np.r_[0, ends[:-1] + 1].astype(int)
+    sums = np.r_[0.0, np.cumsum(rewards, dtype=np.float64)]
+    returns, lengths = sums[ends + 1] - sums[starts], ends - starts + 1
+    windows = (first_step + ends) // window
+    rows = []
+    for w in np.unique(windows):
+        m = windows == w
+        rows.append(dict(steps=[int(w * window), int((w + 1) * window)], episodes=int(m.sum()),
+                         mean_return=float(returns[m].mean()), best_return=float(returns[m].max()),
+                         mean_length=float(lengths[m].mean()), time_limits=float(np.asarray(timeouts)[ends[m]].mean())))
+    return rows
 
 
 def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: Any, normalized: Any,
@@ -140,6 +173,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.critic_probe", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
+    parser.add_argument("--window", type=int, default=10_000,
+                        help="env steps per row of the buffer's episodes (default: %(default)s)")
     parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
     args = parser.parse_args(argv)
 
@@ -171,13 +206,15 @@ def main(argv: list[str] | None = None) -> None:
     nvec = np.asarray(model.policy.nvec)
     buffer = model.replay_buffer
     size = buffer.size()
-    rewards = buffer.rewards[:size, 0]
+    # in the order they were played: a full buffer's oldest step is at ``pos`` (of the first env)
+    order = (np.arange(size) + buffer.pos) % size if buffer.full else np.arange(size)
+    rewards, dones, timeouts = (a[order, 0] for a in (buffer.rewards, buffer.dones, buffer.timeouts))
     # a terminal state: an episode's end that is not a time limit (SB3 keeps the time limits apart in ``timeouts``)
-    terminals = buffer.dones[:size, 0] * (1 - buffer.timeouts[:size, 0])
+    terminals = dones * (1 - timeouts)
     alpha = float(th.exp(model.log_ent_coef).item()) if model.log_ent_coef is not None else float(model.ent_coef_tensor)
     batch = np.arange(0, size, max(1, size // 2000))
-    observations = th.as_tensor(normalized(buffer.observations[batch, 0]))
-    actions = th.as_tensor(buffer.actions[batch, 0])
+    observations = th.as_tensor(normalized(buffer.observations[order[batch], 0]))
+    actions = th.as_tensor(buffer.actions[order[batch], 0])
     with th.no_grad():
         q = th.cat(model.critic(observations, actions), 1).min(1).values.numpy() * reward_scale
         logits = model.actor.get_logits(observations)
@@ -192,6 +229,8 @@ def main(argv: list[str] | None = None) -> None:
         soft_q=float(q.mean()),
         discounted_return=float(discounted_returns(rewards, model.gamma, terminals)[batch].mean()),
         largest_entropy_bonus=alpha * maximal / (1 - model.gamma) * reward_scale, reward_scale=reward_scale,
+        training_episodes=training_episodes(rewards, dones, timeouts, found.num_timesteps // buffer.n_envs - size,
+                                            args.window),
     )
 
     print(f"{args.env} {args.algo} seed {run['seed']} at {found.num_timesteps} steps: ent_coef {alpha:.4g}, "
@@ -199,6 +238,11 @@ def main(argv: list[str] | None = None) -> None:
           f"{', '.join(f'{h:.2f}' for h in per_dimension)} of {', '.join(f'{np.log(n):.2f}' for n in nvec)})")
     print(f"soft Q on the buffer {numbers['soft_q']:.1f}; discounted return {numbers['discounted_return']:.1f}, "
           f"at most {numbers['largest_entropy_bonus']:.1f} of entropy bonus on top")
+    print("| env steps | episodes ended | mean return | best return | mean length | at a time limit |")
+    print("|---|---|---|---|---|---|")
+    for row in numbers["training_episodes"]:
+        print(f"| {row['steps'][0]}-{row['steps'][1]} | {row['episodes']} | {row['mean_return']:.1f} | "
+              f"{row['best_return']:.1f} | {row['mean_length']:.1f} | {row['time_limits']:.0%} |")
     if is_powergym(args.env):
         numbers.update(probe_dimensions(args, result, model, normalized, reward_scale))
     if args.out is not None:

@@ -522,6 +522,28 @@ def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
     assert 0 < data["policy_entropy"] <= np.log(9) + 1e-4
     assert data["discounted_return"] < 0  # Pendulum's rewards are costs
     assert "dimensions" not in data and "| dimension |" not in result.stdout  # the day probe is PowerGym's
+    # the run's one 200-step episode, as it was played, ended at Pendulum's time limit
+    (row,) = data["training_episodes"]
+    assert row["steps"] == [0, 10_000] and row["episodes"] == 1 and row["mean_length"] == 200
+    assert row["time_limits"] == 1 and row["mean_return"] == row["best_return"] < 0
+    assert "| env steps | episodes ended |" in result.stdout
+
+
+def test_critic_probe_groups_the_buffers_episodes_by_where_they_ended():
+    from benchmarks.critic_probe import training_episodes
+
+    # episodes of steps 0-1 (a fall), 2-4 (a time limit) and 5-6 (a fall); the buffer begins at env step 8
+    rewards = np.array([1.0, 1.0, 2.0, 2.0, 2.0, 5.0, 5.0, 9.0])
+    dones = np.array([0, 1, 0, 0, 1, 0, 1, 0])
+    timeouts = np.array([0, 0, 0, 0, 1, 0, 0, 0])
+    rows = training_episodes(rewards, dones, timeouts, first_step=8, window=5)
+    assert [row["steps"] for row in rows] == [[5, 10], [10, 15]]
+    assert rows[0] == dict(steps=[5, 10], episodes=1, mean_return=2.0, best_return=2.0, mean_length=2.0,
+                           time_limits=0.0)
+    assert rows[1]["episodes"] == 2 and rows[1]["mean_return"] == 8.0 and rows[1]["best_return"] == 10.0
+    assert rows[1]["mean_length"] == 2.5 and rows[1]["time_limits"] == 0.5
+    with pytest.raises(ValueError, match="window"):
+        training_episodes(rewards, dones, timeouts, first_step=0, window=0)
 
 
 @pytest.mark.parametrize("env_kwargs, hyperparams, extra, masked", [
