@@ -14,6 +14,11 @@ replay buffer), it prints and writes (``--out``, JSON):
 * the episodes of the buffer, the policy as it acted in training (sampled actions, where the evaluations take the
   argmax): per window of env steps, how many ended in it, their mean and best return, their mean length and the
   fraction that reached a time limit; a stochastic policy that does better than its argmax shows here;
+* per action dimension, on the buffer's states (:func:`integer_sweep`): the critic's Q over the dimension's
+  integers with the other dimensions at the policy's argmax: its mean spread, how much more it values its own best
+  integer than the policy's, how often the two agree, how often either is at an end of the grid, and how often the
+  slope ``dQ/da_k`` at the policy's action (what the straight-through gradient follows) points toward the critic's
+  best integer;
 * on a PowerGym env, per action dimension, on the first state of a test day: the spread (max - min) of the
   critic's Q over the dimension's integers (the other dimensions at the policy's argmax) next to the spread of
   what it estimates, the day's true return when the first hour's action has that integer in that dimension (the policy's argmax
@@ -32,6 +37,7 @@ those statistics (``reward_scale`` in the numbers), so that they are in the env'
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +104,58 @@ def training_episodes(rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarr
         rows.append(dict(steps=[int(w * window), int((w + 1) * window)], episodes=int(m.sum()),
                          mean_return=float(returns[m].mean()), best_return=float(returns[m].max()),
                          mean_length=float(lengths[m].mean()), time_limits=float(np.asarray(timeouts)[ends[m]].mean())))
+    return rows
+
+
+def integer_sweep(q: Callable[[Any, Any], Any], observations: Any, policy: np.ndarray,
+                  nvec: np.ndarray) -> list[dict[str, Any]]:
+    """
+    Per action dimension, on each given state: the critic's Q over the dimension's integers (the other dimensions
+    at the policy's integers), and where the straight-through gradient at the policy's action points.
+
+    The actor's gradient from the critic reaches dimension k's integer through ``dQ/da_k`` at the action taken: it
+    moves probability to higher integers where that slope is positive. A slope that points away from the integer
+    the critic itself values most, or a critic that barely tells the integers apart, leaves the actor where it is
+    (or walks it to an end of the grid).
+
+    :param q: the critic's soft value, ``min_i Q_i(s, a)``: ``(observations (B, ...), grid actions (B, K))`` to
+        shape ``(B,)``, differentiable in the actions
+    :param observations: the states as the model sees them, a tensor of shape ``(B, ...)``
+    :param policy: the policy's integers on those states (its argmax), shape ``(B, K)``
+    :param nvec: ``n_k``, shape ``(K,)``
+    :return: per dimension: ``dimension``, ``n``, ``spread`` (the mean over states of max - min of Q over the
+        integers), ``gain`` (the mean of the best integer's Q - the policy's), ``policy_is_best``,
+        ``best_at_an_end`` and ``policy_at_an_end`` (fractions of the states: the critic's best integer is the
+        policy's; it is 0 or n - 1; the policy's is), ``slope_toward_best`` (of the states where the best is not
+        the policy's: the fraction where ``dQ/da_k`` at the policy's action has the sign of best - policy)
+    """
+    import torch as th
+
+    from sb3_intsac.spaces import grid_value
+
+    policy = np.asarray(policy, dtype=np.int64)
+    grid = th.as_tensor(nvec, dtype=th.float32)
+    taken = th.as_tensor(grid_value(policy.astype(np.float32), nvec.astype(np.float32))).requires_grad_(True)
+    q(observations, taken).sum().backward()
+    slope = taken.grad.numpy()
+    states = np.arange(len(policy))
+    rows = []
+    for k, n in enumerate(np.asarray(nvec, dtype=np.int64)):
+        held = np.repeat(policy[None].astype(np.float32), n, 0)  # (n, B, K)
+        held[:, :, k] = np.arange(n, dtype=np.float32)[:, None]
+        with th.no_grad():
+            values = q(observations.repeat(int(n), *[1] * (observations.dim() - 1)),
+                       grid_value(th.as_tensor(held.reshape(-1, len(nvec))), grid)).numpy().reshape(int(n), -1)
+        best = values.argmax(0)
+        off = best != policy[:, k]
+        toward = np.sign(slope[off, k]) == np.sign(best[off] - policy[off, k])
+        rows.append(dict(
+            dimension=k, n=int(n), spread=float((values.max(0) - values.min(0)).mean()),
+            gain=float((values.max(0) - values[policy[:, k], states]).mean()), policy_is_best=float(1 - off.mean()),
+            best_at_an_end=float(np.isin(best, (0, n - 1)).mean()),
+            policy_at_an_end=float(np.isin(policy[:, k], (0, n - 1)).mean()),
+            slope_toward_best=float(toward.mean()) if off.any() else None,
+        ))
     return rows
 
 
@@ -221,6 +279,9 @@ def main(argv: list[str] | None = None) -> None:
         distribution = model.actor.action_dist.proba_distribution(logits)
         entropy = float(distribution.entropy().mean())
         per_dimension = distribution.entropy_per_dimension().mean(0).tolist()
+        policy = distribution.logits.argmax(-1).numpy()
+    sweep = integer_sweep(lambda o, a: th.cat(model.critic(o, a), 1).min(1).values * reward_scale, observations,
+                          policy, nvec)
     maximal = float(np.log(nvec).sum())
     numbers: dict[str, Any] = dict(
         env=args.env, algo=args.algo, seed=run["seed"], timesteps=found.num_timesteps, ent_coef=alpha,
@@ -231,6 +292,7 @@ def main(argv: list[str] | None = None) -> None:
         largest_entropy_bonus=alpha * maximal / (1 - model.gamma) * reward_scale, reward_scale=reward_scale,
         training_episodes=training_episodes(rewards, dones, timeouts, found.num_timesteps // buffer.n_envs - size,
                                             args.window),
+        integer_sweep=sweep,
     )
 
     print(f"{args.env} {args.algo} seed {run['seed']} at {found.num_timesteps} steps: ent_coef {alpha:.4g}, "
@@ -243,6 +305,14 @@ def main(argv: list[str] | None = None) -> None:
     for row in numbers["training_episodes"]:
         print(f"| {row['steps'][0]}-{row['steps'][1]} | {row['episodes']} | {row['mean_return']:.1f} | "
               f"{row['best_return']:.1f} | {row['mean_length']:.1f} | {row['time_limits']:.0%} |")
+    print(f"the critic over each dimension's integers (the others at the policy's argmax), on {len(batch)} buffer states:")
+    print("| dimension | n | Q spread | best - policy | policy is best | best at an end | policy at an end | "
+          "slope toward best |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in sweep:
+        toward = "-" if row["slope_toward_best"] is None else f"{row['slope_toward_best']:.0%}"
+        print(f"| {row['dimension']} | {row['n']} | {row['spread']:.2f} | {row['gain']:.2f} | {row['policy_is_best']:.0%} | "
+              f"{row['best_at_an_end']:.0%} | {row['policy_at_an_end']:.0%} | {toward} |")
     if is_powergym(args.env):
         numbers.update(probe_dimensions(args, result, model, normalized, reward_scale))
     if args.out is not None:

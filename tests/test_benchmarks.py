@@ -521,12 +521,41 @@ def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
     assert data["policy_entropy_per_dimension"][0] == pytest.approx(data["policy_entropy"])
     assert 0 < data["policy_entropy"] <= np.log(9) + 1e-4
     assert data["discounted_return"] < 0  # Pendulum's rewards are costs
-    assert "dimensions" not in data and "| dimension |" not in result.stdout  # the day probe is PowerGym's
+    assert "dimensions" not in data and "| dimension | n | policy |" not in result.stdout  # the day probe is PowerGym's
+    (row,) = data["integer_sweep"]
+    assert row["n"] == 9 and row["spread"] >= row["gain"] >= 0 and 0 <= row["policy_is_best"] <= 1
+    assert "| dimension | n | Q spread |" in result.stdout
     # the run's one 200-step episode, as it was played, ended at Pendulum's time limit
     (row,) = data["training_episodes"]
     assert row["steps"] == [0, 10_000] and row["episodes"] == 1 and row["mean_length"] == 200
     assert row["time_limits"] == 1 and row["mean_return"] == row["best_return"] < 0
     assert "| env steps | episodes ended |" in result.stdout
+
+
+def test_critic_probe_sweeps_each_dimensions_integers_against_the_slope():
+    import torch as th
+
+    from benchmarks.critic_probe import integer_sweep
+
+    # Q = -(x_0 - 0.5)^2 - x_1 on the grids of n = 5 (-1, -0.5, 0, 0.5, 1) and n = 3 (-1, 0, 1): best integers 3 and 0
+    def q(observations, actions):
+        return -(actions[:, 0] - 0.5) ** 2 - actions[:, 1] + 0 * observations[:, 0]
+
+    policy = np.array([[0, 0], [3, 2], [4, 1]])
+    rows = integer_sweep(q, th.zeros(3, 1), policy, np.array([5, 3]))
+    first, second = rows
+    assert first["n"] == 5 and first["spread"] == pytest.approx(2.25)  # Q from -2.25 (x = -1) to 0 (x = 0.5)
+    assert first["gain"] == pytest.approx((2.25 + 0 + 0.25) / 3) and first["policy_is_best"] == pytest.approx(1 / 3)
+    assert first["best_at_an_end"] == 0 and first["policy_at_an_end"] == pytest.approx(2 / 3)
+    # dQ/dx_0 = -2 (x_0 - 0.5): +3 at x = -1 (toward the best, up), -1 at x = 1 (toward it, down)
+    assert first["slope_toward_best"] == 1
+    # dQ/dx_1 = -1 everywhere: toward the best (0) from 2 and from 1; the policy's 0 is the best already
+    assert second["spread"] == pytest.approx(2) and second["best_at_an_end"] == 1 and second["slope_toward_best"] == 1
+    # a slope that points away: Q = x^2 + 0.1 x is best at x = 1 (integer 4), but falls toward x = -1 from x = -0.5
+    away = integer_sweep(lambda o, a: a[:, 0] ** 2 + 0.1 * a[:, 0], th.zeros(1, 1), np.array([[1]]), np.array([5]))
+    assert away[0]["policy_is_best"] == 0 and away[0]["best_at_an_end"] == 1 and away[0]["slope_toward_best"] == 0
+    # where the policy's integer is the best on every state, there is no direction to judge
+    assert integer_sweep(q, th.zeros(1, 1), np.array([[3, 0]]), np.array([5, 3]))[0]["slope_toward_best"] is None
 
 
 def test_critic_probe_groups_the_buffers_episodes_by_where_they_ended():
