@@ -245,6 +245,8 @@ def main(argv: list[str] | None = None) -> None:
         result = best_run(args.results, args.env, args.algo, args.seed)
         run = result["run"]
         found, model = final_checkpoint(result, args.checkpoint_dir)
+        if not hasattr(model.policy, "nvec"):
+            raise ValueError(f"{run['algo']} is a continuous learner: the probe reads an integer policy's grid")
         if found.replay_buffer is None:
             raise ValueError(f"the final checkpoint {found.folder} has no replay buffer")
     except ValueError as error:

@@ -60,19 +60,22 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def final_checkpoint(result: dict[str, Any], checkpoint_dir: Path) -> tuple["_checkpoint.Checkpoint", Any]:
     """
-    A run's final checkpoint, and its model (the run's integer algorithm, on the CPU).
+    A run's final checkpoint, and its model (the run's algorithm, integer or continuous, on the CPU).
 
     :raise ValueError: the run has no usable final checkpoint (made before checkpoints, or deleted)
     """
-    from sb3_intsac.family import INTEGER_ALGORITHMS
+    from rl_zoo3.utils import ALGOS
 
+    from sb3_intsac import zoo
+
+    zoo.register_algorithm()  # rl_zoo3's algorithms, with the integer ones
     run = result["run"]
     run_dir = _checkpoint.run_checkpoint_dir(checkpoint_dir, checkpoint_spec(run))
     found = _checkpoint.latest(run_dir, checkpoint_spec(run), run["timesteps"], log=print)
     if found is None or found.num_timesteps < result["curve"][-1]["timesteps"]:
         raise ValueError(f"no final checkpoint of {run['env']} {run['algo']} seed {run['seed']} in {run_dir} "
                          "(re-run its benchmarks.compare command with checkpoints to make one)")
-    return found, INTEGER_ALGORITHMS[parse_algo(run["algo"]).zoo].load(found.model, device="cpu")
+    return found, ALGOS[parse_algo(run["algo"]).zoo].load(found.model, device="cpu")
 
 
 def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]:

@@ -558,6 +558,50 @@ def test_critic_probe_sweeps_each_dimensions_integers_against_the_slope():
     assert integer_sweep(q, th.zeros(1, 1), np.array([[3, 0]]), np.array([5, 3]))[0]["slope_toward_best"] is None
 
 
+def test_snap_to_grid_takes_the_nearest_point_of_the_bounds_grid():
+    from benchmarks.quantized_policy import snap_to_grid
+
+    low, high = np.array([-1.0, 0.0]), np.array([1.0, 4.0])  # 5 points: -1, -0.5, 0, 0.5, 1 and 0, 1, 2, 3, 4
+    actions = np.array([[0.3, 2.9], [-2.0, 5.0], [1.0, 0.4]], dtype=np.float32)
+    snapped = snap_to_grid(actions, low, high, 5)
+    assert snapped.dtype == np.float32 and snapped.tolist() == [[0.5, 3.0], [-1.0, 4.0], [1.0, 0.0]]
+    with pytest.raises(ValueError, match="n >= 2"):
+        snap_to_grid(actions, low, high, 1)
+    with pytest.raises(ValueError, match="infinite bounds"):
+        snap_to_grid(actions, low, np.array([1.0, np.inf]), 5)
+
+
+def test_quantized_policy_replays_a_continuous_run_on_its_grids(tmp_path, data_dir):
+    out = tmp_path / "runs"
+    assert_ok(run_compare(out, data_dir, "--envs", "Pendulum-v1", "--algos", "sac", "--seeds", "1", "--workers", "1",
+                          *TINY))
+    numbers = tmp_path / "quantized.json"
+    chosen = ["--results", str(out), "--env", "Pendulum-v1", "--seed", "0", "--checkpoint-dir",
+              str(tmp_path / "runs-checkpoints")]
+    command = [sys.executable, "-m", "benchmarks.quantized_policy", *chosen, "--n-bins", "2", "100001", "--episodes", "3",
+               "--out", str(numbers)]
+    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                            timeout=TIMEOUT)
+    assert_ok(result)
+    data = json.loads(numbers.read_text())
+    continuous, two, fine = data["settings"]
+    assert [row["n_bins"] for row in data["settings"]] == [None, 2, 100001] and data["algo"] == "sac"
+    for row in data["settings"]:
+        assert [episode["length"] for episode in row["episodes"]] == [200] * 3 and row["time_limits"] == 1
+        assert row["mean_return"] == pytest.approx(np.mean([episode["return"] for episode in row["episodes"]]))
+    assert continuous["mean_distance"] == continuous["largest_distance"] == 0
+    assert 0 <= two["mean_distance"] <= two["largest_distance"] <= 0.5 + 1e-6
+    assert fine["largest_distance"] <= 0.51  # float32 actions, on a step of 4e-5
+    # the same reset seeds for every setting: a grid too fine to matter plays the continuous policy's episodes
+    for played, replayed in zip(continuous["episodes"], fine["episodes"]):
+        assert replayed["return"] == pytest.approx(played["return"], abs=0.5)
+    assert "| snapped to 2 points |" in result.stdout
+    # the critic probe reads an integer policy's grid: it refuses a continuous run by name
+    probe = subprocess.run([sys.executable, "-m", "benchmarks.critic_probe", *chosen, "--algo", "sac"], cwd=REPO,
+                           env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT)
+    assert probe.returncode == 2 and "sac is a continuous learner" in probe.stderr
+
+
 def test_critic_probe_groups_the_buffers_episodes_by_where_they_ended():
     from benchmarks.critic_probe import training_episodes
 
