@@ -88,6 +88,23 @@ def load_policy(result: dict[str, Any], checkpoint_dir: Path) -> tuple[Any, Any]
     return model, checkpoint_statistics(found)
 
 
+def chosen_policy(args: argparse.Namespace) -> tuple[dict[str, Any], Any, Any]:
+    """
+    The run that :func:`add_run_arguments` picked: its result, the model of its final checkpoint and its
+    ``VecNormalize`` statistics (None if it has none); exits with status 2 and the reason where there is none.
+    """
+    from sb3_intsac import zoo
+
+    zoo.import_env_packages()
+    try:
+        result = best_run(args.results, args.env, args.algo, args.seed)
+        model, statistics = load_policy(result, args.checkpoint_dir)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    return result, model, statistics
+
+
 def checkpoint_statistics(found: "_checkpoint.Checkpoint") -> Any:
     """A checkpoint's ``VecNormalize`` (its observation and return statistics); None where the run has none."""
     if found.vecnormalize is None:
@@ -216,16 +233,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV "
                                                  "of the same name goes beside it")
     args = parser.parse_args(argv)
-    from sb3_intsac import zoo
     from sb3_intsac.envs.powergym.env import profile_split
 
-    zoo.import_env_packages()
-    try:
-        result = best_run(args.results, args.env, args.algo, args.seed)
-        model, statistics = load_policy(result, args.checkpoint_dir)
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
+    result, model, statistics = chosen_policy(args)
     env = evaluation_env(result)  # the observation the model was trained and evaluated on
     day = args.day if args.day is not None else int(profile_split(env.unwrapped.num_profiles, "test")[0])
     model.set_random_seed(result["run"]["seed"])

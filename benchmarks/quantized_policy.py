@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._results import write_text_atomic
-from benchmarks.policy_day import add_run_arguments, best_run, evaluation_env, load_policy
+from benchmarks.policy_day import add_run_arguments, chosen_policy, evaluation_env
 
 
 def snap_to_grid(action: np.ndarray, low: np.ndarray, high: np.ndarray, n: int) -> np.ndarray:
@@ -82,15 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     if min(args.n_bins) < 2 or args.episodes < 1:
         parser.error("--n-bins needs grids of at least 2 points and --episodes at least 1")
 
-    from sb3_intsac import zoo
-
-    zoo.import_env_packages()
-    try:
-        result = best_run(args.results, args.env, args.algo, args.seed)
-        model, statistics = load_policy(result, args.checkpoint_dir)
-    except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
+    result, model, statistics = chosen_policy(args)
     if hasattr(model.policy, "nvec"):
         print(f"error: {args.algo} acts on an integer grid already; give a continuous run (sac, tqc, crossq)",
               file=sys.stderr)
