@@ -239,13 +239,14 @@ def main(argv: list[str] | None = None) -> None:
     import torch as th
 
     from sb3_intsac import zoo
+    from sb3_intsac.common import IntegerActionsMixin
 
     zoo.import_env_packages()
     try:
         result = best_run(args.results, args.env, args.algo, args.seed)
         run = result["run"]
         found, model = final_checkpoint(result, args.checkpoint_dir)
-        if not hasattr(model.policy, "nvec"):
+        if not isinstance(model, IntegerActionsMixin):
             raise ValueError(f"{run['algo']} is a continuous learner: the probe reads an integer policy's grid")
         if found.replay_buffer is None:
             raise ValueError(f"the final checkpoint {found.folder} has no replay buffer")

@@ -82,8 +82,10 @@ def main(argv: list[str] | None = None) -> None:
     if min(args.n_bins) < 2 or args.episodes < 1:
         parser.error("--n-bins needs grids of at least 2 points and --episodes at least 1")
 
+    from sb3_intsac.common import IntegerActionsMixin
+
     result, model, statistics = chosen_policy(args)
-    if hasattr(model.policy, "nvec"):
+    if isinstance(model, IntegerActionsMixin):
         print(f"error: {args.algo} acts on an integer grid already; give a continuous run (sac, tqc, crossq)",
               file=sys.stderr)
         sys.exit(2)
