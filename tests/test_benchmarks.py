@@ -530,6 +530,12 @@ def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
     assert row["steps"] == [0, 10_000] and row["episodes"] == 1 and row["mean_length"] == 200
     assert row["time_limits"] == 1 and row["mean_return"] == row["best_return"] < 0
     assert "| env steps | episodes ended |" in result.stdout
+    # a run that acts on a grid already has nothing to snap: benchmarks.quantized_policy refuses it by name
+    command = [sys.executable, "-m", "benchmarks.quantized_policy", "--results", str(tmp_path / "runs"), "--env",
+               "Pendulum-v1", "--algo", "intsac-d9", "--seed", "0", "--checkpoint-dir", str(tmp_path / "runs-checkpoints")]
+    refused = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
+                             timeout=TIMEOUT)
+    assert refused.returncode == 2 and "intsac-d9 acts on an integer grid already" in refused.stderr
 
 
 def test_critic_probe_sweeps_each_dimensions_integers_against_the_slope():
