@@ -1,9 +1,10 @@
 """
-Figures, table and CSV of a ``benchmarks.compare`` results folder.
+Figures, table and CSV of a ``benchmarks.compare`` results folder, or of several taken together.
 
     python -m benchmarks.report RESULTS_DIR
+    python -m benchmarks.report docs/benchmarks/bullet-1e5 docs/benchmarks/hopper-d9-gr8 --dest OUT
 
-writes into ``RESULTS_DIR`` (or ``--dest``):
+writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
 
 * ``<preset>.png``, one per preset found: one panel per env, x = env steps, y = evaluation return, solid line =
   mean over seeds, shaded = one standard deviation over seeds; the baselines that do not learn (uniform random
@@ -26,21 +27,24 @@ writes into ``RESULTS_DIR`` (or ``--dest``):
   ``ctrl_reward`` (capacitor switches, tap changes, battery use) and the rest of the return, which is the power
   loss term ``-power_w * power_loss_ratio`` (PowerGym's reward is the sum of the three).
 
-Invalid result files (unfinished, corrupt) are left out and named on stderr.
+Invalid result files (unfinished, corrupt) are left out and named on stderr. Several folders are read as one
+(for a comparison whose runs were written into different folders, such as a variant ``...-gr<R>`` and its STGS
+twin); a run (env, algorithm, seed) that two of them hold is refused, naming both files, rather than one of them
+taken.
 """
 
 import argparse
 import csv
 import sys
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks._algos import BASELINES, PRESETS, gumbel_rao_twin, parse_algo
-from benchmarks._results import atomic_path, read_results, write_text_atomic
+from benchmarks._results import atomic_path, read_results, result_path, write_text_atomic
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 STYLE = {  # algorithm: (colour, line style)
@@ -447,22 +451,50 @@ def write_csv(results: list[dict[str, Any]], path: Path) -> None:
                                  repr(point["mean"]), repr(point["std"]), f"{point['wall']:.2f}"])
 
 
-def write_report(results_dir: Path, dest: Path | None = None) -> str:
+def read_folders(results_dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], list[str]]:
     """
-    Write the figures, ``table.md`` and ``curves.csv`` of a results folder.
+    The valid result files of several results folders, read as one.
 
-    :param results_dir: the folder ``benchmarks.compare`` wrote
-    :param dest: where to write (default: ``results_dir``)
-    :return: the markdown of ``table.md``
-    :raise ValueError: when the folder holds no valid result
+    :param results_dirs: folders ``benchmarks.compare`` wrote
+    :return: the results and one message per invalid file (:func:`benchmarks._results.read_results`)
+    :raise ValueError: when two folders hold the same run (env, algorithm, seed), naming both files
     """
-    results_dir = Path(results_dir)
-    dest = results_dir if dest is None else Path(dest)
-    results, problems = read_results(results_dir)
+    results, problems = [], []
+    where: dict[tuple[str, str, int], Path] = {}
+    for results_dir in results_dirs:
+        found, invalid = read_results(results_dir)
+        problems += invalid
+        for result in found:
+            run = result["run"]
+            key = (run["env"], run["algo"], run["seed"])
+            path = result_path(results_dir, *key)
+            if key in where:
+                raise ValueError(f"{where[key]} and {path} are the same run ({key[0]} {key[1]} seed {key[2]}): "
+                                 "report the folders apart, or move one of the two out")
+            where[key] = path
+            results.append(result)
+    return results, problems
+
+
+def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) -> str:
+    """
+    Write the figures, ``table.md`` and ``curves.csv`` of a results folder, or of several read as one.
+
+    :param results_dirs: the folder ``benchmarks.compare`` wrote, or several (:func:`read_folders`)
+    :param dest: where to write (default: the one folder; several folders need it)
+    :return: the markdown of ``table.md``
+    :raise ValueError: when the folders hold no valid result, hold the same run twice, or are several without
+        ``dest``
+    """
+    folders = [Path(results_dirs)] if isinstance(results_dirs, (str, Path)) else [Path(d) for d in results_dirs]
+    if dest is None and len(folders) != 1:
+        raise ValueError(f"{len(folders)} results folders need a destination (--dest)")
+    dest = folders[0] if dest is None else Path(dest)
+    results, problems = read_folders(folders)
     for problem in problems:
         print(f"left out: {problem}", file=sys.stderr)
     if not results:
-        raise ValueError(f"no finished result file under {results_dir}")
+        raise ValueError(f"no finished result file under {', '.join(map(str, folders))}")
     dest.mkdir(parents=True, exist_ok=True)
     sections = []
     for preset, envs in group_results(results).items():
@@ -506,11 +538,12 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.report``."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("results_dir", type=Path, help="a folder written by benchmarks.compare")
-    parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR)")
+    parser.add_argument("results_dirs", type=Path, nargs="+", metavar="RESULTS_DIR",
+                        help="a folder written by benchmarks.compare, or several read as one")
+    parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR; several folders need it)")
     args = parser.parse_args(argv)
     try:
-        print(write_report(args.results_dir, args.dest))
+        print(write_report(args.results_dirs, args.dest))
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -858,6 +858,27 @@ def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
     assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
 
 
+
+def test_several_folders_are_reported_as_one_and_a_run_in_two_is_refused(tmp_path):
+    stgs, rao, dest = tmp_path / "stgs", tmp_path / "rao", tmp_path / "both"
+    for seed, final in enumerate([1.0, 3.0]):
+        fake_result(stgs, "Pendulum-v1", "intsac-d17", seed, final)
+        fake_result(rao, "Pendulum-v1", "intsac-d17-gr8", seed, final + 3.0)
+    rows = report.parse_table(report.write_report([stgs, rao], dest))
+    # the variant written into its own folder is compared with its twin of the other folder
+    assert [(row["algorithm"], row["vs"], row["seeds"]) for row in rows] == [
+        ("intsac-d17", "", "2"), ("intsac-d17-gr8", "intsac-d17", "2")]
+    assert rows[1]["ratio or difference [95% CI]"].startswith("ratio 2.500")
+    assert (dest / "table.md").exists() and not (stgs / "table.md").exists() and not (rao / "table.md").exists()
+    with pytest.raises(ValueError, match="need a destination"):
+        report.write_report([stgs, rao])
+    fake_result(rao, "Pendulum-v1", "intsac-d17", 1, 9.0)  # seed 1 of the twin in both folders: which one?
+    with pytest.raises(ValueError, match=r"stgs/Pendulum-v1/intsac-d17/seed_1.json and .*rao/Pendulum-v1/intsac-d17/seed_1"):
+        report.write_report([stgs, rao], dest)
+    result = subprocess.run([sys.executable, "-m", "benchmarks.report", str(stgs), str(rao), "--dest", str(dest)],
+                            cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "are the same run (Pendulum-v1 intsac-d17 seed 1)" in result.stderr
+
 def curve_result(out: Path, env: str, algo: str, seed: int, means: list[float]) -> None:
     """A finished result file whose run evaluated ``means`` at steps 100, 200, ... (one minute apart)."""
     run = dict(env=env, algo=algo, seed=seed, timesteps=100 * len(means), eval_freq=100, eval_episodes=1)
