@@ -858,7 +858,6 @@ def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
     assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
 
 
-
 def test_several_folders_are_reported_as_one_and_a_run_in_two_is_refused(tmp_path):
     stgs, rao, dest = tmp_path / "stgs", tmp_path / "rao", tmp_path / "both"
     for seed, final in enumerate([1.0, 3.0]):
@@ -878,6 +877,7 @@ def test_several_folders_are_reported_as_one_and_a_run_in_two_is_refused(tmp_pat
     result = subprocess.run([sys.executable, "-m", "benchmarks.report", str(stgs), str(rao), "--dest", str(dest)],
                             cwd=REPO, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "are the same run (Pendulum-v1 intsac-d17 seed 1)" in result.stderr
+
 
 def curve_result(out: Path, env: str, algo: str, seed: int, means: list[float]) -> None:
     """A finished result file whose run evaluated ``means`` at steps 100, 200, ... (one minute apart)."""
