@@ -13,7 +13,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_intsac.buffers import DictNStepReplayBuffer
 from sb3_intsac.masks import (
@@ -26,7 +26,16 @@ from sb3_intsac.masks import (
     needs_mask_observation,
 )
 from sb3_intsac.policies import IntegerPolicyMixin
-from sb3_intsac.spaces import MixedBox, MixedLayout, check_finite, check_finite_box, grid_index, grid_value
+from sb3_intsac.spaces import (
+    IntegerSpace,
+    MixedBox,
+    MixedLayout,
+    MixedSpace,
+    check_finite,
+    check_finite_box,
+    grid_index,
+    grid_value,
+)
 from sb3_intsac.wrappers import (
     MixedToBox,
     MultiDiscreteToBox,
@@ -36,8 +45,6 @@ from sb3_intsac.wrappers import (
 )
 
 SelfIntegerAlgorithm = TypeVar("SelfIntegerAlgorithm", bound="IntegerActionsMixin")
-_INTEGER_SPACES = (spaces.Discrete, spaces.MultiDiscrete)
-_MIXED_SPACES = (spaces.Tuple, spaces.Dict)
 
 # Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
 # Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
@@ -65,7 +72,7 @@ def warn_if_no_gradient_step(model: Any, total_timesteps: int, reset_num_timeste
 
 def own_action_space(space: spaces.Space | None) -> spaces.Space | None:
     """The action space an integer algorithm's ``predict`` answers in: the env's, when it is integer or mixed, else None."""
-    return space if isinstance(space, _INTEGER_SPACES + _MIXED_SPACES) else None
+    return space if isinstance(space, IntegerSpace | MixedSpace) else None
 
 
 class IntegerActionsMixin:
@@ -147,7 +154,7 @@ class IntegerActionsMixin:
         # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
         self.env_action_space = own_action_space(space)
         if isinstance(policy, str) and policy in self.mixed_policy_aliases and (
-            isinstance(space, MixedBox) or (isinstance(space, _MIXED_SPACES) and MixedLayout(space).n_continuous)
+            isinstance(space, MixedBox) or (isinstance(space, MixedSpace) and MixedLayout(space).n_continuous)
         ):
             policy = self.mixed_policy_aliases[policy]
         super().__init__(policy, env, **kwargs)  # type: ignore[call-arg]
@@ -164,6 +171,11 @@ class IntegerActionsMixin:
         :param env: the evaluation env (a gym env or a ``VecEnv``), with the training env's action space
         :return: the wrapped ``VecEnv``
         """
+        if not isinstance(env, VecEnv):  # vectorized first, so that the integer wrapper is the VecEnv one
+            if needs_mask_observation(env):
+                env = ActionMaskObservation(env)  # type: ignore[arg-type]
+            gym_env = env
+            env = DummyVecEnv([lambda: gym_env])
         return cls._wrap_env(env, monitor_wrapper=False)
 
     @staticmethod
@@ -177,9 +189,9 @@ class IntegerActionsMixin:
                 )
             env = ActionMaskObservation(env)  # type: ignore[arg-type]
         space = env.action_space
-        if isinstance(space, _INTEGER_SPACES):
+        if isinstance(space, IntegerSpace):
             env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
-        elif isinstance(space, _MIXED_SPACES):
+        elif isinstance(space, MixedSpace):
             env = VecMixedToBox(env) if isinstance(env, VecEnv) else MixedToBox(env)
         elif isinstance(space, spaces.Box):
             check_finite_box(space)
@@ -345,7 +357,7 @@ class IntegerActionsMixin:
                                  "action_masks()) or the masked observation of its env")
             check_mask(observation[MASK_KEY], self.policy.nvec, "in the observation given to predict")
         actions, state = super().predict(observation, state, episode_start, deterministic)  # type: ignore[misc]
-        if isinstance(self.env_action_space, _MIXED_SPACES):
+        if isinstance(self.env_action_space, MixedSpace):
             layout = MixedLayout(self.env_action_space)
             if actions.ndim == 1:
                 return layout.to_space(actions), state  # type: ignore[return-value]

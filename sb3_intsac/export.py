@@ -47,7 +47,7 @@ from torch import nn
 
 from sb3_intsac.distributions import PAD_LOGIT, IntegerDistribution
 from sb3_intsac.masks import MASK_KEY, OBSERVATION_KEY, is_masked_space, masked_observation
-from sb3_intsac.spaces import IntegerBox, MixedLayout, as_integers, integer_space_nvec
+from sb3_intsac.spaces import IntegerBox, IntegerSpace, MixedLayout, as_integers, integer_space_nvec
 
 DEFAULT_OPSET = 17
 VECNORMALIZE_FILE = "vecnormalize.pkl"
@@ -227,7 +227,7 @@ class DeterministicPolicy(nn.Module):
         if self.mixed:
             if isinstance(env_space, (spaces.Tuple, spaces.Dict)):
                 start = MixedLayout(env_space).start
-        elif isinstance(env_space, (spaces.Discrete, spaces.MultiDiscrete)):
+        elif isinstance(env_space, IntegerSpace):
             _, start = integer_space_nvec(env_space)
         elif isinstance(box, IntegerBox):  # the integers are the env's actions
             pass

@@ -31,6 +31,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch import nn
 
+from sb3_intsac.critics import attach_one_hot
 from sb3_intsac.policies import IntegerActor, IntegerSACPolicy
 from sb3_intsac.spaces import MixedBox, check_nvec
 
@@ -110,7 +111,9 @@ class MixedActor(IntegerActor):
         logits, mean, log_std = self.get_params(obs)
         x_int, log_prob_int = self.action_dist.log_prob_from_params(logits, self.action_mask(obs))
         x_cont, log_prob_cont = self.continuous_dist.log_prob_from_params(mean, log_std)  # with the tanh correction
-        return th.cat([x_int, x_cont], dim=-1), log_prob_int + log_prob_cont
+        assert self.action_dist.sampled_one_hot is not None
+        actions = attach_one_hot(th.cat([x_int, x_cont], dim=-1), self.action_dist.sampled_one_hot)
+        return actions, log_prob_int + log_prob_cont
 
 
 class MixedPolicyMixin:

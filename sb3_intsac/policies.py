@@ -17,9 +17,10 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
+from sb3_intsac.critics import ActionEncoder, attach_one_hot, categorical_critic
 from sb3_intsac.distributions import IntegerDistribution
 from sb3_intsac.masks import MASK_KEY
-from sb3_intsac.spaces import IntegerBox, MixedBox, check_finite, check_finite_box, check_nvec
+from sb3_intsac.spaces import IntegerBox, MixedBox, check_finite, check_finite_box, check_nvec, resolve_categorical
 
 # Keys of SACPolicy's actor arguments that only its Gaussian actor has.
 _GAUSSIAN_ACTOR_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
@@ -164,7 +165,9 @@ class IntegerActor(BasePolicy):
         return self.action_dist.actions_from_params(self.get_logits(obs), deterministic, self.action_mask(obs))
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        return self.action_dist.log_prob_from_params(self.get_logits(obs), self.action_mask(obs))
+        actions, log_prob = self.action_dist.log_prob_from_params(self.get_logits(obs), self.action_mask(obs))
+        assert self.action_dist.sampled_one_hot is not None
+        return attach_one_hot(actions, self.action_dist.sampled_one_hot), log_prob  # for a categorical critic
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic)
@@ -187,6 +190,10 @@ class IntegerPolicyMixin:
     :param gumbel_temperature: temperature of the straight-through Gumbel-Softmax gradient (default 1.0)
     :param gumbel_rao_samples: number of Gumbel draws, given the sampled integers, that the straight-through
         gradient is averaged over (Gumbel-Rao, Paulus et al. 2021); 1 (default) is plain STGS
+    :param categorical: which integer dimensions are unordered choices, whose one-hot the critic sees instead of
+        their grid value (:mod:`sb3_intsac.critics`): ``True`` (all), ``False`` (none: the paper's ordinal
+        input), a list of dimension indices, or ``None`` (default) for what the action space says (a
+        ``Discrete`` env's one dimension, :func:`~sb3_intsac.spaces.integer_box`; else none)
     :param kwargs: every other parameter of the parent policy
     """
 
@@ -204,6 +211,7 @@ class IntegerPolicyMixin:
         nvec: Sequence[int] | None = None,
         gumbel_temperature: float = 1.0,
         gumbel_rao_samples: int = 1,
+        categorical: bool | Sequence[int] | None = None,
         **kwargs: Any,
     ):
         if use_sde:
@@ -219,6 +227,10 @@ class IntegerPolicyMixin:
         self.nvec = self._resolve_nvec(action_space, n_bins, nvec)
         self.gumbel_temperature = gumbel_temperature
         self.gumbel_rao_samples = gumbel_rao_samples
+        n_continuous = int(getattr(action_space, "n_continuous", 0))
+        default = getattr(action_space, "categorical", ())
+        self.categorical = resolve_categorical(categorical, len(self.nvec), n_continuous, default)
+        self.action_encoder = ActionEncoder(self.nvec, self.categorical, n_continuous) if self.categorical else None
         super().__init__(observation_space, action_space, lr_schedule, use_sde=False, **kwargs)  # type: ignore[call-arg]
 
     @staticmethod
@@ -234,6 +246,7 @@ class IntegerPolicyMixin:
             nvec=self.nvec.tolist(),
             gumbel_temperature=self.gumbel_temperature,
             gumbel_rao_samples=self.gumbel_rao_samples,
+            categorical=list(self.categorical),
         )
         return data
 
@@ -251,6 +264,18 @@ class IntegerPolicyMixin:
         for key in _GAUSSIAN_ACTOR_KEYS:
             actor_kwargs.pop(key, None)
         return self.actor_class(**actor_kwargs, **self.integer_actor_kwargs()).to(self.device)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> Any:
+        """The parent's critic; with categorical dimensions, sized for and fed their one-hots (:mod:`sb3_intsac.critics`)."""
+        if self.action_encoder is None:  # the paper's ordinal input: the parent's critic, untouched
+            return super().make_critic(features_extractor)  # type: ignore[misc]
+        critic_kwargs = self.critic_kwargs  # type: ignore[has-type]
+        self.critic_kwargs = {**critic_kwargs, "action_space": self.action_encoder.critic_space()}
+        try:
+            critic = super().make_critic(features_extractor)  # type: ignore[misc]
+        finally:
+            self.critic_kwargs = critic_kwargs
+        return categorical_critic(critic, self.action_encoder)
 
 
 class IntegerSACPolicy(IntegerPolicyMixin, SACPolicy):  # type: ignore[misc]  # make_actor returns the integer actor

@@ -123,12 +123,21 @@ class IntegerBox(spaces.Box):
 
     :param nvec: ``[n_1, ..., n_K]``, each >= 2
     :param seed: seed of the space's random generator
+    :param categorical: the dimensions whose integers are unordered choices, as the env's own space says
+        (a ``Discrete`` space's one dimension): the default of the policies' ``categorical`` (see
+        :func:`resolve_categorical`); it does not change which actions the space holds, nor its equality
     """
 
     n_continuous = 0  # the one answer to "does this action space mix in continuous dimensions?" (MixedBox: > 0)
 
-    def __init__(self, nvec: Sequence[int] | np.ndarray, seed: int | np.random.Generator | None = None):
+    def __init__(
+        self,
+        nvec: Sequence[int] | np.ndarray,
+        seed: int | np.random.Generator | None = None,
+        categorical: Sequence[int] = (),
+    ):
         self.nvec = check_nvec(nvec)
+        self.categorical = resolve_categorical(list(categorical), len(self.nvec))
         super().__init__(low=0.0, high=(self.nvec - 1).astype(np.float32), dtype=np.float32, seed=seed)
 
     def sample(self, mask: Any = None, probability: Any = None) -> np.ndarray:
@@ -222,24 +231,79 @@ class MixedBox(spaces.Box):
     __hash__ = None  # type: ignore[assignment]
 
 
-IntegerSpace = spaces.Discrete | spaces.MultiDiscrete
+IntegerSpace = spaces.Discrete | spaces.MultiDiscrete | spaces.MultiBinary
 MixedSpace = spaces.Tuple | spaces.Dict
+
+
+def resolve_categorical(
+    categorical: bool | Sequence[int] | None, n_integer: int, n_continuous: int = 0, default: Sequence[int] = ()
+) -> tuple[int, ...]:
+    """
+    Which integer dimensions are categorical (unordered choices) rather than ordinal (ordered integers).
+
+    An ordinal dimension gives the critic one number, its grid value (the paper's inner product); a categorical
+    one gives it the one-hot of its integer (``n_k`` numbers).
+
+    :param categorical: ``True`` (every integer dimension), ``False`` (none), the indices of the categorical
+        dimensions, or ``None`` for ``default``
+    :param n_integer: number of integer dimensions (they come first in the box)
+    :param n_continuous: number of continuous dimensions after them (a mixed action space)
+    :param default: the dimensions ``None`` means (what the env's own space says, :attr:`IntegerBox.categorical`)
+    :return: the sorted indices, without repeats
+    :raises ValueError: an index that is not a whole number, out of range, or that of a continuous dimension
+    """
+    if categorical is None:
+        categorical = list(default)
+    if isinstance(categorical, (bool, np.bool_)):
+        return tuple(range(n_integer)) if categorical else ()
+    if isinstance(categorical, (str, bytes)) or not isinstance(categorical, (Sequence, np.ndarray)):
+        raise ValueError(f"categorical must be True, False or a list of integer dimensions, got {categorical!r}")
+    indices = []
+    for index in categorical:
+        if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
+            raise ValueError(f"categorical dimension {index!r} is not a whole number (give dimension indices)")
+        if n_integer <= index < n_integer + n_continuous:
+            raise ValueError(f"categorical dimension {index} is a continuous dimension of the mixed action (the "
+                             f"integer dimensions are 0..{n_integer - 1})")
+        if not 0 <= index < n_integer:
+            raise ValueError(f"categorical dimension {index} is out of range: the action has {n_integer} integer "
+                             f"dimensions (0..{n_integer - 1})")
+        indices.append(int(index))
+    return tuple(sorted(set(indices)))
+
+
+def integer_box(space: spaces.Space) -> "IntegerBox":
+    """
+    The :class:`IntegerBox` SAC sees for a ``Discrete``, flat ``MultiDiscrete`` or flat ``MultiBinary`` space.
+
+    A ``Discrete`` space is one unordered choice: its dimension is marked categorical
+    (:attr:`IntegerBox.categorical`); ``MultiDiscrete`` dimensions (taps, grids, counts) and ``MultiBinary``
+    switches (two values: ordinal and categorical are the same function class) stay ordinal.
+
+    :raises TypeError: any other space
+    """
+    nvec, _ = integer_space_nvec(space)
+    return IntegerBox(nvec, categorical=(0,) if isinstance(space, spaces.Discrete) else ())
 
 
 def integer_space_nvec(space: spaces.Space) -> tuple[np.ndarray, np.ndarray]:
     """
-    The grid of a ``Discrete`` or flat ``MultiDiscrete`` space.
+    The grid of a ``Discrete``, flat ``MultiDiscrete`` or flat ``MultiBinary`` space (switches: ``n_k = 2``).
 
     :return: ``nvec`` and ``start`` (the space's value for integer 0), both 1-D ``int64``
     :raises TypeError: any other space
     """
     if isinstance(space, spaces.Discrete):
         return check_nvec([space.n]), np.array([space.start], dtype=np.int64)
+    if isinstance(space, spaces.MultiBinary):
+        if len(space.shape) != 1:
+            raise TypeError(f"only flat (1-D) MultiBinary action spaces are supported, got shape {space.shape}")
+        return np.full(space.shape, 2, dtype=np.int64), np.zeros(space.shape, dtype=np.int64)
     if isinstance(space, spaces.MultiDiscrete):
         if space.nvec.ndim != 1:
             raise TypeError(f"only flat (1-D) MultiDiscrete action spaces are supported, got nvec shape {space.nvec.shape}")
         return check_nvec(space.nvec), np.asarray(space.start, dtype=np.int64)
-    raise TypeError(f"expected a Discrete or MultiDiscrete action space, got {space}")
+    raise TypeError(f"expected a Discrete, MultiDiscrete or MultiBinary action space, got {space}")
 
 
 class MixedLayout:
@@ -264,7 +328,7 @@ class MixedLayout:
         nvec, start, low, high = [], [], [], []
         for key in self.keys:
             entry = space[key]
-            if isinstance(entry, (spaces.Discrete, spaces.MultiDiscrete)):
+            if isinstance(entry, IntegerSpace):
                 entry_nvec, entry_start = integer_space_nvec(entry)
                 self.integer_keys.append(key)
                 nvec.append(entry_nvec)

@@ -1,6 +1,6 @@
 """Wrappers between integer action spaces and the integer box that SAC sees.
 
-- :class:`MultiDiscreteToBox`: a ``MultiDiscrete`` or ``Discrete`` env seen through an :class:`IntegerBox`.
+- :class:`MultiDiscreteToBox`: a ``MultiDiscrete``, ``Discrete`` or ``MultiBinary`` env seen through an :class:`IntegerBox`.
 - :class:`VecMultiDiscreteToBox`: the same for a ``VecEnv``.
 - :class:`Discretize`: a ``Box`` env seen as ``MultiDiscrete`` on the endpoint grid ``low + a * (high - low) / (N - 1)``.
 - :class:`MixedToBox` / :class:`VecMixedToBox`: a ``Tuple``/``Dict`` env of integer and continuous entries seen
@@ -23,12 +23,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sb3_intsac.spaces import (
-    IntegerBox,
     IntegerSpace,
     MixedLayout,
     as_integers,
     check_finite_box,
     check_nvec,
+    integer_box,
     integer_space_nvec,
 )
 
@@ -38,8 +38,8 @@ def box_to_integer_action(action: np.ndarray, space: IntegerSpace) -> np.ndarray
     Map actions of the :class:`IntegerBox` (integers ``0..n_k-1`` as floats) to the exact actions of ``space``.
 
     :param action: shape ``(K,)`` or ``(batch, K)``
-    :param space: the original ``Discrete`` or ``MultiDiscrete`` space
-    :return: an ``int`` (one ``Discrete`` action), an array ``(batch,)`` of them, or ``MultiDiscrete`` arrays
+    :param space: the original ``Discrete``, ``MultiDiscrete`` or ``MultiBinary`` space
+    :return: an ``int`` (one ``Discrete`` action), an array ``(batch,)`` of them, or arrays of the space's dtype
     :raises ValueError: an action off the integer grid or out of range
     """
     nvec, start = integer_space_nvec(space)
@@ -51,7 +51,8 @@ def box_to_integer_action(action: np.ndarray, space: IntegerSpace) -> np.ndarray
 
 class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """
-    Expose a ``MultiDiscrete`` or ``Discrete`` env through an :class:`IntegerBox` over ``[0, n_k - 1]``.
+    Expose a ``MultiDiscrete``, ``Discrete`` or ``MultiBinary`` env through an :class:`IntegerBox` over ``[0, n_k - 1]``
+    (a ``Discrete`` env's one dimension marked categorical, :func:`~sb3_intsac.spaces.integer_box`).
 
     Incoming actions are mapped back to the exact integers the env expects (``start`` offsets included);
     anything off the grid or out of range raises ``ValueError`` instead of being rounded.
@@ -62,8 +63,7 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env):
         gym.utils.RecordConstructorArgs.__init__(self)
         gym.ActionWrapper.__init__(self, env)
-        nvec, _ = integer_space_nvec(env.action_space)
-        self.action_space = IntegerBox(nvec)
+        self.action_space = integer_box(env.action_space)
 
     def action(self, action: np.ndarray) -> np.ndarray | int:
         """One action of the :class:`IntegerBox` (shape ``(K,)``) as the env's own action."""
@@ -86,8 +86,7 @@ class VecMultiDiscreteToBox(VecEnvWrapper):
     """
 
     def __init__(self, venv: VecEnv):
-        nvec, _ = integer_space_nvec(venv.action_space)
-        super().__init__(venv, action_space=IntegerBox(nvec))
+        super().__init__(venv, action_space=integer_box(venv.action_space))
 
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
