@@ -29,18 +29,22 @@ import numpy as np
 from benchmarks._lifetime import exit_with_parent
 from benchmarks._results import write_text_atomic
 
+# "auto" settings start the temperature at SB3's 1.0, as when they were run (IntegerSAC's "auto" now starts lower)
 SETTINGS = {
     "sac": dict(),  # continuous SAC with the same settings (learning rate, networks): the baseline; no grid
     "fixed 0.02": dict(ent_coef=0.02),
     "fixed 0.05": dict(ent_coef=0.05),
-    "auto 0.05": dict(ent_coef="auto", target_entropy_fraction=0.05),
-    "auto 0.1": dict(ent_coef="auto", target_entropy_fraction=0.1),
-    "auto 0.25": dict(ent_coef="auto", target_entropy_fraction=0.25),
-    "auto 0.5": dict(ent_coef="auto", target_entropy_fraction=0.5),
+    "auto 0.05": dict(ent_coef="auto_1.0", target_entropy_fraction=0.05),
+    "auto 0.1": dict(ent_coef="auto_1.0", target_entropy_fraction=0.1),
+    "auto 0.25": dict(ent_coef="auto_1.0", target_entropy_fraction=0.25),
+    "auto 0.5": dict(ent_coef="auto_1.0", target_entropy_fraction=0.5),
+    # the default target with a lower start of the temperature (SB3's start is 1.0; IntegerSAC's default: 0.1)
+    "auto 0.1, start 0.1": dict(ent_coef="auto_0.1", target_entropy_fraction=0.1),
+    "auto 0.1, start 0.01": dict(ent_coef="auto_0.01", target_entropy_fraction=0.1),
     # the default entropy target (auto 0.1) with another Gumbel temperature or learning rate
-    "gumbel 0.5": dict(ent_coef="auto", target_entropy_fraction=0.1, gumbel_temperature=0.5),
-    "gumbel 2": dict(ent_coef="auto", target_entropy_fraction=0.1, gumbel_temperature=2.0),
-    "lr 3e-4": dict(ent_coef="auto", target_entropy_fraction=0.1, learning_rate=3e-4),
+    "gumbel 0.5": dict(ent_coef="auto_1.0", target_entropy_fraction=0.1, gumbel_temperature=0.5),
+    "gumbel 2": dict(ent_coef="auto_1.0", target_entropy_fraction=0.1, gumbel_temperature=2.0),
+    "lr 3e-4": dict(ent_coef="auto_1.0", target_entropy_fraction=0.1, learning_rate=3e-4),
 }
 FALLBACK = -400.0  # Pendulum: a policy that ends below this has not learned to swing up and hold
 
@@ -113,7 +117,7 @@ def evaluate_with_critic(model, env, episodes: int, gamma: float = 0.99) -> tupl
 def run_name(setting: str, n_bins: int, seed: int) -> str:
     """The result file of one run; continuous SAC has no grid."""
     grid = "" if setting == "sac" else f"_d{n_bins}"
-    return f"{setting.replace(' ', '_')}{grid}_s{seed}.json"
+    return f"{setting.replace(' ', '_').replace(',', '')}{grid}_s{seed}.json"
 
 
 def write_atomic(path: Path, data: dict) -> None:

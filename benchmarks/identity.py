@@ -81,6 +81,68 @@ def make_env(task: str) -> Any:
     return getattr(envs, name)(4)
 
 
+PROBE_TASKS = ("discrete", "multidiscrete")  # unmasked identities: the state is the right action
+PROBE_EVERY = 250  # env steps between two records of the temperature and the policy's probability of the answer
+
+
+def temperature(model: Any) -> float:
+    """The entropy coefficient now (automatic or fixed)."""
+    import torch as th
+
+    coefficient = th.exp(model.log_ent_coef.detach()) if model.ent_coef_optimizer else model.ent_coef_tensor
+    return float(coefficient.item())
+
+
+def probe(model: Any, task: str, n_samples: int = 64) -> dict[str, float]:
+    """
+    What the critic and the actor's step do over the integers of an identity task, at every state.
+
+    ``critic_right``: the fraction of (state, dimension) where the critic's Q1 ranks the right integer first (the
+    other dimensions held at theirs). ``step_right``: where the straight-through step of the actor's loss on the
+    logits, ``dQ1(s, a)/dlogits`` averaged over ``n_samples`` STGS samples, is largest at the right integer.
+    ``p_right``: the policy's mean probability of the right integer.
+
+    :param model: a trained IntegerSAC on the task
+    :param task: one of :data:`PROBE_TASKS`
+    :return: the three fractions
+    """
+    import itertools
+
+    import torch as th
+
+    from sb3_intsac.critics import attach_one_hot
+    from sb3_intsac.spaces import grid_value
+
+    nvec = model.policy.nvec
+    states = np.array(list(itertools.product(*(range(int(n)) for n in nvec))))  # (S, K): each is its own answer
+    obs, _ = model.policy.obs_to_tensor(states[:, 0] if task == "discrete" else states)
+    n = th.as_tensor(nvec, dtype=th.float32)
+    right = th.as_tensor(states, dtype=th.float32)
+    critic_right = []
+    with th.no_grad():
+        q_right = model.critic(obs, grid_value(right, n))[0][:, 0]
+        for k, n_k in enumerate(nvec):
+            q_wrong = []
+            for value in range(int(n_k)):
+                other = right.clone()
+                other[:, k] = value
+                q = model.critic(obs, grid_value(other, n))[0][:, 0]
+                q_wrong.append(th.where(right[:, k] == value, -th.inf, q))
+            critic_right.append(q_right > th.stack(q_wrong).max(dim=0).values)
+        probability = th.softmax(model.actor.action_dist.block_logits(model.actor.get_logits(obs)), dim=-1)
+    p_right = probability.gather(-1, th.as_tensor(states).unsqueeze(-1))
+    dist = model.actor.action_dist
+    gradient = th.zeros(len(states), int(nvec.sum()))
+    for _ in range(n_samples):
+        logits = model.actor.get_logits(obs).detach().requires_grad_(True)
+        actions, _ = dist.log_prob_from_params(logits)
+        q = model.critic(obs, attach_one_hot(actions, dist.sampled_one_hot))[0].sum()
+        gradient += th.autograd.grad(q, logits)[0]
+    step = dist.block_logits(gradient).argmax(dim=-1)  # (S, K)
+    return dict(critic_right=float(th.stack(critic_right).float().mean()),
+                step_right=float((step == th.as_tensor(states)).float().mean()), p_right=float(p_right.mean()))
+
+
 def merge(task_kwargs: dict[str, Any], setting: dict[str, Any]) -> dict[str, Any]:
     """The task's keyword arguments with the setting's; ``categorical`` goes into ``policy_kwargs``."""
     kwargs = {**task_kwargs, "policy_kwargs": dict(task_kwargs.get("policy_kwargs", {}))}
@@ -105,17 +167,32 @@ def run_one(task: str, setting: str, seed: int) -> dict[str, Any]:
     if "n_bins" in spec:
         kwargs["policy_kwargs"]["n_bins"] = spec["n_bins"]
     env = make_env(task)
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    curve: list[dict[str, float]] = []
+
+    class Record(BaseCallback):
+        """Every PROBE_EVERY steps: the temperature, and for a probe task the probability of the answer."""
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps % PROBE_EVERY == 0:
+                point = dict(step=self.num_timesteps, ent_coef=temperature(self.model))
+                if task in PROBE_TASKS:
+                    point["p_right"] = probe(self.model, task, n_samples=1)["p_right"]
+                curve.append(point)
+            return True
+
     start = time.perf_counter()
     model = IntegerSAC("MlpPolicy", env, seed=seed, **kwargs)
-    model.learn(spec["steps"])
+    model.learn(spec["steps"], callback=Record())
+    wall_time = time.perf_counter() - start
     eval_env = model.wrap_eval_env(make_env(task))
     eval_env.seed(seed + 1000)
     rewards, _ = evaluate_policy(model, eval_env, n_eval_episodes=EVAL_EPISODES, return_episode_rewards=True)
-    ent_coef = float(th.exp(model.log_ent_coef.detach()).item()) if model.ent_coef_optimizer else model.ent_coef
     return dict(task=task, setting=setting, seed=seed, steps=spec["steps"], kwargs=json.loads(json.dumps(kwargs)),
                 mean=float(np.mean(rewards)), rewards=[float(r) for r in rewards], maximum=spec["maximum"],
-                final_ent_coef=float(ent_coef), categorical=list(model.policy.categorical),
-                wall_time=time.perf_counter() - start)
+                final_ent_coef=temperature(model), categorical=list(model.policy.categorical), curve=curve,
+                probe=probe(model, task) if task in PROBE_TASKS else None, wall_time=wall_time)
 
 
 def _run_file(out: Path, task: str, setting: str, seed: int) -> Path:

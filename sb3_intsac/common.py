@@ -3,6 +3,7 @@ their parent (SB3's SAC, sb3-contrib's TQC and CrossQ): aliases, env wrapping, o
 guards, and ``predict`` in the env's own action space."""
 
 import warnings
+from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -49,6 +50,10 @@ SelfIntegerAlgorithm = TypeVar("SelfIntegerAlgorithm", bound="IntegerActionsMixi
 # Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
 # Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
 DEFAULT_TARGET_ENTROPY_FRACTION = 0.1
+# Initial value of the temperature with ent_coef="auto" (SB3's is 1.0): a categorical policy whose rewards are of
+# order 1 stays near uniform for thousands of steps from 1.0. Chosen by benchmarks/identity.py (docs/method.md,
+# "the temperature's start"); "auto_1.0" gives SB3's start.
+DEFAULT_INITIAL_ENT_COEF = 0.1
 
 
 def warn_if_no_gradient_step(model: Any, total_timesteps: int, reset_num_timesteps: bool = True) -> bool:
@@ -91,6 +96,11 @@ class IntegerActionsMixin:
       :meth:`predict` returns their tuples or dicts (a list of them for a batch);
     - warm-up actions (before ``learning_starts``) are uniform on the integer grid, and the replay buffer only
       ever holds grid values;
+    - ``ent_coef="auto"`` (the default) starts the temperature at :data:`DEFAULT_INITIAL_ENT_COEF`, not SB3's 1.0
+      (``"auto_1.0"`` gives SB3's start);
+    - ``categorical`` chooses, per integer dimension, what the critic sees of it (:mod:`sb3_intsac.critics`): the
+      grid value (ordinal, the paper's) or its one-hot (categorical, for unordered choices); ``Discrete`` envs
+      default to categorical, ``MultiDiscrete``, ``MultiBinary`` and ``Box`` with ``n_bins`` to ordinal;
     - ``target_entropy="auto"`` means ``target_entropy_fraction * sum_k log(n_k)`` (the categorical policy's
       entropy is positive, so SB3's ``-K`` would only drive the temperature to 0), minus 1 per continuous
       dimension of a mixed action (SB3's own target for its squashed Gaussian);
@@ -105,6 +115,8 @@ class IntegerActionsMixin:
     :param policy: the policy model to use (an alias or a subclass of :attr:`integer_policy`)
     :param env: the environment to learn from (if registered in Gym, can be str)
     :param target_entropy_fraction: target entropy of ``ent_coef="auto"`` as a fraction of the maximum entropy
+    :param categorical: the integer dimensions the critic sees as one-hots: True (all), False (none), their indices,
+        or None (the action space's default); the same as ``policy_kwargs=dict(categorical=...)``
     :param kwargs: every other parameter of the parent algorithm
     """
 
@@ -130,9 +142,18 @@ class IntegerActionsMixin:
         policy: str | type[BasePolicy],
         env: GymEnv | str | None,
         target_entropy_fraction: float = DEFAULT_TARGET_ENTROPY_FRACTION,
+        categorical: bool | Sequence[int] | None = None,
         **kwargs: Any,
     ):
         name = type(self).__name__
+        if categorical is not None:
+            policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
+            if policy_kwargs.get("categorical", categorical) != categorical:
+                raise ValueError(f"{name}: categorical={categorical!r} and policy_kwargs categorical="
+                                 f"{policy_kwargs['categorical']!r} differ; give it once")
+            kwargs["policy_kwargs"] = {**policy_kwargs, "categorical": categorical}
+        if kwargs.get("ent_coef", "auto") == "auto":
+            kwargs["ent_coef"] = f"auto_{DEFAULT_INITIAL_ENT_COEF}"
         if kwargs.get("action_noise") is not None:
             raise ValueError(f"{name} does not take action_noise: integer actions cannot be perturbed by noise")
         if kwargs.get("use_sde"):

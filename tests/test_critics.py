@@ -8,6 +8,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.envs import IdentityEnv, IdentityEnvMultiBinary, IdentityEnvMultiDiscrete
 
 from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerSACPolicy, IntegerTQC, MultiDiscreteToBox
+from sb3_intsac.common import DEFAULT_INITIAL_ENT_COEF
 from sb3_intsac.critics import ActionEncoder, attach_one_hot
 from sb3_intsac.spaces import IntegerBox, grid_value, integer_box, resolve_categorical
 from tests.conftest import RecordActionEnv
@@ -151,3 +152,21 @@ def test_multibinary_end_to_end(env):
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs)
     assert action.dtype == env.action_space.dtype and env.action_space.contains(action)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_categorical_argument(algorithm):
+    """``categorical=`` is the policy's choice, given once."""
+    model = algorithm("MlpPolicy", IdentityEnvMultiDiscrete(4), categorical=[1], policy_kwargs=dict(net_arch=[16]))
+    assert model.policy.categorical == (1,) and model.policy_kwargs["categorical"] == [1]
+    with pytest.raises(ValueError, match="categorical=True and policy_kwargs categorical=False differ"):
+        algorithm("MlpPolicy", IdentityEnvMultiDiscrete(4), categorical=True, policy_kwargs=dict(categorical=False))
+
+
+@pytest.mark.parametrize("ent_coef, start", [(None, DEFAULT_INITIAL_ENT_COEF), ("auto", DEFAULT_INITIAL_ENT_COEF),
+                                              ("auto_1.0", 1.0), ("auto_0.5", 0.5)])
+def test_temperature_start(ent_coef, start):
+    """``ent_coef="auto"`` starts at the project's default; ``"auto_X"`` at X, as in SB3."""
+    kwargs = {} if ent_coef is None else dict(ent_coef=ent_coef)
+    model = IntegerSAC("MlpPolicy", IdentityEnv(4), policy_kwargs=dict(net_arch=[16]), **kwargs)
+    assert th.exp(model.log_ent_coef).item() == pytest.approx(start)

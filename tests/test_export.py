@@ -50,8 +50,10 @@ class BoxObsEnv(gym.Env):
 def build(kind):
     if kind == "multidiscrete-start":  # padded logits (n = 2, 33, 5) and start offsets
         return IntegerSAC("MlpPolicy", BoxObsEnv(spaces.MultiDiscrete([2, 33, 5], start=[1, -16, 0])), **TINY)
-    if kind == "discrete":
+    if kind == "discrete":  # categorical by default: the critic's input changes, the exported actor does not
         return IntegerSAC("MlpPolicy", "CartPole-v1", **TINY)
+    if kind == "multibinary":
+        return IntegerSAC("MlpPolicy", BoxObsEnv(spaces.MultiBinary(3)), **TINY)
     if kind == "box-n_bins":
         return IntegerSAC("MlpPolicy", "Pendulum-v1", **{**TINY, "policy_kwargs": dict(net_arch=[32], n_bins=17)})
     if kind == "tqc-multidiscrete":
@@ -61,7 +63,7 @@ def build(kind):
     return SAC(IntegerSACPolicy, MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 9)), **TINY)
 
 
-@pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins"])
+@pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins", "multibinary"])
 def test_onnx_flags_non_finite_observations(kind, tmp_path):
     """A NaN or infinite observation never comes out as a plausible action (predict raises for it)."""
     import onnxruntime
@@ -85,7 +87,7 @@ def test_onnx_flags_non_finite_observations(kind, tmp_path):
 
 
 @pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins", "sac-integer-box",
-                                  "tqc-multidiscrete", "crossq-box-n_bins"])
+                                  "tqc-multidiscrete", "crossq-box-n_bins", "multibinary"])
 def test_onnx_matches_pytorch(kind, tmp_path):
     model = build(kind)
     model.learn(100)
@@ -100,7 +102,7 @@ def test_onnx_matches_pytorch(kind, tmp_path):
     index, action = session.run(["index", "action"], {"observation": obs})
     assert index.dtype == np.int64 and (index >= 0).all() and (index < model.policy.nvec).all()
     assert len(np.unique(index, axis=0)) > 1  # the test sees different actions, not one constant
-    if kind in ("multidiscrete-start", "discrete", "tqc-multidiscrete"):
+    if kind in ("multidiscrete-start", "discrete", "tqc-multidiscrete", "multibinary"):
         assert action.dtype == np.int64
         assert all(model.env_action_space.contains(a) for a in action)
         np.testing.assert_array_equal(action, model.predict(obs, deterministic=True)[0])

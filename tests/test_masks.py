@@ -329,3 +329,29 @@ def test_crossq_concatenates_masked_observations_key_by_key(tmp_path):
     samples = loaded.replay_buffer.sample(8)
     assert isinstance(samples.observations, CatDict) and isinstance(samples.next_observations, CatDict)
     loaded.learn(50)  # the joint forward pass of the loaded model's train()
+
+
+class MaskedSwitches(gym.Env):
+    """Three switches (MultiBinary(3)); the mask is per switch [off, on]: switch 1 may not be on, switch 2 not off."""
+
+    observation_space = spaces.Box(0, 1, (1,), np.float32)
+    action_space = spaces.MultiBinary(3)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def action_masks(self) -> np.ndarray:
+        return np.array([1, 1, 1, 0, 0, 1], bool)
+
+    def step(self, action):
+        assert self.action_space.contains(action) and action[1] == 0 and action[2] == 1, f"infeasible {action}"
+        return np.zeros(1, np.float32), float(action[0]), True, False, {}
+
+
+def test_multibinary_switches_with_masks():
+    """A MultiBinary env's mask has two entries per switch; masked switch positions are never taken."""
+    model = IntegerSAC("MlpPolicy", MaskedSwitches(), **{**TINY, "learning_starts": 50})
+    model.learn(150)  # the env asserts each action it receives is feasible
+    action, _ = model.predict({"observation": np.zeros(1, np.float32), MASK_KEY: np.array([1, 1, 1, 0, 0, 1])})
+    assert action.dtype == np.int8 and action.tolist()[1:] == [0, 1]
