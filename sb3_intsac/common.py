@@ -36,6 +36,7 @@ from sb3_intsac.spaces import (
     check_finite_box,
     grid_index,
     grid_value,
+    resolve_categorical,
 )
 from sb3_intsac.wrappers import (
     MixedToBox,
@@ -241,7 +242,15 @@ class IntegerActionsMixin:
 
         :raise ValueError: the env's integers are not the model's (SB3's check of the spaces)
         """
+        categorical = kwargs.pop("categorical", None)
         model = super().load(path, env, *args, **kwargs)  # type: ignore[misc]  # SB3 refuses another grid (the IntegerBoxes differ)
+        if categorical is not None:  # SB3 would only set an attribute: the critic's input is the saved one
+            actor = model.policy.actor
+            wanted = resolve_categorical(categorical, len(model.policy.nvec), int(actor.n_continuous))
+            if wanted != model.policy.categorical:
+                raise ValueError(f"categorical={categorical!r} (dimensions {list(wanted)}): the model {path} was "
+                                 f"trained with categorical dimensions {list(model.policy.categorical)}; its critic "
+                                 "takes that input, so load it without categorical= (or with that choice)")
         space = None if env is None else own_action_space(env.action_space)
         if space is not None:
             model.env_action_space = space

@@ -300,6 +300,10 @@ def _check_value(key: str, value: Any) -> None:
     elif key == "n_bins":
         if not isinstance(value, int) or value < 2:
             raise ValueError("expected an integer >= 2")
+    elif key == "categorical":
+        if not (value is None or isinstance(value, bool) or (
+                isinstance(value, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in value))):
+            raise ValueError("expected true (every integer dimension), false (none) or a list of dimension indices")
     elif key in ("env_wrapper", "vec_env_wrapper", "callback") and value is not None:
         for name in _wrapper_names(value):
             if isinstance(name, str):
@@ -350,6 +354,7 @@ class IntegerExperimentManager(ExperimentManager):
             kwargs["config"] = str(HYPERPARAMS_DIR / f"{algo}.yml")
         super().__init__(args, algo, env_id, *args_and_kwargs, **kwargs)
         self.n_bins_argument: int | None = getattr(args, "n_bins", None)
+        self.categorical_argument: bool | list[int] | None = getattr(args, "categorical", None)
         self.discount_range: tuple[float, float] | None = getattr(args, "discount_range", None)
 
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
@@ -381,6 +386,11 @@ class IntegerExperimentManager(ExperimentManager):
         if is_yaml:
             self._check_entry(hyperparams)
         self._apply_n_bins(hyperparams, saved_hyperparams)
+        if self.categorical_argument is not None:  # the constructor's argument, recorded in config.yml as one
+            if self.algo not in INTEGER_ALGORITHMS:
+                raise HyperparameterError(f"--categorical: {self.algo} has no integer critic input to choose "
+                                          f"(only {', '.join(INTEGER_ALGORITHMS)})")
+            hyperparams["categorical"] = saved_hyperparams["categorical"] = self.categorical_argument
         if self.algo in INTEGER_ALGORITHMS:
             self._apply_masks(hyperparams, saved_hyperparams)
         return hyperparams, saved_hyperparams
@@ -670,6 +680,16 @@ def _check_run_exists(parser: argparse.ArgumentParser, parsed: argparse.Namespac
             parser.error(f"{error} (train one with python -m sb3_intsac.train, or give -f / --exp-id)")
 
 
+def _parse_categorical(parser: argparse.ArgumentParser, values: list[str]) -> bool | list[int]:
+    """``--categorical all`` / ``none`` / ``K ...`` as the constructor's ``categorical``."""
+    if len(values) == 1 and values[0] in ("all", "none"):
+        return values[0] == "all"
+    try:
+        return [int(value) for value in values]
+    except ValueError:
+        parser.error(f"argument --categorical: expected all, none or dimension indices, got {' '.join(values)}")
+
+
 def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
     """
     An ``ArgumentParser`` for rl_zoo3's ``train()`` / ``enjoy()`` that knows the launcher's extras.
@@ -692,6 +712,15 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
                     f"(default: the entry's n_bins, else {DEFAULT_N_BINS})",
                 )
                 self.add_argument(
+                    "--categorical",
+                    nargs="+",
+                    metavar="all|none|K",
+                    default=None,
+                    help="For intsac, inttqc and intcrossq: the integer dimensions whose one-hot the critic sees "
+                    "(unordered choices): all, none, or their indices (default: the entry's categorical, else the "
+                    "action space's: categorical for Discrete, ordinal otherwise)",
+                )
+                self.add_argument(
                     "--discount-range",
                     type=float,
                     nargs=2,
@@ -705,6 +734,8 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
             parsed = super().parse_args(args, namespace)
             if command == "train" and parsed.n_bins is not None and parsed.n_bins < 2:
                 self.error("argument --n-bins: must be at least 2")
+            if command == "train" and parsed.categorical is not None:
+                parsed.categorical = _parse_categorical(self, parsed.categorical)
             if command == "train" and parsed.discount_range is not None:
                 if not parsed.optimize_hyperparameters:
                     self.error("argument --discount-range: only with -optimize (a run's discount is its gamma)")

@@ -170,3 +170,12 @@ def test_temperature_start(ent_coef, start):
     kwargs = {} if ent_coef is None else dict(ent_coef=ent_coef)
     model = IntegerSAC("MlpPolicy", IdentityEnv(4), policy_kwargs=dict(net_arch=[16]), **kwargs)
     assert th.exp(model.log_ent_coef).item() == pytest.approx(start)
+
+
+def test_load_with_another_categorical_choice_is_refused(tmp_path):
+    """``load(..., categorical=...)`` (what the launcher's -i passes) must match the critic's saved input."""
+    IntegerSAC("MlpPolicy", IdentityEnvMultiDiscrete(4), categorical=[1]).save(tmp_path / "model.zip")
+    assert IntegerSAC.load(tmp_path / "model.zip", categorical=[1]).policy.categorical == (1,)
+    with pytest.raises(ValueError, match=r"categorical=True \(dimensions \[0, 1\]\).*trained with categorical "
+                                         r"dimensions \[1\]"):
+        IntegerSAC.load(tmp_path / "model.zip", categorical=True)

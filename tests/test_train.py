@@ -180,6 +180,25 @@ def test_env_without_entry_uses_default(tmp_path: Path):
     assert "n_bins" not in saved_config(log_folder, "intsac", "CartPole-v1")
 
 
+@pytest.mark.parametrize("flag, expected", [(["--categorical", "none"], ()), ([], (0,))])
+def test_categorical_flag(tmp_path: Path, flag: list[str], expected: tuple[int, ...]):
+    """--categorical reaches the constructor and config.yml; CartPole's Discrete action defaults to categorical."""
+    log_folder = tmp_path / "logs"
+    assert_ok(train("intsac", "CartPole-v1", log_folder, *flag, n_timesteps=150))
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "CartPole-v1") / "CartPole-v1.zip", device="cpu")
+    assert model.policy.categorical == expected
+    assert saved_config(log_folder, "intsac", "CartPole-v1").get("categorical") == (False if flag else None)
+
+
+@pytest.mark.parametrize("algo, flag, message", [
+    ("sac", ["--categorical", "all"], "--categorical: sac has no integer critic input"),
+    ("intsac", ["--categorical", "first"], "argument --categorical: expected all, none or dimension indices"),
+])
+def test_categorical_flag_errors(tmp_path: Path, algo: str, flag: list[str], message: str):
+    result = train(algo, "Pendulum-v1", tmp_path / "logs", *flag, n_timesteps=150)
+    assert result.returncode != 0 and message in result.stderr + result.stdout
+
+
 @pytest.mark.parametrize("ent_coef_mode, gumbel_rao_samples, n_steps", [("fixed", 1, 1), ("auto", 8, 4)])
 def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples, n_steps):
     values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
