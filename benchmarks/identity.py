@@ -21,6 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from benchmarks._lifetime import exit_with_parent
@@ -42,6 +43,7 @@ TASKS: dict[str, dict[str, Any]] = {
     "box-d17": dict(env="IdentityEnvBox", n_bins=17, steps=700, maximum=100.0,
                     kwargs=dict(gamma=0.95, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]))),
     "masked": dict(env="InvalidActionEnvDiscrete", kwargs=DISCRETE, steps=3000, maximum=50.0),
+    "masked-multidiscrete": dict(env="InvalidActionEnvMultiDiscrete", kwargs=DISCRETE, steps=3000, maximum=50.0),
 }
 SETTINGS: dict[str, dict[str, Any]] = {
     "defaults": {},
@@ -64,18 +66,40 @@ GRID: dict[str, list[str]] = {
     "box-d9": ["defaults", *_STARTS],
     "box-d17": ["defaults", *_STARTS],
     "masked": ["defaults", "start 0.1, ordinal", *_CHOICES],
+    "masked-multidiscrete": ["defaults", "start 0.1, ordinal", "start 0.1, categorical"],
 }
 
 
+class CountInvalid(gym.Wrapper):
+    """Counts the actions a masked env receives that its mask forbids (sb3-contrib's envs do not check)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.invalid = 0
+
+    def action_masks(self) -> np.ndarray:
+        return np.asarray(self.env.unwrapped.action_masks(), bool)  # type: ignore[attr-defined]
+
+    def step(self, action: Any) -> Any:
+        mask = self.action_masks()
+        offsets = np.cumsum([0, *np.atleast_1d(getattr(self.action_space, "nvec", [0]))[:-1]])
+        self.invalid += int(not mask[np.atleast_1d(action) + offsets].all())
+        return self.env.step(action)
+
+
 def make_env(task: str) -> Any:
-    """The task's env (SB3's identity envs with 4 choices per dimension; sb3-contrib's masked env)."""
+    """The task's env (SB3's identity envs with 4 choices per dimension; sb3-contrib's masked envs, counted)."""
     from stable_baselines3.common import envs  # lazy: the workers import torch and SB3 themselves
 
     name = TASKS[task]["env"]
     if name == "InvalidActionEnvDiscrete":
         from sb3_contrib.common.envs import InvalidActionEnvDiscrete
 
-        return InvalidActionEnvDiscrete(dim=6, ep_length=50, n_invalid_actions=3)
+        return CountInvalid(InvalidActionEnvDiscrete(dim=6, ep_length=50, n_invalid_actions=3))
+    if name == "InvalidActionEnvMultiDiscrete":
+        from sb3_contrib.common.envs import InvalidActionEnvMultiDiscrete
+
+        return CountInvalid(InvalidActionEnvMultiDiscrete(dims=[4, 4], ep_length=50, n_invalid_actions=3))
     if name == "IdentityEnvBox":
         return envs.IdentityEnvBox(eps=0.5)
     return getattr(envs, name)(4)
@@ -157,6 +181,7 @@ def merge(task_kwargs: dict[str, Any], setting: dict[str, Any]) -> dict[str, Any
 def run_one(task: str, setting: str, seed: int) -> dict[str, Any]:
     """Train one model at the task's budget and score it as SB3's test does (20 deterministic episodes)."""
     import torch as th
+    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.evaluation import evaluate_policy
 
     from sb3_intsac import IntegerSAC
@@ -167,8 +192,6 @@ def run_one(task: str, setting: str, seed: int) -> dict[str, Any]:
     if "n_bins" in spec:
         kwargs["policy_kwargs"]["n_bins"] = spec["n_bins"]
     env = make_env(task)
-    from stable_baselines3.common.callbacks import BaseCallback
-
     curve: list[dict[str, float]] = []
 
     class Record(BaseCallback):
@@ -186,13 +209,15 @@ def run_one(task: str, setting: str, seed: int) -> dict[str, Any]:
     model = IntegerSAC("MlpPolicy", env, seed=seed, **kwargs)
     model.learn(spec["steps"], callback=Record())
     wall_time = time.perf_counter() - start
-    eval_env = model.wrap_eval_env(make_env(task))
+    raw_eval_env = make_env(task)
+    eval_env = model.wrap_eval_env(raw_eval_env)
     eval_env.seed(seed + 1000)
     rewards, _ = evaluate_policy(model, eval_env, n_eval_episodes=EVAL_EPISODES, return_episode_rewards=True)
+    invalid = [getattr(e, "invalid", 0) for e in (env, raw_eval_env)]  # training, evaluation
     return dict(task=task, setting=setting, seed=seed, steps=spec["steps"], kwargs=json.loads(json.dumps(kwargs)),
                 mean=float(np.mean(rewards)), rewards=[float(r) for r in rewards], maximum=spec["maximum"],
                 final_ent_coef=temperature(model), categorical=list(model.policy.categorical), curve=curve,
-                probe=probe(model, task) if task in PROBE_TASKS else None, wall_time=wall_time)
+                invalid_actions=dict(training=invalid[0], evaluation=invalid[1]), probe=probe(model, task) if task in PROBE_TASKS else None, wall_time=wall_time)
 
 
 def _run_file(out: Path, task: str, setting: str, seed: int) -> Path:

@@ -22,6 +22,7 @@ from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 
 from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerTQC, zoo
+from sb3_intsac.common import DEFAULT_INITIAL_ENT_COEF
 
 REPO = Path(__file__).resolve().parent.parent
 ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO, "inttqc": IntegerTQC, "intcrossq": IntegerCrossQ}
@@ -337,7 +338,8 @@ def test_optimize_with_storage(tmp_path: Path):
         assert model.policy.nvec.tolist() == [5]
         assert model.policy.gumbel_temperature == pytest.approx(trial.params["gumbel_temperature"])
         assert model.actor.action_dist.gumbel_rao_samples == trial.params["gumbel_rao_samples"]
-        assert model.ent_coef == ("auto" if trial.params["ent_coef_mode"] == "auto" else trial.params["ent_coef"])
+        auto = f"auto_{DEFAULT_INITIAL_ENT_COEF}"  # "auto" starts at the project's initial temperature
+        assert model.ent_coef == (auto if trial.params["ent_coef_mode"] == "auto" else trial.params["ent_coef"])
 
     # Train with the hyperparameters of one trial (rl_zoo3's --trial-id, through the intsac converter;
     # no policy_kwargs in -params, which would replace the trial's)
