@@ -217,7 +217,8 @@ def run_one(task: str, setting: str, seed: int) -> dict[str, Any]:
     return dict(task=task, setting=setting, seed=seed, steps=spec["steps"], kwargs=json.loads(json.dumps(kwargs)),
                 mean=float(np.mean(rewards)), rewards=[float(r) for r in rewards], maximum=spec["maximum"],
                 final_ent_coef=temperature(model), categorical=list(model.policy.categorical), curve=curve,
-                invalid_actions=dict(training=invalid[0], evaluation=invalid[1]), probe=probe(model, task) if task in PROBE_TASKS else None, wall_time=wall_time)
+                invalid_actions=dict(training=invalid[0], evaluation=invalid[1]),
+                probe=probe(model, task) if task in PROBE_TASKS else None, wall_time=wall_time)
 
 
 def _run_file(out: Path, task: str, setting: str, seed: int) -> Path:
