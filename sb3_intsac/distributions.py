@@ -76,7 +76,7 @@ class IntegerDistribution(Distribution):
         self.flat_index = (th.cumsum(self.valid.flatten(), 0).reshape(self.valid.shape) - 1).clamp(min=0)
         self.padded = not bool(self.valid.all())
         self.logits: th.Tensor
-        self.log_normalizer: th.Tensor
+        self.log_softmax: th.Tensor
         self.sampled_index: th.Tensor | None = None
         self.sampled_one_hot: th.Tensor | None = None
 
@@ -84,6 +84,11 @@ class IntegerDistribution(Distribution):
     def max_entropy(self) -> float:
         """Entropy of the uniform policy, ``sum_k log(n_k)`` nats."""
         return float(np.log(self.nvec).sum())
+
+    @property
+    def log_normalizer(self) -> th.Tensor:
+        """``log sum_j exp(logits_kj)``, shape ``(batch, K)`` (computed when asked: only Gumbel-Rao needs it)."""
+        return th.logsumexp(self.logits, dim=-1)
 
     def proba_distribution_net(self, latent_dim: int) -> nn.Module:
         """
@@ -125,8 +130,9 @@ class IntegerDistribution(Distribution):
         if mask is not None:  # infeasible integers get the padding logit: probability exactly 0
             logits = th.where(self.block_logits(mask.to(logits.dtype)) > 0.5, logits, PAD_LOGIT)
         self.logits = logits  # (batch, K, n_max)
-        self.log_normalizer = th.logsumexp(logits, dim=-1)  # (batch, K): log sum_j exp(logits_kj)
-        if not bool(th.isfinite(self.log_normalizer).all()):  # NaN or +inf in some logit (cheaper than checking all)
+        # log softmax(logits_k) in one fused operation (cheaper forward and backward than logits - logsumexp)
+        self.log_softmax = th.log_softmax(logits, dim=-1)  # (batch, K, n_max)
+        if not bool(th.isfinite(self.log_softmax).all()):  # NaN or an infinite logit
             raise ValueError("the actor produced non-finite logits (NaN or inf) from finite observations: training "
                              "has diverged (its weights are not finite, or too large)")
         self.sampled_index = self.sampled_one_hot = None
@@ -141,12 +147,13 @@ class IntegerDistribution(Distribution):
         :return: grid actions, shape ``(batch, K)``, exactly on the grid
         """
         uniform = th.rand_like(self.logits).clamp_(min=th.finfo(self.logits.dtype).tiny)
-        gumbel = -th.log(-th.log(uniform))
+        gumbel = uniform.log_().neg_().log_().neg_()  # -log(-log(U)), in place
         perturbed = self.logits + gumbel
         index = perturbed.argmax(dim=-1)  # Gumbel-max: an exact sample of softmax(logits)
         one_hot = th.zeros_like(perturbed).scatter_(-1, index.unsqueeze(-1), 1.0)
         if perturbed.requires_grad:  # straight-through: the forward value of (soft - soft.detach()) is exactly 0
-            soft = th.softmax(perturbed / self.gumbel_temperature, dim=-1)
+            tempered = perturbed if self.gumbel_temperature == 1.0 else perturbed / self.gumbel_temperature
+            soft = th.softmax(tempered, dim=-1)
             if self.gumbel_rao_samples > 1:  # Gumbel-Rao: average with R - 1 more draws that give the same integers
                 gumbel_given_index = self.conditional_gumbel(index, self.gumbel_rao_samples - 1)
                 soft_given_index = th.softmax((self.logits + gumbel_given_index) / self.gumbel_temperature, dim=-1)
@@ -200,7 +207,7 @@ class IntegerDistribution(Distribution):
         :param index: integers ``a_k``, shape ``(batch, K)``, ``int64``
         :return: shape ``(batch,)``
         """
-        return (self.logits.gather(-1, index.unsqueeze(-1)).squeeze(-1) - self.log_normalizer).sum(dim=-1)
+        return self.log_softmax.gather(-1, index.unsqueeze(-1)).squeeze(-1).sum(dim=-1)
 
     def log_prob(self, actions: th.Tensor) -> th.Tensor:
         """
@@ -219,8 +226,7 @@ class IntegerDistribution(Distribution):
 
     def entropy_per_dimension(self) -> th.Tensor:
         """Analytic entropy of each dimension ``-sum_j p_kj log p_kj``, shape ``(batch, K)``."""
-        log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
-        return -(log_softmax.exp() * log_softmax).sum(dim=-1)
+        return -(self.log_softmax.exp() * self.log_softmax).sum(dim=-1)
 
     def entropy(self) -> th.Tensor:
         """Analytic entropy ``-sum_k sum_j p_kj log p_kj``, shape ``(batch,)``."""
@@ -248,5 +254,4 @@ class IntegerDistribution(Distribution):
         """
         actions = self.actions_from_params(logits, mask=mask)
         assert self.sampled_one_hot is not None
-        log_softmax = self.logits - self.log_normalizer.unsqueeze(-1)
-        return actions, (self.sampled_one_hot * log_softmax).sum(dim=(-2, -1))
+        return actions, (self.sampled_one_hot * self.log_softmax).sum(dim=(-2, -1))
