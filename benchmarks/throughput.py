@@ -16,6 +16,9 @@ also given against plain STGS (R = 1) on the same grid.
         --out docs/benchmarks/throughput_gumbel_rao.json
     python -m benchmarks.throughput --env Pendulum-v1 --family sac tqc crossq --n-bins 17 \
         --out docs/benchmarks/throughput_family.json
+
+With ``--categorical``, integer SAC with every dimension categorical (the critic sees one-hots,
+:mod:`sb3_intsac.critics`) on each grid is timed too, and its cost is also given against the ordinal model.
 """
 
 import argparse
@@ -54,6 +57,8 @@ def main() -> None:
     parser.add_argument("--n-bins", type=int, nargs="+", default=[9, 17], help="grids of integer SAC (default 9 17)")
     parser.add_argument("--gumbel-rao-samples", type=int, nargs="+", default=[], metavar="R",
                         help="also time integer SAC with R Gumbel-Rao samples on each grid")
+    parser.add_argument("--categorical", action="store_true",
+                        help="also time each grid with every dimension categorical (one-hot critic input)")
     parser.add_argument("--family", nargs="+", default=["sac"], choices=list(FAMILY),
                         help="the continuous parents timed, each with its integer version (default sac)")
     parser.add_argument("--out", type=Path, default=None, help="JSON file for the table")
@@ -64,7 +69,7 @@ def main() -> None:
 
     common = dict(batch_size=args.batch_size, learning_starts=args.batch_size, seed=0)
     models, parent_of = {}, {}  # model name -> model, and -> the name of its continuous parent
-    stgs_twin = {}  # Gumbel-Rao model -> the STGS model of its grid
+    stgs_twin = {}  # Gumbel-Rao or categorical model -> the STGS ordinal model of its grid
     for family in args.family:
         continuous, integer, base, integer_name = FAMILY[family]
         models[base] = continuous("MlpPolicy", args.env, **common)
@@ -77,6 +82,11 @@ def main() -> None:
                 name = f"{stgs}, Gumbel-Rao R={samples}"
                 models[name] = integer("MlpPolicy", args.env, policy_kwargs=dict(n_bins=n_bins,
                                                                                 gumbel_rao_samples=samples), **common)
+                stgs_twin[name], parent_of[name] = stgs, base
+            if args.categorical:
+                name = f"{stgs}, categorical"
+                models[name] = integer("MlpPolicy", args.env, categorical=True, policy_kwargs=dict(n_bins=n_bins),
+                                       **common)
                 stgs_twin[name], parent_of[name] = stgs, base
     env_time = dict.fromkeys(models, 0.0)
     grad_time = dict.fromkeys(models, 0.0)
