@@ -146,11 +146,19 @@ def test_only_integer_entries_give_an_integer_box():
     assert equal(env.action(np.array([3, 2, 0], np.float32)), (np.int64(3), np.array([2, 0])))
 
 
-@pytest.mark.parametrize("space", [spaces.Tuple((spaces.Discrete(2), spaces.MultiBinary(2))),
-                                   spaces.Dict(a=spaces.Discrete(2), b=spaces.Tuple((spaces.Discrete(2),))),
+def test_a_multibinary_entry_is_switches():
+    """A MultiBinary entry is K binary dimensions, handed back in the entry's own dtype (int8)."""
+    space = spaces.Tuple((spaces.Discrete(2), spaces.MultiBinary(2), spaces.Box(-1, 1, (1,), np.float32)))
+    env = MixedToBox(RecordActionEnv(space))
+    assert env.action_space.nvec.tolist() == [2, 2, 2]
+    assert equal(env.action(np.array([1, 0, 1, 0.5], np.float32)),
+                 (np.int64(1), np.array([0, 1], np.int8), np.array([0.5], np.float32)))
+
+
+@pytest.mark.parametrize("space", [spaces.Dict(a=spaces.Discrete(2), b=spaces.Tuple((spaces.Discrete(2),))),
                                    spaces.Tuple((spaces.Box(-1, 1, (2,)),)),
                                    spaces.Tuple((spaces.Discrete(2), spaces.Box(-np.inf, np.inf, (1,))))],
-                         ids=["multibinary-entry", "nested", "no-integer", "infinite-box"])
+                         ids=["nested", "no-integer", "infinite-box"])
 def test_unsupported_mixed_spaces(space):
     with pytest.raises((TypeError, ValueError), match="only hold|no integer entry|infinite"):
         MixedToBox(RecordActionEnv(space))

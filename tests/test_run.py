@@ -1,3 +1,5 @@
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.sac.policies import SACPolicy
 
 from sb3_intsac import Discretize, IntegerSAC, IntegerSACPolicy, MultiDiscreteToBox
+from sb3_intsac.common import DEFAULT_INITIAL_ENT_COEF
 from sb3_intsac.spaces import grid_value
 
 TINY = dict(learning_starts=100, batch_size=32, buffer_size=2000, policy_kwargs=dict(net_arch=[32]))
@@ -99,7 +102,8 @@ def test_auto_temperature_tracks_target():
     high = IntegerSAC("MlpPolicy", identity_env(), target_entropy_fraction=1.0, **{**TINY, "learning_starts": 50})
     low.learn(400)
     high.learn(400)
-    assert low.log_ent_coef.item() < 0 < high.log_ent_coef.item()
+    start = math.log(DEFAULT_INITIAL_ENT_COEF)  # where ent_coef="auto" starts
+    assert low.log_ent_coef.item() < start < high.log_ent_coef.item()
 
 
 def test_determinism():
@@ -135,12 +139,15 @@ class ActionSpaceEnv(gym.Env):
         return np.zeros(2, np.float32), 0.0, False, False, {}
 
 
-@pytest.mark.parametrize("space", [spaces.MultiBinary(2), spaces.MultiBinary([2, 2]), spaces.Text(5),
-                                   spaces.Graph(spaces.Box(0, 1, (2,)), spaces.Discrete(2))],
-                         ids=["multibinary", "multibinary-2d", "text", "graph"])
-def test_unsupported_action_spaces(space):
-    # Tuple and Dict action spaces are supported (tests/test_mixed.py); these are not, and the message names them
-    with pytest.raises(TypeError, match=f"{type(space).__name__} action spaces .* are not supported yet"):
+@pytest.mark.parametrize("space, message", [
+    (spaces.MultiBinary([2, 2]), r"only flat \(1-D\) MultiBinary action spaces are supported, got shape \(2, 2\)"),
+    (spaces.Text(5), "Text action spaces .* are not supported yet"),
+    (spaces.Graph(spaces.Box(0, 1, (2,)), spaces.Discrete(2)), "Graph action spaces .* are not supported yet"),
+], ids=["multibinary-2d", "text", "graph"])  # fmt: skip
+def test_unsupported_action_spaces(space, message):
+    # Tuple and Dict action spaces are supported (tests/test_mixed.py), flat MultiBinary too (tests/test_critics.py);
+    # these are not, and the message names them
+    with pytest.raises(TypeError, match=message):
         IntegerSAC("MlpPolicy", ActionSpaceEnv(space))
 
 

@@ -128,9 +128,9 @@ def test_discretize_per_dimension_bins_and_bad_input():
         Discretize(gym.make("CartPole-v1"), 5)
 
 
-@pytest.mark.parametrize("space", [spaces.MultiBinary(3), spaces.Box(-1, 1, (2,)), spaces.MultiDiscrete([[2, 3], [4, 5]])],
-                         ids=str)
-def test_multidiscrete_to_box_rejects_other_spaces(space):
+@pytest.mark.parametrize("space", [spaces.MultiBinary([2, 2]), spaces.Box(-1, 1, (2,)),
+                                   spaces.MultiDiscrete([[2, 3], [4, 5]])], ids=str)
+def test_multidiscrete_to_box_rejects_other_spaces(space):  # a flat MultiBinary is switches (test_critics.py)
     with pytest.raises(TypeError):
         MultiDiscreteToBox(RecordActionEnv(space))
 
