@@ -23,7 +23,6 @@ SB3's ``ContinuousCritic``, sb3-contrib's TQC and CrossQ critics) into one that 
 """
 
 from collections.abc import Sequence
-from functools import cache
 from typing import Any
 
 import numpy as np
@@ -121,9 +120,14 @@ class CategoricalCriticMixin:
         return super().q1_forward(obs, self.action_encoder(actions))  # type: ignore[misc]
 
 
-@cache
+_CATEGORICAL_CLASSES: dict[type[nn.Module], type[nn.Module]] = {}  # one subclass per critic class
+
+
 def _categorical_class(critic_class: type[nn.Module]) -> type[nn.Module]:
-    return type(f"Categorical{critic_class.__name__}", (CategoricalCriticMixin, critic_class), {})
+    if critic_class not in _CATEGORICAL_CLASSES:
+        name = f"Categorical{critic_class.__name__}"
+        _CATEGORICAL_CLASSES[critic_class] = type(name, (CategoricalCriticMixin, critic_class), {})
+    return _CATEGORICAL_CLASSES[critic_class]
 
 
 def categorical_critic(critic: nn.Module, encoder: ActionEncoder) -> nn.Module:
