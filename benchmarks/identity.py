@@ -252,6 +252,39 @@ def table(out: Path, grid: dict[str, list[str]], seeds: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def probe_table(out: Path, grid: dict[str, list[str]], seeds: int, steps: tuple[int, ...] = (1000, 2000, 4000)) -> str:
+    """
+    The markdown table of the probe (:func:`probe`) and of the curves, for the tasks that have them.
+
+    Per task and setting, means over seeds: the critic's and the step's right rankings at the end, and at each of
+    ``steps`` the temperature and the policy's probability of the right integer.
+    """
+    at = " | ".join(f"ent_coef / p_right at {step}" for step in steps)
+    lines = ["The probe after training (mean over seeds): `critic_right`, the fraction of (state, dimension) where "
+             "the critic ranks the right integer first; `step_right`, where the actor's straight-through step "
+             "favours it; then the temperature and the policy's mean probability of the right integer during "
+             "training.", "", f"| task | setting | seeds | critic_right | step_right | {at} |",
+             "|---|---|---|---|---|" + "---|" * len(steps)]
+    for task, settings in grid.items():
+        if task not in PROBE_TASKS:
+            continue
+        for setting in settings:
+            files = [_run_file(out, task, setting, seed) for seed in range(seeds)]
+            runs = [json.loads(path.read_text()) for path in files if path.exists()]
+            runs = [run for run in runs if run.get("probe")]
+            if not runs:
+                continue
+            critic = np.mean([run["probe"]["critic_right"] for run in runs])
+            step = np.mean([run["probe"]["step_right"] for run in runs])
+            cells = []
+            for when in steps:
+                points = [next(p for p in run["curve"] if p["step"] == when) for run in runs]
+                cells.append(f"{np.mean([p['ent_coef'] for p in points]):.3g} / "
+                             f"{np.mean([p['p_right'] for p in points]):.2f}")
+            lines.append(f"| {task} | {setting} | {len(runs)} | {critic:.2f} | {step:.2f} | {' | '.join(cells)} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
@@ -272,7 +305,7 @@ def main(argv: list[str] | None = None) -> None:
         for done, future in enumerate(as_completed(futures), 1):
             task, setting, seed, mean = future.result()
             print(f"[{done}/{len(todo)}] {task} / {setting} / seed {seed}: {mean:.1f}", flush=True)
-    text = table(args.out, grid, args.seeds)
+    text = table(args.out, grid, args.seeds) + "\n" + probe_table(args.out, grid, args.seeds)
     write_text_atomic(args.out / "table.md", text)
     print(text)
 
