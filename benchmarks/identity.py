@@ -53,20 +53,21 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "start 0.1, categorical": dict(ent_coef="auto_0.1", categorical=True),
     "start 0.01, ordinal": dict(ent_coef="auto_0.01", categorical=False),
     "start 0.01, categorical": dict(ent_coef="auto_0.01", categorical=True),
-    "fixed 0.01, categorical": dict(ent_coef=0.01, categorical=True),
 }
 # The settings each task runs by default: the start of the temperature for every task, ordinal against categorical
 # where the integers are unordered choices of more than two (for two integers the one-hot is the grid value again).
+# "defaults" is one of them for each task (start 0.1; categorical for a Discrete action, ordinal otherwise): it is
+# what tests/test_identity.py runs.
 _STARTS = ["start 1, ordinal", "start 0.1, ordinal", "start 0.01, ordinal"]
 _CHOICES = ["start 1, categorical", "start 0.1, categorical", "start 0.01, categorical"]
 GRID: dict[str, list[str]] = {
-    "discrete": ["defaults", *_STARTS, *_CHOICES],
-    "multidiscrete": ["defaults", *_STARTS, *_CHOICES],
-    "multibinary": ["defaults", *_STARTS],
-    "box-d9": ["defaults", *_STARTS],
-    "box-d17": ["defaults", *_STARTS],
-    "masked": ["defaults", "start 0.1, ordinal", *_CHOICES],
-    "masked-multidiscrete": ["defaults", "start 0.1, ordinal", "start 0.1, categorical"],
+    "discrete": [*_STARTS, *_CHOICES],
+    "multidiscrete": [*_STARTS, *_CHOICES],
+    "multibinary": _STARTS,
+    "box-d9": _STARTS,
+    "box-d17": _STARTS,
+    "masked": ["start 0.1, ordinal", "start 1, categorical", "start 0.1, categorical"],
+    "masked-multidiscrete": ["start 0.1, ordinal", "start 0.1, categorical"],
 }
 
 

@@ -26,3 +26,16 @@ def test_unordered_choices_need_the_categorical_critic():
     assert result["mean"] >= BAR / 100 * result["maximum"], result["rewards"]
     assert result["categorical"] == [0, 1]
     assert result["probe"]["critic_right"] >= 0.9 and result["probe"]["step_right"] >= 0.9
+
+
+def test_the_benchmark_writes_its_runs_and_table_and_skips_finished_runs(tmp_path, capsys):
+    from benchmarks import identity
+
+    argv = ["--tasks", "box-d9", "--settings", "start 0.1, ordinal", "--seeds", "1", "--workers", "1",
+            "--out", str(tmp_path)]
+    identity.main(argv)
+    run = tmp_path / "box-d9" / "start_0.1_ordinal" / "seed_0.json"
+    assert run.exists() and "| box-d9 | 700 | start 0.1, ordinal | 1 |" in (tmp_path / "table.md").read_text()
+    written = run.stat().st_mtime_ns
+    identity.main(argv)
+    assert "0 runs to do" in capsys.readouterr().out and run.stat().st_mtime_ns == written
