@@ -3,8 +3,8 @@
 SB3's bar is a mean reward of 90% of the maximum over 20 deterministic episodes. The tasks, budgets and scoring
 are those of ``benchmarks/identity.py`` (which runs them over seeds and settings); here one seed each, with the
 defaults a user gets, and ``categorical=True`` for the MultiDiscrete ones (unordered choices, where MultiDiscrete's
-default is the paper's ordinal critic input). The masked tasks (sb3-contrib's envs, which do not check their masks) count the invalid
-integers they receive in training and evaluation: none may come.
+default is the paper's ordinal critic input). The masked tasks (sb3-contrib's envs, which do not check their
+masks) count the invalid integers they receive in training and evaluation: none may come.
 """
 
 import pytest
