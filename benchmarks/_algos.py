@@ -3,8 +3,11 @@ The benchmark's vocabulary, shared by the runner (``benchmarks.compare``) and th
 the algorithm names and their grammar, the presets, and the env settings of a run.
 
 Algorithm names: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, the same for TQC
-(``tqc``, ``inttqc``, ``inttqc-d<N>``, ...) and CrossQ (``crossq``, ``intcrossq``, ...), ``ppo``, ``ppo-d<N>``, and
-the baselines that do not learn, ``random`` and ``dss``.
+(``tqc``, ``inttqc``, ``inttqc-d<N>``, ...) and CrossQ (``crossq``, ``intcrossq``, ...), ``ppo``, ``ppo-d<N>``, ``dqn``
+(SB3's DQN with rl_zoo3's own entries, Discrete actions only), and the baselines that do not learn, ``random`` and
+``dss``. An integer algorithm's name may end in ``-cat`` or ``-ord``: every integer dimension categorical (the critic
+sees its one-hot) or ordinal (the critic sees the integer), the launcher's ``--categorical all`` / ``none``; without
+it, the action space's default (categorical for ``Discrete``, ordinal otherwise).
 """
 
 import dataclasses
@@ -16,8 +19,10 @@ from sb3_intsac.family import CONTINUOUS_PARENT, INTEGER_ALGORITHMS
 BASELINES = ("random", "dss")
 # the SAC family, integer and continuous: the algorithms whose update-to-data ratio --update-to-data sets
 SAC_ALGOS = (*INTEGER_ALGORITHMS, *CONTINUOUS_PARENT.values())
-_ALGO_PATTERN = re.compile(rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?$")
-_GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)$")
+_ALGO_PATTERN = re.compile(rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo|dqn)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?"
+                           r"(?:-(?P<input>cat|ord))?$")
+_GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)(?=(?:-cat|-ord)?$)")
+_INPUT_SUFFIX = re.compile(r"-(?P<input>cat|ord)$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +78,7 @@ class Run:
 
 BULLET_ENVS = ("ReacherBulletEnv-v0", "HopperBulletEnv-v0", "HalfCheetahBulletEnv-v0", "Walker2DBulletEnv-v0")
 POWERGYM_ENVS = ("PowerGym-13Bus-v0", "PowerGym-34Bus-v0", "PowerGym-123Bus-v0", "PowerGym-8500Node-v0")
+CLASSIC_ALGOS = ("intsac-cat", "intsac-ord", "ppo", "dqn", "random")
 PRESETS = {
     "bullet": Preset(
         "PyBullet locomotion: continuous SAC against integer SAC on 9- and 17-point grids (reference budget 1e6 steps)",
@@ -89,6 +95,15 @@ PRESETS = {
         (
             Group(("Pendulum-v1",), ("sac", "intsac-d9", "intsac-d17", "random"), 5_000, 1_000, 5),
             Group(("PowerGym-13Bus-v0",), ("intsac", "ppo", "random", "dss"), 5_000, 1_000, 10),
+        ),
+        seeds=5,
+    ),
+    "classic": Preset(
+        "Classic control with Discrete actions (unordered choices): integer SAC with a categorical and an ordinal "
+        "critic input against SB3's PPO and DQN (rl_zoo3's entries) at rl_zoo3's DQN budgets",
+        (
+            Group(("CartPole-v1",), CLASSIC_ALGOS, 50_000, 2_500, 10),
+            Group(("Acrobot-v1", "LunarLander-v3"), CLASSIC_ALGOS, 100_000, 5_000, 10),
         ),
         seeds=5,
     ),
@@ -148,33 +163,41 @@ class Algo(NamedTuple):
     zoo: str | None  # the launcher's --algo; None for the baselines that do not learn
     n_bins: int | None  # the launcher's --n-bins, None for the entry's
     gumbel_rao_samples: int | None  # an integer algorithm's Gumbel-Rao samples, None for the entry's
+    categorical: bool | None  # the launcher's --categorical all (True) / none (False), None for the space's default
 
 
 def parse_algo(name: str) -> Algo:
     """
-    Split a benchmark algorithm name into the launcher's ``--algo``, ``--n-bins`` and the Gumbel-Rao samples.
+    Split a benchmark algorithm name into the launcher's ``--algo``, ``--n-bins``, the Gumbel-Rao samples and
+    ``--categorical``.
 
-    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>`` (and the same with
-        ``tqc``/``inttqc`` and ``crossq``/``intcrossq``), ``ppo``, ``ppo-d<N>``, ``random`` or ``dss``
+    :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, any of these ending
+        in ``-cat`` or ``-ord`` (and the same with ``tqc``/``inttqc`` and ``crossq``/``intcrossq``), ``ppo``,
+        ``ppo-d<N>``, ``dqn``, ``random`` or ``dss``
     :return: the :class:`Algo`; all None for the baselines that do not learn
-    :raise ValueError: for any other name, ``sac-d<N>`` (a continuous algorithm has no grid), ``-gr<R>`` on
-        anything but an integer algorithm, ``N < 2`` or ``R < 1``
+    :raise ValueError: for any other name, ``sac-d<N>`` or ``dqn-d<N>`` (no grid), ``-gr<R>``, ``-cat`` or ``-ord``
+        on anything but an integer algorithm, ``N < 2`` or ``R < 1``
     """
     if name in BASELINES:
-        return Algo(None, None, None)
+        return Algo(None, None, None, None)
     match = _ALGO_PATTERN.match(name)
-    if match is None or (match["zoo"] in CONTINUOUS_PARENT.values() and match["n_bins"]):
-        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R> (or "
-                         "the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, random or dss")
+    if match is None or (match["zoo"] in (*CONTINUOUS_PARENT.values(), "dqn") and match["n_bins"]):
+        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, any "
+                         "of these with -cat or -ord (or the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, "
+                         "dqn, random or dss")
     if match["rao"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
         raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of the integer algorithms only")
+    if match["input"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
+        raise ValueError(f"algorithm {name!r}: -{match['input']} (the critic's input) is a setting of the integer "
+                         "algorithms only")
     n_bins = None if match["n_bins"] is None else int(match["n_bins"])
     if n_bins is not None and n_bins < 2:
         raise ValueError(f"algorithm {name!r}: a grid needs at least 2 points")
     rao = None if match["rao"] is None else int(match["rao"])
     if rao is not None and rao < 1:
         raise ValueError(f"algorithm {name!r}: Gumbel-Rao needs at least 1 sample")
-    return Algo(match["zoo"], n_bins, rao)
+    categorical = None if match["input"] is None else match["input"] == "cat"
+    return Algo(match["zoo"], n_bins, rao, categorical)
 
 
 def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
@@ -185,4 +208,18 @@ def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
     :return: ``(name without "-gr<R>", R)`` for ``...-gr<R>``, else None
     """
     match = _GUMBEL_RAO_SUFFIX.search(name)
-    return None if match is None else (name[:match.start()], int(match["rao"]))
+    return None if match is None else (name[:match.start()] + name[match.end():], int(match["rao"]))
+
+
+def critic_input_twin(name: str) -> tuple[str, str] | None:
+    """
+    The ordinal run a categorical variant is compared with.
+
+    :param name: a benchmark algorithm name
+    :return: ``(name with -ord, name without the suffix)`` for ``...-cat`` (the explicit ordinal run, and the one of
+        the space's default, in the order they are looked for), else None
+    """
+    match = _INPUT_SUFFIX.search(name)
+    if match is None or match["input"] != "cat":
+        return None
+    return name[:match.start()] + "-ord", name[:match.start()]

@@ -57,9 +57,11 @@ Algorithms: ``sac`` (continuous SAC), ``intsac`` (integer SAC; on a Box env the 
 whose straight-through gradient is averaged over R Gumbel draws given the sampled integers, Gumbel-Rao; R=1 is
 plain STGS); the same names for TQC and CrossQ, sb3-contrib's SAC descendants (``tqc`` and ``crossq``
 continuous, ``inttqc``, ``inttqc-d<N>``, ``intcrossq``, ``intcrossq-d<N>``, ... integer); ``ppo`` /
-``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``random`` (uniform random actions) and ``dss``
-(PowerGym only: OpenDSS's own controllers, ``dss_control=True``). ``random`` and ``dss`` do not learn: they are
-evaluated once, at step 0.
+``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``dqn`` (SB3's DQN with rl_zoo3's entries; Discrete
+actions only), ``random`` (uniform random actions) and ``dss`` (PowerGym only: OpenDSS's own controllers,
+``dss_control=True``). An integer algorithm's name may end in ``-cat`` or ``-ord``: its critic sees every integer
+dimension's one-hot (categorical) or the integer itself (ordinal); without it, the action space's default.
+``random`` and ``dss`` do not learn: they are evaluated once, at step 0.
 
 Runs in parallel: a local process pool of ``--workers`` processes (default: the number of cores), one torch
 thread each; with ``--ray-address ADDR`` (``auto`` for the cluster this machine belongs to, ``local`` for a
@@ -242,7 +244,7 @@ def _experiment_manager(run: Run, log_folder: str) -> Any:
         with open(config, "w") as file:
             yaml.safe_dump({run.env: run.entry}, file, sort_keys=False)
     return BenchmarkExperimentManager(
-        argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins),
+        argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins, categorical=algo.categorical),
         algo.zoo,
         run.env,
         log_folder,
@@ -503,6 +505,9 @@ def _check_runs(runs: list[Run]) -> None:
             raise ValueError(f"algorithm 'dss' (OpenDSS's own controllers) is for PowerGym envs, not {env_id}")
         if algo == "sac" and not is_box:
             raise ValueError(f"algorithm 'sac' needs a Box action space; {env_id} has {action_spaces[env_id]}")
+        if algo == "dqn" and not isinstance(action_spaces[env_id], spaces.Discrete):
+            raise ValueError(f"algorithm 'dqn' (SB3's DQN) needs a Discrete action space; {env_id} has "
+                             f"{action_spaces[env_id]}")
         if parse_algo(algo).n_bins is not None and not is_box:
             raise ValueError(f"algorithm {algo!r} discretizes a Box action space; {env_id} has none (use "
                              f"{re.sub(r'-d[0-9]+', '', algo)!r})")

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._algos import BASELINES, PRESETS, gumbel_rao_twin, parse_algo
+from benchmarks._algos import BASELINES, PRESETS, critic_input_twin, gumbel_rao_twin, parse_algo
 from benchmarks._results import atomic_path, read_results, result_path, write_text_atomic
 from sb3_intsac.family import CONTINUOUS_PARENT
 
@@ -58,11 +58,14 @@ STYLE = {  # algorithm: (colour, line style)
     "crossq": ("tab:brown", "--"),
     "intcrossq": ("tab:brown", "-"),
     "intcrossq-d17": ("tab:brown", "-"),
+    "intsac-ord": ("tab:green", "-"),
+    "intsac-cat": ("tab:olive", "-"),
     "ppo": ("tab:red", "-"),
+    "dqn": ("tab:pink", "-"),
     "random": ("tab:gray", "--"),
     "dss": ("black", ":"),
 }
-LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers", "ppo": "PPO",
+LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers", "ppo": "PPO", "dqn": "DQN",
           "intsac": "integer SAC", "tqc": "TQC (continuous)", "inttqc": "integer TQC", "crossq": "CrossQ (continuous)",
           "intcrossq": "integer CrossQ"}
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
@@ -85,7 +88,8 @@ def label(algo: str) -> str:
     except ValueError:  # a folder of some other runner: its own name
         return algo
     name = LABELS.get(parsed.zoo or algo, algo) + (f" d{parsed.n_bins}" if parsed.n_bins else "")
-    return name + (f", Gumbel-Rao R={parsed.gumbel_rao_samples}" if parsed.gumbel_rao_samples else "")
+    name += f", Gumbel-Rao R={parsed.gumbel_rao_samples}" if parsed.gumbel_rao_samples else ""
+    return name + ("" if parsed.categorical is None else ", categorical" if parsed.categorical else ", ordinal")
 
 
 def style(algo: str) -> tuple[str | None, str]:
@@ -165,9 +169,10 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
     :param algo: an algorithm of the env
     :param groups: the env's results by algorithm
     :return: ``(baseline, "ratio" | "difference")``, or None when ``algo`` is not an integer algorithm or has no
-        baseline: for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, else its continuous parent
-        (``sac`` for ``intsac-*``, ``tqc`` for ``inttqc-*``, ``crossq`` for ``intcrossq-*``; for both: a ratio
-        where the baseline's mean final return is positive, else a difference), else PPO (a difference)
+        baseline: for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, for a categorical variant
+        ``...-cat`` its ordinal twin ``...-ord`` or the plain name if there, else its continuous parent (``sac`` for
+        ``intsac-*``, ``tqc`` for ``inttqc-*``, ``crossq`` for ``intcrossq-*``; for all of these: a ratio where the
+        baseline's mean final return is positive, else a difference), else PPO (a difference)
     """
     try:
         zoo = parse_algo(algo).zoo
@@ -175,12 +180,11 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
         return None
     if zoo not in CONTINUOUS_PARENT:
         return None
-    twin = gumbel_rao_twin(algo)
-    if twin is not None and twin[0] in groups:
-        return twin[0], "ratio" if final_returns(groups[twin[0]]).mean() > 0 else "difference"
-    parent = CONTINUOUS_PARENT[zoo]
-    if parent in groups:
-        return parent, "ratio" if final_returns(groups[parent]).mean() > 0 else "difference"
+    rao_twin = gumbel_rao_twin(algo)
+    candidates = ([rao_twin[0]] if rao_twin else []) + list(critic_input_twin(algo) or ()) + [CONTINUOUS_PARENT[zoo]]
+    for baseline in candidates:
+        if baseline in groups:
+            return baseline, "ratio" if final_returns(groups[baseline]).mean() > 0 else "difference"
     if "ppo" in groups:
         return "ppo", "difference"
     return None

@@ -780,7 +780,8 @@ def test_a_bad_entry_file_is_refused_before_anything_runs(tmp_path, text, algos,
 
 
 @pytest.mark.parametrize("algo", ["sac-d9", "intsac-d1", "td3", "intsac-9", "sac-gr8", "ppo-d9-gr2", "intsac-gr0",
-                                  "intsac-gr8-d17"])
+                                  "intsac-gr8-d17", "dqn-d9", "dqn-gr2", "sac-cat", "ppo-ord", "dqn-cat",
+                                  "intsac-cat-d9", "intsac-cat-ord", "intsac-categorical"])
 def test_unknown_algorithms_are_refused(algo, capsys):
     with pytest.raises(SystemExit):
         compare.parse_args(["--algos", algo])
@@ -789,8 +790,10 @@ def test_unknown_algorithms_are_refused(algo, capsys):
 
 @pytest.mark.parametrize(
     "name, expected",
-    [("intsac", ("intsac", None, None)), ("intsac-d17", ("intsac", 17, None)), ("intsac-gr8", ("intsac", None, 8)),
-     ("intsac-d17-gr8", ("intsac", 17, 8)), ("ppo-d9", ("ppo", 9, None)), ("dss", (None, None, None))],
+    [("intsac", ("intsac", None, None, None)), ("intsac-d17", ("intsac", 17, None, None)),
+     ("intsac-gr8", ("intsac", None, 8, None)), ("intsac-d17-gr8", ("intsac", 17, 8, None)),
+     ("ppo-d9", ("ppo", 9, None, None)), ("dss", (None, None, None, None)), ("dqn", ("dqn", None, None, None)),
+     ("intsac-cat", ("intsac", None, None, True)), ("inttqc-d9-gr2-ord", ("inttqc", 9, 2, False))],
 )
 def test_algorithm_names(name, expected):
     assert tuple(compare.parse_algo(name)) == expected
@@ -856,6 +859,42 @@ def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
     assert by_name["intsac-gr8"].startswith("difference +4")  # a negative baseline: the difference
     assert report.label("intsac-d17-gr8") == "integer SAC d17, Gumbel-Rao R=8"
     assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
+
+
+def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
+    finals = {"intsac-cat": [4.0, 6.0], "intsac-ord": [1.0, 3.0], "ppo": [2.0, 2.0], "dqn": [3.0, 5.0],
+              "intsac-gr8-cat": [6.0, 6.0]}
+    for algo, values in finals.items():
+        for seed, final in enumerate(values):
+            fake_result(tmp_path, "CartPole-v1", algo, seed, final)
+    rows = {row["algorithm"]: row for row in report.parse_table(report.write_report(tmp_path))}
+    # the categorical variant against its ordinal twin, the ordinal one against PPO, a Gumbel-Rao one its STGS twin
+    assert {algo: row["vs"] for algo, row in rows.items()} == {
+        "intsac-cat": "intsac-ord", "intsac-ord": "ppo", "intsac-gr8-cat": "intsac-cat", "ppo": "", "dqn": ""}
+    assert rows["intsac-cat"]["ratio or difference [95% CI]"].startswith("ratio 2.500")
+    assert rows["intsac-ord"]["ratio or difference [95% CI]"].startswith("difference +0")
+    assert report.label("intsac-cat") == "integer SAC, categorical"
+    assert report.label("intsac-d9-ord") == "integer SAC d9, ordinal" and report.label("dqn") == "DQN"
+
+
+@pytest.mark.parametrize("algo, categorical", [("intsac-cat", True), ("intsac-ord", False), ("intsac", None)])
+def test_critic_input_suffix_reaches_the_model(tmp_path, algo, categorical):
+    """``-cat`` / ``-ord`` are the launcher's --categorical all / none; without it, Discrete's default
+    (categorical)."""
+    zoo.register_algorithm()
+    parsed = compare.parse_algo(algo)
+    args = argparse.Namespace(algo="intsac", env="CartPole-v1", seed=0, n_bins=None, categorical=parsed.categorical)
+    manager = BenchmarkExperimentManager(args, "intsac", "CartPole-v1", str(tmp_path), n_timesteps=10, seed=0,
+                                         hyperparams={"policy_kwargs": "dict(net_arch=[8])"}, verbose=0)
+    with contextlib.redirect_stdout(io.StringIO()):
+        model, saved_hyperparams = manager.setup_experiment()
+    assert tuple(model.policy.categorical) == (() if categorical is False else (0,))
+    assert saved_hyperparams.get("categorical") == categorical
+
+
+def test_dqn_needs_a_discrete_action_space():
+    with pytest.raises(ValueError, match="'dqn'.*needs a Discrete action space; Pendulum-v1"):
+        compare.make_runs(compare.parse_args(["--envs", "Pendulum-v1", "--algos", "dqn", *TINY]))
 
 
 def test_several_folders_are_reported_as_one_and_a_run_in_two_is_refused(tmp_path):

@@ -51,6 +51,33 @@ ReacherBulletEnv-v0:
   n_timesteps: !!float 3e5
   ent_coef: 0.005
 
+# Classic control with Discrete actions (benchmarks.compare --preset classic). rl_zoo3 has no SAC entry for these;
+# each takes its rl_zoo3 dqn.yml entry's budget, network, buffer, warm-up, batch size and update-to-data ratio
+# (DQN's train_freq 4 / gradient_steps -1 is one gradient step per env step, CartPole's 256 / 128 one per two)
+# and keeps SAC's defaults for the rest (learning rate, gamma, tau, ent_coef 'auto'): not tuned.
+CartPole-v1:
+  n_timesteps: !!float 5e4
+  policy: 'MlpPolicy'
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 64
+  train_freq: 256
+  gradient_steps: 128
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+Acrobot-v1: &classic-dqn-budget
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  buffer_size: 50000
+  learning_starts: 0
+  batch_size: 128
+  train_freq: 4
+  gradient_steps: 4
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+LunarLander-v3:
+  <<: *classic-dqn-budget
+
 # PowerGym Volt-Var control (sb3_intsac.envs.powergym): MultiDiscrete actions (capacitors, regulator taps,
 # discrete batteries), so no n_bins; one episode is one day of 24 steps. Upstream PowerGym (siemens/powergym)
 # ships no training script or hyperparameters.

@@ -26,6 +26,43 @@ Pendulum-v1:
   learning_rate: !!float 1e-3
   clip_range: 0.2
 
+# rl_zoo3 ppo.yml's classic-control entries (Discrete actions, nothing removed); their budgets are rl_zoo3's,
+# benchmarks.compare --preset classic runs them at rl_zoo3's DQN budgets (5e4 CartPole, 1e5 the others)
+CartPole-v1:
+  n_envs: 8
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  n_steps: 32
+  batch_size: 256
+  gae_lambda: 0.8
+  gamma: 0.98
+  n_epochs: 20
+  ent_coef: 0.0
+  learning_rate: lin_0.001
+  clip_range: lin_0.2
+
+Acrobot-v1:
+  normalize: true
+  n_envs: 16
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  n_steps: 256
+  gae_lambda: 0.94
+  gamma: 0.99
+  n_epochs: 4
+  ent_coef: 0.0
+
+LunarLander-v3:
+  n_envs: 16
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  batch_size: 64
+  gae_lambda: 0.98
+  gamma: 0.999
+  n_epochs: 4
+  ent_coef: 0.01
+
 # rl_zoo3 ppo.yml `pybullet-defaults` (HalfCheetahBulletEnv-v0), without gSDE
 HalfCheetahBulletEnv-v0: &pybullet-defaults
   normalize: true
