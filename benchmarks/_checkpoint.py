@@ -126,6 +126,7 @@ class Checkpoint:
     run: dict[str, Any]
     elapsed: float  # wall-clock seconds the run had trained for when the checkpoint was written
     hyperparams: dict[str, Any] | None = None  # what it was trained with; None in a checkpoint of an older version
+    budgets: list[int] | None = None  # the budget of each leg, more than one for an extended run
 
     @property
     def model(self) -> Path:
@@ -193,7 +194,7 @@ def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
 
 
 def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: list[dict[str, Any]],
-         resumed_from: list[int], elapsed: float, hyperparams: dict[str, Any]) -> Path:
+         resumed_from: list[int], elapsed: float, hyperparams: dict[str, Any], budgets: list[int]) -> Path:
     """
     Write one checkpoint atomically and keep the :data:`KEEP` newest.
 
@@ -205,6 +206,7 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
     :param resumed_from: the steps at which the run was resumed earlier
     :param elapsed: wall-clock seconds the run has trained for, over all its legs
     :param hyperparams: the hyperparameters it trains with, as its result file records them
+    :param budgets: the budgets it was trained to, in order (one; more for a run extended to a larger budget)
     :return: the checkpoint's folder
     """
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -221,7 +223,7 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
             pickle.dump(rng_states(model.get_env(), eval_env), file)
         files = {path.name: _sha256(path) for path in sorted(temporary.iterdir())}
         state = dict(num_timesteps=steps, curve=curve, resumed_from=resumed_from, run=run, elapsed=elapsed,
-                     hyperparams=hyperparams, files=files)
+                     hyperparams=hyperparams, budgets=budgets, files=files)
         (temporary / STATE_FILE).write_text(json.dumps(state, indent=1, default=str))
         _fsync_folder(temporary)
         final = run_dir / f"step_{steps}"
@@ -272,7 +274,8 @@ def read(folder: Path, spec: dict[str, Any]) -> Checkpoint:
         raise InvalidCheckpoint(f"{folder}: made for another run ({saved} instead of {spec})")
     try:
         return Checkpoint(folder, int(state["num_timesteps"]), list(state["curve"]), list(state["resumed_from"]),
-                          state["run"], float(state["elapsed"]), state.get("hyperparams"))
+                          state["run"], float(state["elapsed"]), state.get("hyperparams"),
+                          [int(budget) for budget in state.get("budgets", [state["run"]["timesteps"]])])
     except (KeyError, TypeError, ValueError) as error:
         raise InvalidCheckpoint(f"{folder}: {STATE_FILE} lacks {error}") from error
 

@@ -6,8 +6,11 @@ A run's file is ``<results>/<env id>/<algorithm>/seed_<k>.json``. It holds ``"fo
 (``"curve"``: one entry per evaluation with ``timesteps``, ``mean``, ``std``, ``wall``, the episode
 ``returns`` and, in files written since the runner recorded them, ``terms``: per numeric entry of the env's step
 ``info``, its sum over an episode averaged over the evaluation's episodes), the wall-clock and CPU time, the
-versions, the machine and the command. A file that cannot be parsed, lacks a key or is not finished is
-*invalid*: the runner redoes that run, the report leaves it out.
+versions, the machine and the command; in files written since the runner recorded it, ``extension``: None, or
+for a run extended to a larger ``--timesteps`` its ``budgets`` (of each leg), the entry's ``schedules`` and a
+``note`` that says what it is (with schedules, not one run of the last budget: they ran over each budget in turn).
+A file that cannot be parsed, lacks a key or is not finished is *invalid*: the runner redoes that run, the report
+leaves it out.
 """
 
 import contextlib

@@ -129,17 +129,19 @@ def run_one(run: Run) -> dict[str, Any]:
     start, cpu_start = time.time(), time.process_time()
     label = run.label
     resumed_from: list[int] = []
+    budgets = [run.timesteps]
     if run.algo in BASELINES:
         curve, hyperparams = _evaluate_baseline(run, start, label), {}
     else:
         claim = _checkpoint.claim(Path(run.checkpoint["run_dir"])) if run.checkpoint else contextlib.nullcontext()
         with claim:  # no other process trains this run beside this one (RunInProgress)
-            curve, hyperparams, resumed_from, earlier = _train(run, start, label)
+            curve, hyperparams, resumed_from, earlier, budgets = _train(run, start, label)
         start -= earlier  # a resumed run's wall-clock time counts its earlier legs (up to their checkpoint)
     return dict(
         curve=curve,
         hyperparams=hyperparams,
         resumed_from=resumed_from,
+        extension=extension(budgets, hyperparams),
         wall_time=time.time() - start,
         cpu_time=time.process_time() - cpu_start,
         versions=versions(),
@@ -147,14 +149,41 @@ def run_one(run: Run) -> dict[str, Any]:
     )
 
 
+def extension(budgets: list[int], hyperparams: dict[str, Any]) -> dict[str, Any] | None:
+    """
+    What a run extended to a larger budget is, said plainly; None for a run trained to one budget.
+
+    rl_zoo3 runs a schedule (``learning_rate: lin_7.3e-4``) over the budget of ``learn``: an extended run goes on
+    with the larger budget, so at each extension its schedule jumps back up (to ``1 - steps / new budget`` of its
+    start), and its curve is not that of one run of the larger budget. Without schedules it is such a run.
+
+    :param budgets: the budget of each leg, in order
+    :param hyperparams: its recorded hyperparameters
+    :return: ``budgets``, ``schedules`` (the entry's, :func:`sb3_intsac.zoo.schedules`) and ``note``
+    """
+    if len(budgets) < 2:
+        return None
+    from sb3_intsac.zoo import schedules
+
+    steps = " then ".join(str(budget) for budget in budgets)
+    found = schedules(hyperparams)
+    if found:
+        named = ", ".join(f"{key} {value}" for key, value in found.items())
+        note = (f"extended, not one run of {budgets[-1]} steps: trained to {steps} steps, its schedules ({named}) "
+                "running over each budget in turn and jumping back up at each extension")
+    else:
+        note = f"extended: trained to {steps} steps; it has no schedule, so it is as one run of {budgets[-1]} steps"
+    return dict(budgets=budgets, schedules=found, note=note)
+
+
 def _train(
     run: Run, start: float, label: str
-) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float]:
+) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float, list[int]]:
     """
     Train one run, from its last checkpoint where there is one, and evaluate it along the way.
 
-    :return: the curve, the hyperparameters, the steps it was resumed at, and the wall-clock seconds of its
-        earlier legs (0 for a run that started from step 0)
+    :return: the curve, the hyperparameters, the steps it was resumed at, the wall-clock seconds of its earlier
+        legs (0 for a run that started from step 0), and the budget of each leg (more than one for an extension)
     """
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -162,6 +191,7 @@ def _train(
 
     curve: list[dict[str, Any]] = []
     resumed_from: list[int] = []
+    budgets = [run.timesteps]
     earlier = 0.0
     checkpointing = run.checkpoint
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
@@ -185,6 +215,9 @@ def _train(
                           "resumed without checking them against the entry", flush=True)
                 model = _resume(model, found, eval_env)
                 curve, resumed_from = found.curve, [*found.resumed_from, found.num_timesteps]
+                budgets = list(found.budgets or [found.run["timesteps"]])
+                if budgets[-1] != run.timesteps:
+                    budgets.append(run.timesteps)
                 earlier = found.elapsed
                 start -= earlier  # the curve's wall-clock times go on from the checkpoint's
                 print(f"  {label}: resuming at {found.num_timesteps}/{run.timesteps} steps from {found.folder}",
@@ -193,7 +226,7 @@ def _train(
         def save_checkpoint() -> None:
             assert run_dir is not None
             _checkpoint.save(run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start,
-                             hyperparams)
+                             hyperparams, budgets)
 
         class Record(BaseCallback):
             """After each evaluation: append it to the curve and print a progress line."""
@@ -228,7 +261,7 @@ def _train(
             save_checkpoint()  # the final state: a later, larger --timesteps continues from here
         model.get_env().close()
         eval_env.close()
-    return curve, hyperparams, resumed_from, earlier
+    return curve, hyperparams, resumed_from, earlier, budgets
 
 
 def _experiment_manager(run: Run, log_folder: str) -> Any:
@@ -566,7 +599,9 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
             done += 1
         elif ({**old, "timesteps": None} == {**new, "timesteps": None} and old["timesteps"] < new["timesteps"]
               and run.algo not in BASELINES):
-            print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps", flush=True)
+            found = extension([old["timesteps"], new["timesteps"]], result.get("hyperparams") or {})
+            caveat = f" ({found['note']})" if found and found["schedules"] else ""
+            print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps{caveat}", flush=True)
             todo.append(run)
         else:
             mismatched.append(f"  {path}: {_differences(spec_key(result['run']), spec_key(run), 'asked')}")

@@ -109,6 +109,12 @@ def final_returns(group: list[dict[str, Any]]) -> np.ndarray:
     return np.array([result["curve"][-1]["mean"] for result in group], dtype=float)
 
 
+def extended_with_schedules(result: dict[str, Any]) -> bool:
+    """Whether a run was extended to a larger budget with schedules, so is not one run of its budget
+    (:func:`benchmarks.compare.extension`)."""
+    return bool((result.get("extension") or {}).get("schedules"))
+
+
 def curve_area(result: dict[str, Any]) -> float:
     """
     The area under a run's learning curve, per env step: the trapezoid integral of the evaluation returns from
@@ -305,7 +311,8 @@ def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[st
             rows.append({
                 "env": env,
                 "algorithm": algo,
-                "steps": "-" if steps == [0] else "/".join(str(s) for s in steps),
+                "steps": ("-" if steps == [0] else "/".join(str(s) for s in steps))
+                + (" (extended)" if any(extended_with_schedules(r) for r in group) else ""),
                 "UTD": _format_utd(utd),
                 "seeds": str(len(group)),
                 "final return": f"{returns.mean():.4g} ± {returns.std():.3g}",
@@ -507,7 +514,9 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
         sections.append(
             f"### {preset}\n\nFinal return: the last evaluation of each run (deterministic policy, "
             f"{'/'.join(map(str, episodes))} episodes on a separate env), mean ± std over seeds; IQM: interquartile "
-            "mean over seeds. Steps: env steps of the run (the reference experiments ran about 1e6). UTD: gradient "
+            "mean over seeds. Steps: env steps of the run (the reference experiments ran about 1e6; \"extended\": "
+            "some run was extended to it from a smaller budget, its schedules restarting part-way, so it is not "
+            "one run of that budget). UTD: gradient "
             "steps per env step of the SAC variants. 95% CI: percentile bootstrap over seeds "
             f"({BOOTSTRAP_SAMPLES} resamples).\n\n" + markdown_table(table_rows(envs)) + "\n"
         )

@@ -72,6 +72,13 @@ COMMAND_LINE_KEYS = {
     "tensorboard_log": "--tensorboard-log",
 }
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
+
+
+def schedules(hyperparams: dict[str, Any]) -> dict[str, str]:
+    """The entry's schedules (``learning_rate: lin_7.3e-4`` ...): rl_zoo3 runs each over the run's whole budget."""
+    return {key: value for key, value in hyperparams.items() if key in SCHEDULE_KEYS and isinstance(value, str)}
+
+
 # Numeric hyperparameters of SB3's algorithms: (kind, lowest, highest, lowest included); kind "int" or "float"
 NUMBER_KEYS: dict[str, tuple[str, float, float, bool]] = {
     "batch_size": ("int", 1, float("inf"), True),

@@ -283,7 +283,7 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     assert_ok(result)
     assert f"resuming at {saved}/400 steps" in result.stdout
     data = read_result(result_file)
-    assert data["resumed_from"] == [saved]
+    assert data["resumed_from"] == [saved] and data["extension"] is None  # resumed within its budget
     assert [point["timesteps"] for point in data["curve"]] == [200, 400]  # no evaluation lost or repeated
     final = _checkpoint.checkpoints(run_dir)[0]
     assert final.name == "step_400"
@@ -302,6 +302,42 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     data = read_result(result_file)
     assert [point["timesteps"] for point in data["curve"]] == [200, 400, 600]
     assert data["resumed_from"] == [saved, 400] and data["run"]["timesteps"] == 600
+    # the entry's learning rate is constant: an extension is as one run of the larger budget, and says so
+    assert data["extension"]["budgets"] == [400, 600] and data["extension"]["schedules"] == {}
+    assert "as one run of 600 steps" in data["extension"]["note"]
+    assert "(extended)" not in (out / "table.md").read_text()
+
+
+def test_an_extended_run_with_a_schedule_says_it_is_not_one_run_of_its_budget(tmp_path, data_dir):
+    """A linear learning-rate schedule runs over each budget in turn: after the extension the rate jumps back up
+    to ``1 - steps / new budget`` of its start, so the run is marked as an extension, in its file and the table."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from benchmarks import _checkpoint
+
+    out = tmp_path / "scheduled"
+    args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", "--timesteps", "300",
+            "--eval-freq", "150", "--eval-episodes", "1", "--checkpoint-every", "100",
+            "--params", "learning_rate=lin_0.001", "learning_starts=50"]
+    assert_ok(run_compare(out, data_dir, *args))
+    result_file = result_path(out, "Pendulum-v1", "intsac-d9", 0)
+    assert read_result(result_file)["extension"] is None
+    result = run_compare(out, data_dir, *[("600" if a == "300" else a) for a in args])
+    assert_ok(result)
+    assert "extending" in result.stdout and "not one run of 600 steps" in result.stdout
+    data = read_result(result_file)
+    assert data["extension"]["budgets"] == [300, 600]
+    assert data["extension"]["schedules"] == {"learning_rate": "lin_0.001"}
+    assert "(extended)" in (out / "table.md").read_text()
+    # what the note says: at step 400 the rate is that of 1 - 400/600 of the start (the last leg's schedule), where
+    # the first leg ended near 0 (1 - 300/300)
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "scheduled-checkpoints",
+                                             compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0]))
+    (checkpoint,) = [c for c in _checkpoint.checkpoints(run_dir) if c.name == "step_500"] or [None]
+    assert checkpoint is not None
+    model_data, params, _ = load_from_zip_file(checkpoint / "model.zip")
+    rate = params["actor.optimizer"]["param_groups"][0]["lr"]
+    assert rate == pytest.approx(0.001 * (1 - 499 / 600), rel=0.02)
 
 
 def test_a_normalizing_run_of_integer_actions_resumes_with_its_statistics(tmp_path, powergym_data_env):
@@ -442,7 +478,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     run_dir = tmp_path / "run"
     for steps in (20, 40, 60):
         model.learn(20, reset_num_timesteps=False)
-        _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0, {})
+        _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0, {}, [100])
     assert [p.name for p in _checkpoint.checkpoints(run_dir)] == ["step_60", "step_40"]  # the two newest are kept
     (run_dir / ".step_80.half-written").mkdir()  # a checkpoint whose writer was killed is never read
     messages: list[str] = []
@@ -459,7 +495,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert _checkpoint.latest(run_dir, run, 100, log=messages.append) is None
     assert "no readable state.json" in messages[1] and "starts from step 0" in messages[-1]
     # Another run's checkpoint, or one past the budget, is not used either
-    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0, {})
+    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0, {}, [100])
     messages.clear()
     assert _checkpoint.latest(run_dir, {**run, "seed": 1}, 100, log=messages.append) is None
     assert "made for another run" in messages[0]
@@ -468,7 +504,8 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert "past this run's budget of 50 steps" in messages[0]
     # but the final checkpoint of a run of that budget is used even past it (train_freq 9 ends 10000 at 10008)
     model.learn(5, reset_num_timesteps=False)
-    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0, {})
+    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0, {},
+                     [model.num_timesteps - 3])
     found = _checkpoint.latest(run_dir, run, model.num_timesteps - 3, log=messages.append)
     assert found is not None and found.num_timesteps == model.num_timesteps
 
