@@ -7,8 +7,8 @@ Figures, table and CSV of a ``benchmarks.compare`` results folder, or of several
 writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
 
 * ``<preset>.png``, one per preset found: one panel per env, x = env steps, y = evaluation return, solid line =
-  mean over seeds, shaded = one standard deviation over seeds; the baselines that do not learn (uniform random
-  actions, OpenDSS's controllers) as horizontal lines;
+  mean over seeds, shaded = its 95% confidence interval (Student's t over seeds); the baselines that do not learn
+  (uniform random actions, OpenDSS's controllers) as horizontal lines;
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, and the interquartile mean),
   integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
   else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
@@ -223,12 +223,14 @@ def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str
 
 def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    Mean and standard deviation over seeds of the evaluation return.
+    Mean over seeds of the evaluation return, and the half-width of its 95% confidence interval.
 
     Runs evaluated at the same steps are averaged point by point; otherwise each curve is interpolated onto the
-    steps of the first run, up to the shortest run's last step.
+    steps of the first run, up to the shortest run's last step. The interval is Student's t over seeds,
+    ``t(0.975, n - 1) * std(ddof=1) / sqrt(n)`` (wider than a bootstrap's over a few seeds, as it should be); one
+    seed has none (0).
 
-    :return: ``(timesteps, mean, std)``
+    :return: ``(timesteps, mean, half-width)``
     """
     curves = [(np.array([p["timesteps"] for p in r["curve"]], float), np.array([p["mean"] for p in r["curve"]]))
               for r in group]
@@ -238,7 +240,12 @@ def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.
         values = np.array([np.interp(steps, x, y) for x, y in curves])
     else:
         values = np.array([y for _, y in curves])
-    return steps, values.mean(axis=0), values.std(axis=0)
+    if len(values) < 2:
+        return steps, values.mean(axis=0), np.zeros(len(steps))
+    from scipy import stats
+
+    half_width = stats.t.ppf(0.975, len(values) - 1) * values.std(axis=0, ddof=1) / np.sqrt(len(values))
+    return steps, values.mean(axis=0), half_width
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -267,12 +274,12 @@ def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: st
         for algo, group in algos.items():
             colour, line = style(algo)
             name = f"{label(algo)} ({len(group)})"
-            steps, mean, std = mean_curve(group)
+            steps, mean, half_width = mean_curve(group)
             if len(steps) == 1 and steps[0] == 0:  # a baseline that does not learn: a horizontal line
                 axis.axhline(mean[0], color=colour, linestyle=line, label=name)
                 continue
             axis.plot(steps, mean, color=colour, linestyle=line, label=name)
-            axis.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
+            axis.fill_between(steps, mean - half_width, mean + half_width, color=colour, alpha=0.2, linewidth=0)
         if learned_steps:
             axis.set_xlim(0, max(learned_steps))
         axis.set_title(env)
@@ -509,7 +516,7 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
     dest.mkdir(parents=True, exist_ok=True)
     sections = []
     for preset, envs in group_results(results).items():
-        plot(envs, dest / f"{preset}.png", f"{preset}: evaluation return (mean ± std over seeds)")
+        plot(envs, dest / f"{preset}.png", f"{preset}: evaluation return (mean over seeds, 95% CI)")
         episodes = sorted({r["run"]["eval_episodes"] for algos in envs.values() for g in algos.values() for r in g})
         sections.append(
             f"### {preset}\n\nFinal return: the last evaluation of each run (deterministic policy, "

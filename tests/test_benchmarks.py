@@ -898,6 +898,17 @@ def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
     assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
 
 
+def test_the_curve_band_is_a_95_percent_interval_of_the_mean():
+    from scipy import stats
+
+    group = [{"curve": [dict(timesteps=10, mean=value)]} for value in (1.0, 2.0, 6.0)]
+    steps, mean, half_width = report.mean_curve(group)
+    assert steps.tolist() == [10] and mean[0] == pytest.approx(3.0)
+    interval = stats.t.interval(0.95, 2, loc=3.0, scale=stats.sem([1.0, 2.0, 6.0]))
+    assert half_width[0] == pytest.approx(interval[1] - 3.0)
+    assert report.mean_curve(group[:1])[2].tolist() == [0.0]  # one seed: no interval
+
+
 def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
     finals = {"intsac-cat": [4.0, 6.0], "intsac-ord": [1.0, 3.0], "ppo": [2.0, 2.0], "dqn": [3.0, 5.0],
               "intsac-gr8-cat": [6.0, 6.0]}
