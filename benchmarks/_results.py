@@ -40,7 +40,14 @@ def result_path(results_dir: Path, env_id: str, algo: str, seed: int) -> Path:
     :param algo: the benchmark's algorithm name, e.g. ``intsac-d9``
     :param seed: the run's seed
     :return: ``results_dir / env_id / algo / f"seed_{seed}.json"``
+    :raise ValueError: an env id or algorithm that is no single folder name (``..``, a ``\\``, empty), or a seed that
+        is no whole number: the path would leave ``results_dir``
     """
+    for what, name in (("env id", env_id.replace("/", "__")), ("algorithm", algo)):
+        if name in ("", ".", "..") or "/" in name or "\\" in name or "\0" in name:
+            raise ValueError(f"{what} {name!r} is not a folder name: its result would not stay under {results_dir}")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"seed {seed!r} is not a whole number")
     return Path(results_dir) / env_id.replace("/", "__") / algo / f"seed_{seed}.json"
 
 
@@ -103,6 +110,10 @@ def read_result(path: Path) -> dict[str, Any]:
     run = data.get("run")
     if not isinstance(run, dict) or any(key not in run for key in RUN_KEYS):
         raise InvalidResult(f"{path}: 'run' must hold {', '.join(RUN_KEYS)}")
+    try:
+        result_path(Path("."), run["env"], run["algo"], run["seed"])
+    except (TypeError, ValueError) as error:  # a run that names a path outside any results folder
+        raise InvalidResult(f"{path}: {error}") from error
     curve = data.get("curve")
     if not isinstance(curve, list) or not curve:
         raise InvalidResult(f"{path}: empty or missing learning curve")

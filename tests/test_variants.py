@@ -192,3 +192,25 @@ def test_publish_names_no_path_of_the_machine_in_the_command(tmp_path, entry, pu
     else:
         copy = read_result(publish.publish(source, dest, home=home, root=root)[0])
         assert copy["command"][3:5] == ["--entry", published]
+
+
+@pytest.mark.parametrize("field, value", [("env", ".."), ("algo", ".."), ("algo", "a/../../b"),
+                                          ("seed", "../x"), ("algo", "")])
+def test_publish_refuses_a_result_whose_run_names_a_path_outside_dest(tmp_path, field, value, capsys):
+    """A result file whose run's env, algorithm or seed would put its copy outside DEST is left out, named."""
+    from benchmarks import publish
+
+    source, dest = tmp_path / "campaign" / "run", tmp_path / "docs" / "run"
+    fake_result(source, "intsac", 0, -5.0, {"ctrl_reward": -1.0})
+    path = result_path(source, "PowerGym-13Bus-v0", "intsac", 0)
+    data = read_result(path)
+    data["run"][field] = value
+    write_atomic(path, data)
+    with pytest.raises(SystemExit):
+        publish.main([str(source), str(dest)])
+    err = capsys.readouterr().err
+    assert str(path) in err and "not a" in err
+    assert not any(p.is_file() for p in tmp_path.rglob("*.json") if p != path)  # nothing written anywhere
+    with pytest.raises(ValueError, match="is not a folder name|is not a whole number"):
+        result_path(dest, *[value if key == field else default
+                            for key, default in (("env", "E-v0"), ("algo", "a"), ("seed", 0))])
