@@ -741,6 +741,11 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
             parsed = super().parse_args(args, namespace)
             if command == "train" and parsed.n_bins is not None and parsed.n_bins < 2:
                 self.error("argument --n-bins: must be at least 2")
+            # rl_zoo3 reads any -n below 1 as "the entry's budget" (its default is -1): a 0 or -5 given by hand
+            # would silently train the entry's whole budget
+            if command == "train" and parsed.n_timesteps != -1 and parsed.n_timesteps < 1:
+                self.error(f"argument -n/--n-timesteps: must be at least 1, not {parsed.n_timesteps} (leave it out "
+                           "for the entry's n_timesteps)")
             if command == "train" and parsed.categorical is not None:
                 parsed.categorical = _parse_categorical(self, parsed.categorical)
             if command == "train" and parsed.discount_range is not None:

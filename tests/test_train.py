@@ -302,6 +302,15 @@ def test_discount_range_is_searched_for_every_algorithm(tmp_path: Path, algo):
     assert 0.8 <= min(gammas) < 0.83 and 0.87 < max(gammas) <= 0.9  # the whole range, nothing outside it
 
 
+@pytest.mark.parametrize("n_timesteps", [0, -5])
+def test_a_budget_below_one_is_refused(tmp_path: Path, n_timesteps: int):
+    """rl_zoo3 would read it as "the entry's budget" (1e6 steps on PyBullet) and train that."""
+    result = train("intsac", "Pendulum-v1", tmp_path / "logs", n_timesteps=n_timesteps)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"-n/--n-timesteps: must be at least 1, not {n_timesteps}" in result.stderr
+    assert not (tmp_path / "logs").exists()
+
+
 @pytest.mark.parametrize("extra, expected", [
     (["-optimize", "--discount-range", "0.9", "0.8"], "--discount-range 0.9 0.8: expected 0 < LOW < HIGH < 1"),
     (["--discount-range", "0.8", "0.9"], "--discount-range: only with -optimize"),
