@@ -196,7 +196,12 @@ def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
 def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: list[dict[str, Any]],
          resumed_from: list[int], elapsed: float, hyperparams: dict[str, Any], budgets: list[int]) -> Path:
     """
-    Write one checkpoint atomically and keep the :data:`KEEP` newest.
+    Write one checkpoint atomically and keep the :data:`KEEP` newest of those with at most its steps.
+
+    Those with more steps (of the run extended to a larger budget, when this one trains to a smaller) are left
+    alone: that run kept at most :data:`KEEP` of its own, and this one keeps its newest beside them.
+    The temporary folders a killed writer left behind are removed first: only
+    the process that holds the run's claim (:func:`claim`) writes into its folder.
 
     :param run_dir: the run's checkpoint folder (:func:`run_checkpoint_dir`)
     :param model: the SB3 model being trained
@@ -210,6 +215,9 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
     :return: the checkpoint's folder
     """
     run_dir.mkdir(parents=True, exist_ok=True)
+    for stale in run_dir.glob(".step_*"):  # a writer killed mid-write (its checkpoint never became step_<N>)
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
     steps = int(model.num_timesteps)
     temporary = Path(tempfile.mkdtemp(dir=run_dir, prefix=f".step_{steps}."))
     try:
@@ -233,7 +241,7 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise
-    for old in checkpoints(run_dir)[KEEP:]:
+    for old in [path for path in checkpoints(run_dir) if int(path.name[5:]) <= steps][KEEP:]:
         shutil.rmtree(old, ignore_errors=True)
     return final
 

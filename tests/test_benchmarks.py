@@ -510,6 +510,29 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert found is not None and found.num_timesteps == model.num_timesteps
 
 
+def test_a_smaller_budget_beside_an_extended_run_keeps_its_own_checkpoints_and_clears_a_killed_write(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from benchmarks import _checkpoint
+    from sb3_intsac import Discretize, IntegerSAC
+
+    env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
+    model = IntegerSAC("MlpPolicy", env, learning_starts=10, policy_kwargs=dict(net_arch=[16]), seed=0)
+    run = dict(env="Pendulum-v1", algo="intsac-d5", seed=0, eval_freq=10, eval_episodes=1, timesteps=100)
+    run_dir = tmp_path / "run"
+    for steps in (500, 400):  # the extended run's two checkpoints, past this run's budget
+        (run_dir / f"step_{steps}").mkdir(parents=True)
+    (run_dir / ".step_30.killed").mkdir()  # a writer killed mid-write
+    for steps in (20, 40, 60):
+        model.learn(20, reset_num_timesteps=False)
+        _checkpoint.save(run_dir, model, env, run, [dict(timesteps=steps)], [], 1.0, {}, [100])
+        assert not (run_dir / ".step_30.killed").exists()
+    assert [p.name for p in _checkpoint.checkpoints(run_dir)] == ["step_500", "step_400", "step_60", "step_40"]
+    assert not [p.name for p in run_dir.iterdir() if p.name.startswith(".")]
+    found = _checkpoint.latest(run_dir, {k: v for k, v in run.items() if k != "timesteps"}, 100, log=print)
+    assert found is not None and found.num_timesteps == 60
+
+
 def critic_probe(tmp_path: Path, data_dir: Path, env_id: str, algo: str,
                  *compare_args: str) -> tuple[dict, subprocess.CompletedProcess]:
     """A tiny ``benchmarks.compare`` run of ``algo`` (seed 0), then ``benchmarks.critic_probe`` on it: its numbers."""
