@@ -200,8 +200,8 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
 
     Those with more steps (of the run extended to a larger budget, when this one trains to a smaller) are left
     alone: that run kept at most :data:`KEEP` of its own, and this one keeps its newest beside them.
-    The temporary folders a killed writer left behind are removed first: only
-    the process that holds the run's claim (:func:`claim`) writes into its folder.
+    The temporary folders a killed writer left behind are removed first: only the process that holds the run's
+    claim (:func:`claim`) writes into its folder.
 
     :param run_dir: the run's checkpoint folder (:func:`run_checkpoint_dir`)
     :param model: the SB3 model being trained
