@@ -22,6 +22,12 @@ two ``--out`` with one ``--checkpoint-dir``) never train the same run side by si
 over the other's: the second one leaves the run to the first and says so. The two newest are kept: when the newest
 cannot be read (a file missing, a hash that does not match, another run's), the run falls back to the one before,
 and says so.
+
+A checkpoint is code: its pickles run whatever they hold when they are read, and the SHA-256 in ``state.json``
+only catches damage, not whoever can rewrite both. So the folders are created private (0700, files 0600), and on
+POSIX a checkpoint is read only when its files and the folders of the run (``step_<N>``, ``seed_<k>-<hash>``, the
+algorithm's and the env's) belong to this user and no one else can write them (:func:`check_private`); any other is
+skipped, said so, like a corrupt one.
 """
 
 import contextlib
@@ -74,7 +80,46 @@ def run_checkpoint_dir(root: Path, spec: dict[str, Any]) -> Path:
 
 
 class InvalidCheckpoint(ValueError):
-    """A checkpoint folder that is incomplete, corrupt, or of another run."""
+    """A checkpoint folder that is incomplete, corrupt, of another run, or one that others could have written."""
+
+
+def private_folder(path: Path, levels: int) -> Path:
+    """
+    Create ``path`` and the ``levels - 1`` folders above it that are missing, each private to this user (0700).
+
+    :param path: the folder
+    :param levels: how many folders, from ``path`` upwards, are the checkpoints' own (made 0700 when created)
+    :return: ``path``
+    """
+    chain = [path, *list(path.parents)[:levels - 1]]
+    for folder in reversed(chain):
+        if not folder.exists():
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+            os.chmod(folder, 0o700)
+    return path
+
+
+def check_private(folder: Path) -> None:
+    """
+    Refuse a checkpoint that someone other than this user could have written.
+
+    A checkpoint's pickles run code when read, so on POSIX every file of ``folder`` and ``folder`` itself with the
+    three folders above it (``seed_<k>-<hash>``, the algorithm's, the env's) must belong to this user and be
+    writable by no one else. Where there are no user ids (Windows) nothing is checked.
+
+    :param folder: a ``step_<N>`` folder
+    :raise InvalidCheckpoint: naming the path, its owner and its mode
+    """
+    if not hasattr(os, "getuid"):
+        return
+    user = os.getuid()
+    for path in [*sorted(folder.iterdir()), folder, *list(folder.parents)[:3]]:
+        info = path.lstat()
+        if info.st_uid != user or info.st_mode & 0o022 or path.is_symlink():
+            raise InvalidCheckpoint(
+                f"{path} belongs to user id {info.st_uid} with mode {oct(info.st_mode & 0o777)}: a checkpoint is "
+                f"code (pickles), so it is read only when its files and folders are this user's (id {user}) and "
+                "no one else can write them; it is not read")
 
 
 class RunInProgress(RuntimeError):
@@ -96,7 +141,7 @@ def claim(run_dir: Path) -> Iterator[None]:
     if fcntl is None:
         yield
         return
-    run_dir.mkdir(parents=True, exist_ok=True)
+    private_folder(run_dir, 3)
     with open(run_dir / LOCK_FILE, "a+") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -214,7 +259,7 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
     :param budgets: the budgets it was trained to, in order (one; more for a run extended to a larger budget)
     :return: the checkpoint's folder
     """
-    run_dir.mkdir(parents=True, exist_ok=True)
+    private_folder(run_dir, 3)
     for stale in run_dir.glob(".step_*"):  # a writer killed mid-write (its checkpoint never became step_<N>)
         if stale.is_dir():
             shutil.rmtree(stale, ignore_errors=True)
@@ -229,10 +274,13 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
             vec_normalize.save(str(temporary / "vecnormalize.pkl"))
         with open(temporary / "rng.pkl", "wb") as file:
             pickle.dump(rng_states(model.get_env(), eval_env), file)
+        for path in temporary.iterdir():
+            os.chmod(path, 0o600)
         files = {path.name: _sha256(path) for path in sorted(temporary.iterdir())}
         state = dict(num_timesteps=steps, curve=curve, resumed_from=resumed_from, run=run, elapsed=elapsed,
                      hyperparams=hyperparams, budgets=budgets, files=files)
         (temporary / STATE_FILE).write_text(json.dumps(state, indent=1, default=str))
+        os.chmod(temporary / STATE_FILE, 0o600)
         _fsync_folder(temporary)
         final = run_dir / f"step_{steps}"
         if final.exists():
@@ -263,6 +311,7 @@ def read(folder: Path, spec: dict[str, Any]) -> Checkpoint:
     :param spec: the run's specification without its budget; the checkpoint's must match it
     :raise InvalidCheckpoint: naming what is wrong
     """
+    check_private(folder)
     try:
         state = json.loads((folder / STATE_FILE).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:

@@ -533,6 +533,40 @@ def test_a_smaller_budget_beside_an_extended_run_keeps_its_own_checkpoints_and_c
     assert found is not None and found.num_timesteps == 60
 
 
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX owners and modes")
+def test_a_checkpoint_others_could_have_written_is_not_read(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from benchmarks import _checkpoint
+    from sb3_intsac import Discretize, IntegerSAC
+
+    env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
+    model = IntegerSAC("MlpPolicy", env, learning_starts=10, policy_kwargs=dict(net_arch=[16]), seed=0)
+    spec = dict(env="Pendulum-v1", algo="intsac-d5", seed=0, eval_freq=10, eval_episodes=1)
+    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "shared", spec)
+    model.learn(20)
+    folder = _checkpoint.save(run_dir, model, env, {**spec, "timesteps": 100}, [], [], 1.0, {}, [100])
+    # created private: the run's folders 0700, its files 0600
+    for path in (run_dir.parent.parent, run_dir.parent, run_dir, folder):
+        assert path.stat().st_mode & 0o777 == 0o700, path
+    assert {path.stat().st_mode & 0o777 for path in folder.iterdir()} == {0o600}
+    assert _checkpoint.latest(run_dir, spec, 100, log=print) is not None
+
+    messages: list[str] = []
+    for path, mode in ((run_dir.parent, 0o777), (folder / "rng.pkl", 0o666)):
+        os.chmod(path, mode)
+        messages.clear()
+        assert _checkpoint.latest(run_dir, spec, 100, log=messages.append) is None
+        assert f"{path} belongs to user id {os.getuid()} with mode {oct(mode)}" in messages[0]
+        assert "it is not read" in messages[0] and "starts from step 0" in messages[-1]
+        os.chmod(path, 0o700 if path.is_dir() else 0o600)
+    if os.getuid() == 0:  # as root a file can be given to another user
+        os.chown(folder / "replay_buffer.pkl", 12345, -1)
+        messages.clear()
+        assert _checkpoint.latest(run_dir, spec, 100, log=messages.append) is None
+        assert "belongs to user id 12345" in messages[0]
+
+
 def critic_probe(tmp_path: Path, data_dir: Path, env_id: str, algo: str,
                  *compare_args: str) -> tuple[dict, subprocess.CompletedProcess]:
     """A tiny ``benchmarks.compare`` run of ``algo`` (seed 0), then ``benchmarks.critic_probe`` on it: its numbers."""
