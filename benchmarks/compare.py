@@ -79,6 +79,7 @@ import json
 import os
 import platform
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -87,7 +88,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from benchmarks import _checkpoint, _results
+from benchmarks import _checkpoint, _lifetime, _results
 from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also read from here)
     BASELINES,
     BULLET_ENVS,
@@ -105,6 +106,7 @@ from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also rea
     parse_algo,
 )
 from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
+from sb3_intsac.stopping import TrainingStopped
 
 # ---------------------------------------------------------------------------------------------------------------
 # One run (executed in a worker process or a Ray task)
@@ -119,6 +121,13 @@ def run_one(run: Run) -> dict[str, Any]:
         ``wall_time`` (over all legs of a resumed run, up to the checkpoints they continued from), ``cpu_time`` (of
         this leg), ``versions`` and ``machine``; the runner adds the rest of the result file
     """
+    with _lifetime.worker_run():
+        return _run_one(run)
+
+
+def _run_one(run: Run) -> dict[str, Any]:
+    if _lifetime.WORKER_STOP:  # queued in the pool when the sweep was stopped
+        raise TrainingStopped(f"not started: the sweep was stopped by {_lifetime.WORKER_STOP.signal}")
     import torch
 
     torch.set_num_threads(1)
@@ -188,6 +197,7 @@ def _train(
     from stable_baselines3.common.callbacks import BaseCallback
 
     from benchmarks._zoo import CheckpointEvery, TermsEvalCallback
+    from sb3_intsac.stopping import StopTrainingOnRequest, stop_on_signals
 
     curve: list[dict[str, Any]] = []
     resumed_from: list[int] = []
@@ -251,8 +261,17 @@ def _train(
         callbacks = [*manager.callbacks, evaluation]
         if run_dir is not None:
             callbacks.append(CheckpointEvery(checkpointing["every"], save_checkpoint, model.num_timesteps))
-        if model.num_timesteps < run.timesteps:
-            model.learn(run.timesteps - model.num_timesteps, callback=callbacks, reset_num_timesteps=not resumed_from)
+        # SIGTERM (from the runner, which forwards its SIGTERM and Ctrl-C) ends training at the next step
+        with stop_on_signals(signal.SIGTERM, request=_lifetime.WORKER_STOP) as request:
+            if model.num_timesteps < run.timesteps:
+                model.learn(run.timesteps - model.num_timesteps, callback=[*callbacks, StopTrainingOnRequest(request)],
+                            reset_num_timesteps=not resumed_from)
+            if request:
+                where = ""
+                if run_dir is not None:
+                    save_checkpoint()
+                    where = f"; its checkpoint continues it when the same command is re-run ({run_dir})"
+                raise TrainingStopped(f"stopped by {request.signal} at {model.num_timesteps}/{run.timesteps} steps{where}")
         if not curve or curve[-1]["timesteps"] != model.num_timesteps:
             evaluation.eval_freq, evaluation.n_calls = 1, 0  # one more evaluation, of the final policy
             evaluation.num_timesteps = model.num_timesteps
@@ -664,21 +683,46 @@ def execute_local(todo: list[Run], workers: int) -> Iterator[Outcome]:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from benchmarks._lifetime import exit_with_parent
     from benchmarks.compare import run_one as task  # by module name, also when this file runs as __main__
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # a worker ends with the runner: a killed runner leaves no run training on (the re-run would train it twice)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=exit_with_parent,
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_lifetime.start_worker,
                                initargs=(os.getpid(),))
+    stopping: list[str] = []
+
+    def stop(signum: int, frame: Any) -> None:
+        """SIGTERM or Ctrl-C: each run in progress saves its checkpoint and ends; no other run starts."""
+        name = signal.Signals(signum).name
+        if not stopping:
+            print(f"{name}: stopping; each run in progress saves its checkpoint and ends (again: at once)",
+                  file=sys.stderr, flush=True)
+        stopping.append(name)
+        for child in multiprocessing.active_children():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child.pid, signal.SIGTERM)  # type: ignore[arg-type]
+
+    import threading
+
+    previous = ({signum: signal.signal(signum, stop) for signum in (signal.SIGTERM, signal.SIGINT)}
+                if threading.current_thread() is threading.main_thread() else {})  # handlers: main thread only
     try:
         pending = {pool.submit(task, run): run for run in todo}
         while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            finished, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+            if stopping:
+                for future in pending:
+                    future.cancel()  # those not started
             for future in finished:
-                run, error = pending.pop(future), future.exception()
+                run = pending.pop(future)
+                if future.cancelled():
+                    yield run, None, TrainingStopped(f"not started: the sweep was stopped by {stopping[0]}")
+                    continue
+                error = future.exception()
                 yield run, None if error else future.result(), error
     finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -728,7 +772,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
 
     :param args: the parsed command line
     :param command: the command line, recorded in every result file
-    :return: the number of runs that failed
+    :return: the number of runs that failed or were stopped
     """
     folders = [("--out", args.out)] + ([("--checkpoint-dir", args.checkpoint_dir)] if args.checkpoint_every else [])
     for option, folder in folders:  # before any run: a run's result must have somewhere to go
@@ -757,6 +801,10 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
                 busy += 1
                 print(f"[{count}/{len(todo)}] {run.label}: skipped: {error}", flush=True)
                 continue
+            if isinstance(error, TrainingStopped):  # by a signal: it continues from its checkpoint when re-run
+                failed += 1
+                print(f"[{count}/{len(todo)}] {run.label}: {error}", flush=True)
+                continue
             if error is not None:  # report it, keep the others going
                 failed += 1
                 print(f"[{count}/{len(todo)}] {run.label} FAILED: "
@@ -779,6 +827,9 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
               "end to include them", flush=True)
     from benchmarks import report
 
+    if (failed or busy) and not report.read_folders([args.out])[0]:  # nothing finished yet: no report to write
+        print(f"no finished result in {args.out} yet: no report", flush=True)
+        return failed
     table = report.write_report(args.out)
     print(table)
     return failed
@@ -938,7 +989,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     if failed:
-        print(f"{failed} runs failed; re-run the same command to redo them", file=sys.stderr)
+        print(f"{failed} runs failed or were stopped; re-run the same command to redo them (a stopped run "
+              "continues from its checkpoint)", file=sys.stderr)
         sys.exit(1)
 
 

@@ -20,6 +20,7 @@ import functools
 import importlib
 import inspect
 import io
+import signal
 import sys
 import types
 from collections.abc import Callable, Iterator
@@ -38,6 +39,7 @@ from rl_zoo3.utils import ALGOS, get_wrapper_class
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
 from sb3_intsac.family import INTEGER_ALGORITHMS
 from sb3_intsac.masks import is_masked_space, needs_mask_observation, unmasked_keys
+from sb3_intsac.stopping import StopTrainingOnRequest, stop_on_signals
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 # Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
@@ -532,6 +534,19 @@ class IntegerExperimentManager(ExperimentManager):
         if not isinstance(model, IntegerActionsMixin):  # which warns itself
             warn_if_no_gradient_step(model, self.n_timesteps - (model.num_timesteps if self.continue_training else 0),
                                      reset_num_timesteps=not self.continue_training)
+        # SIGTERM (timeout, Slurm, docker stop) ends training at the next step, and the model is saved as after Ctrl-C
+        with stop_on_signals(signal.SIGTERM) as request:
+            self.callbacks.append(StopTrainingOnRequest(request))
+            try:
+                self._learn(model)
+            finally:
+                self.callbacks.pop()
+        if request:
+            print(f"{request.signal}: training stopped at step {model.num_timesteps}; the model is saved as after "
+                  "Ctrl-C")
+
+    def _learn(self, model: Any) -> None:
+        """rl_zoo3's ``learn``, continued from the saved model's step with ``-i``."""
         if not self.continue_training:
             return super().learn(model)
         done = int(model.num_timesteps)

@@ -256,6 +256,48 @@ def test_a_killed_runner_leaves_no_worker_training(tmp_path, data_dir):
             os.killpg(runner.pid, signal.SIGKILL)
 
 
+@pytest.mark.parametrize("how", ["sigterm-to-the-runner", "ctrl-c-to-its-group"])
+def test_a_stopped_sweep_saves_each_runs_checkpoint_and_starts_no_other(tmp_path, data_dir, how):
+    """timeout, Slurm, docker stop send SIGTERM to the runner; a terminal's Ctrl-C sends SIGINT to its group."""
+    import threading
+
+    from benchmarks import _checkpoint
+
+    out = tmp_path / "stopped"
+    args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "2", "--workers", "1", "--timesteps",
+            "100000", "--eval-freq", "200", "--eval-episodes", "1", "--checkpoint-every", "100000"]
+    runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir), text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    watchdog = threading.Timer(TIMEOUT, lambda: os.killpg(runner.pid, signal.SIGKILL))
+    watchdog.start()
+    output = []
+    try:
+        assert runner.stdout is not None
+        for line in runner.stdout:  # the first evaluation's line: seed 0 is training
+            output.append(line)
+            if ": 200/100000 steps" in line:
+                if how == "sigterm-to-the-runner":
+                    runner.send_signal(signal.SIGTERM)
+                else:
+                    os.killpg(runner.pid, signal.SIGINT)
+                break
+        output.append(runner.stdout.read())
+        returncode = runner.wait()
+    finally:
+        watchdog.cancel()
+    text = "".join(output)
+    assert returncode == 1, text[-3000:]
+    assert "stopping; each run in progress saves its checkpoint" in text
+    assert "seed 0: stopped by SIGTERM at" in text and "its checkpoint continues it" in text
+    assert "seed 1: not started: the sweep was stopped" in text
+    assert "re-run the same command" in text and "no report" in text and "error:" not in text
+    spec = compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0])
+    saved = _checkpoint.checkpoints(_checkpoint.run_checkpoint_dir(tmp_path / "stopped-checkpoints", spec))
+    assert len(saved) == 1 and 200 <= int(saved[0].name.removeprefix("step_")) < 100000
+    assert not result_path(out, "Pendulum-v1", "intsac-d9", 0).exists()
+    assert not result_path(out, "Pendulum-v1", "intsac-d9", 1).exists()
+
+
 def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path, data_dir):
     from stable_baselines3.common.save_util import load_from_zip_file
 

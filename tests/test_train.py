@@ -367,7 +367,9 @@ def test_optimize_with_storage(tmp_path: Path):
     assert saved_stats.exists() == bool(trial.params["normalize"])
 
 
-def test_sigint_saves_the_model(tmp_path: Path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_sigint_or_sigterm_saves_the_model(tmp_path: Path, signum: signal.Signals):
+    """Ctrl-C, and the SIGTERM of timeout, Slurm, docker stop and systemd: the run's model is saved either way."""
     log_folder = tmp_path / "logs"
     args = ["--algo", "intsac", "--env", "Pendulum-v1", "-n", "1000000", "-f", str(log_folder), "--seed", "0"]
     args += ["--num-threads", "1", "--eval-freq", "-1", "--log-interval", "1", *TINY["intsac"]]
@@ -391,7 +393,7 @@ def test_sigint_saves_the_model(tmp_path: Path):
             output.append(line)
             # The first log table is printed at the end of the first episode, inside model.learn()
             if "total_timesteps" in line:
-                process.send_signal(signal.SIGINT)
+                process.send_signal(signum)
                 break
         output.append(process.stdout.read())
         returncode = process.wait()
@@ -400,6 +402,8 @@ def test_sigint_saves_the_model(tmp_path: Path):
     assert returncode == 0, "".join(output)[-3000:]
     model = IntegerSAC.load(run_dir(log_folder, "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
     assert 200 <= model.num_timesteps < 1_000_000
+    if signum == signal.SIGTERM:
+        assert f"SIGTERM: training stopped at step {model.num_timesteps}" in "".join(output)
 
 
 @pytest.mark.parametrize(
