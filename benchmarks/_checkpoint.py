@@ -31,6 +31,7 @@ skipped, said so, like a corrupt one.
 """
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -50,6 +51,7 @@ except ImportError:  # Windows: no advisory locks, so no claim (see :func:`claim
 
 import numpy as np
 
+from benchmarks._results import disk_full, size_on_disk
 from sb3_intsac.cache import user_cache_dir
 
 STATE_FILE = "state.json"
@@ -286,6 +288,15 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
         if final.exists():
             shutil.rmtree(final)
         os.replace(temporary, final)
+    except OSError as error:
+        written = size_on_disk(temporary)
+        shutil.rmtree(temporary, ignore_errors=True)
+        if error.errno != errno.ENOSPC:
+            raise
+        previous = checkpoints(run_dir)
+        needed = max(written, size_on_disk(previous[0]) if previous else 0)
+        kept = f"the previous checkpoint {previous[0]} is kept" if previous else "there is no earlier checkpoint"
+        raise disk_full(error, run_dir / f"step_{steps}", needed, kept) from error
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise

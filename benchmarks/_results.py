@@ -14,9 +14,11 @@ leaves it out.
 """
 
 import contextlib
+import errno
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -51,6 +53,31 @@ def result_path(results_dir: Path, env_id: str, algo: str, seed: int) -> Path:
     return Path(results_dir) / env_id.replace("/", "__") / algo / f"seed_{seed}.json"
 
 
+def size_on_disk(path: Path) -> int:
+    """Bytes in a file, or in all the files of a folder; 0 for a path that is not there."""
+    if path.is_file():
+        return path.stat().st_size
+    return sum(item.stat().st_size for item in path.rglob("*") if item.is_file()) if path.is_dir() else 0
+
+
+def disk_full(error: OSError, path: Path, needed: int, kept: str) -> OSError:
+    """
+    The error to raise when writing ``path`` ran out of space (``errno.ENOSPC``): it names the file, the space it
+    needs and the space left, which the system's ``[Errno 28] No space left on device`` does not.
+
+    :param error: the error the write raised
+    :param path: what was being written
+    :param needed: bytes it needs, at least (the previous version's size, or what was written before the error)
+    :param kept: what is left as it was, in words ("the previous checkpoint ... is kept")
+    :return: an ``OSError`` with ``errno.ENOSPC`` to raise ``from error``
+    """
+    folder = next((parent for parent in Path(path).parents if parent.exists()), Path("."))
+    free = shutil.disk_usage(folder).free
+    return OSError(errno.ENOSPC, f"no space left on the device to write {path}: it needs about "
+                                 f"{needed / 2**20:.1f} MiB, {free / 2**20:.1f} MiB are free on {folder}'s file "
+                                 f"system; {kept}")
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """
@@ -69,6 +96,13 @@ def atomic_path(path: Path) -> Iterator[Path]:
         with open(tmp, "rb") as file:
             os.fsync(file.fileno())
         os.replace(tmp, path)
+    except OSError as error:
+        needed = max(size_on_disk(Path(tmp)), size_on_disk(path))
+        Path(tmp).unlink(missing_ok=True)
+        if error.errno == errno.ENOSPC:
+            kept = f"{path} is kept as it was" if path.exists() else f"{path} is not written"
+            raise disk_full(error, path, needed, kept) from error
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

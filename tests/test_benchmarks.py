@@ -1368,3 +1368,39 @@ def test_threads_table_gives_the_ratio_per_condition():
     assert lines[2] == "| alone | 100 s | 150 s | 1.50 |"
     assert lines[3] == "| beside a busy process | 120 s | 600 s | 5.00 |"
     assert threads.THREADS["1 thread"] == ["--num-threads", "1"]  # rl_zoo3's flag; -1 is torch's default
+
+
+def test_a_full_disk_names_the_file_and_the_space_and_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    import errno
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from benchmarks import _checkpoint
+    from benchmarks._results import write_atomic
+    from sb3_intsac import Discretize, IntegerSAC
+
+    env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
+    model = IntegerSAC("MlpPolicy", env, learning_starts=10, policy_kwargs=dict(net_arch=[16]), seed=0)
+    run = dict(env="Pendulum-v1", algo="intsac-d5", seed=0, eval_freq=10, eval_episodes=1, timesteps=100)
+    run_dir = tmp_path / "run"
+    model.learn(20)
+    first = _checkpoint.save(run_dir, model, env, run, [], [], 1.0, {}, [100])
+    model.learn(20, reset_num_timesteps=False)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(model, "save_replay_buffer", full)  # after model.zip was written
+    with pytest.raises(OSError, match="no space left on the device to write") as raised:
+        _checkpoint.save(run_dir, model, env, run, [], [], 1.0, {}, [100])
+    message = str(raised.value)
+    assert raised.value.errno == errno.ENOSPC and str(run_dir / "step_40") in message
+    assert "MiB are free" in message and f"the previous checkpoint {first} is kept" in message
+    assert [path.name for path in run_dir.iterdir() if path.name != "lock"] == ["step_20"]  # no half-written one
+
+    result = tmp_path / "results" / "seed_0.json"
+    write_atomic(result, {"status": "done"})
+    monkeypatch.setattr(Path, "write_text", full)  # the write into the temporary file beside it
+    with pytest.raises(OSError, match=f"to write {result}: .* {result} is kept as it was"):
+        write_atomic(result, {"status": "done"})
+    assert [path.name for path in result.parent.iterdir()] == ["seed_0.json"]
