@@ -555,10 +555,17 @@ class IntegerExperimentManager(ExperimentManager):
                   "(give the total budget with -n)")
             return None
         print(f"Continuing training at step {done} of {self.n_timesteps}")
+        warm_up = {}
+        buffer = getattr(model, "replay_buffer", None)
+        if buffer is not None and buffer.size() == 0 and getattr(model, "learning_starts", 0) > 0:
+            # saved without its replay buffer: past learning_starts, SAC would train at once on 1, 2, 3 transitions
+            warm_up = {"learning_starts": done + model.learning_starts}
+            print(f"The model was saved without its replay buffer (rl_zoo3's --save-replay-buffer): a fresh warm-up "
+                  f"of {model.learning_starts} steps (learning_starts) fills it before training goes on")
         # rl_zoo3 calls model.learn(self.n_timesteps, ...): for this call only, the remaining steps, not reset
         model.learn = functools.partial(type(model).learn, model, reset_num_timesteps=False)
         try:
-            with _patched(self, {"n_timesteps": self.n_timesteps - done}):
+            with _patched(self, {"n_timesteps": self.n_timesteps - done}), _patched(model, warm_up):
                 return super().learn(model)
         finally:
             del model.learn  # the class's method again (and nothing extra in what rl_zoo3 saves next)

@@ -169,6 +169,19 @@ def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path)
     again = IntegerSAC.load(run_dir(tmp_path / "again", "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
     assert again.num_timesteps == 200 and again._n_updates == trained._n_updates
 
+    # Saved without its replay buffer: a fresh warm-up of learning_starts (100) steps before any gradient step
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(trained_path, alone / "Pendulum-v1.zip")
+    result = train("intsac", "Pendulum-v1", tmp_path / "no_buffer", "-i", str(alone / "Pendulum-v1.zip"),
+                   "--n-bins", "9", n_timesteps=350)
+    assert_ok(result)
+    assert result.stdout.count("a fresh warm-up of 100 steps") == 1
+    model = IntegerSAC.load(run_dir(tmp_path / "no_buffer", "intsac", "Pendulum-v1") / "Pendulum-v1.zip",
+                            device="cpu")
+    assert model.num_timesteps == 350 and model._n_updates == trained._n_updates + 50  # steps 301 to 350
+    assert model.learning_starts == 100  # the warm-up was this run's only
+
 
 def test_env_without_entry_uses_default(tmp_path: Path):
     # CartPole-v1 has no entry in intsac.yml, and a Discrete action space (no n_bins)
