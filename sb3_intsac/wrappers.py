@@ -13,6 +13,7 @@
 is the same grid for algorithms that take ``MultiDiscrete`` actions (PPO).
 """
 
+import warnings
 from collections.abc import Sequence
 
 import gymnasium as gym
@@ -22,6 +23,7 @@ from gymnasium.wrappers import TimeAwareObservation
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from sb3_intsac.masks import has_action_masks, is_masked_space
 from sb3_intsac.spaces import (
     IntegerSpace,
     MixedLayout,
@@ -64,6 +66,13 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self)
         gym.ActionWrapper.__init__(self, env)
         self.action_space = integer_box(env.action_space)
+        if has_action_masks(env) and not is_masked_space(env.observation_space):
+            warnings.warn(
+                "MultiDiscreteToBox: the env has action_masks(), which an algorithm given this wrapper never sees "
+                "(it would pick infeasible integers): give the env itself to IntegerSAC (or IntegerTQC, "
+                "IntegerCrossQ), which wraps it and uses the masks, or wrap it with "
+                "sb3_intsac.masks.ActionMaskObservation first (IntegerMultiInputPolicy then reads them; see "
+                "docs/masks.md)", stacklevel=2)
 
     def action(self, action: np.ndarray) -> np.ndarray | int:
         """One action of the :class:`IntegerBox` (shape ``(K,)``) as the env's own action."""

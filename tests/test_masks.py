@@ -355,3 +355,14 @@ def test_multibinary_switches_with_masks():
     model.learn(150)  # the env asserts each action it receives is feasible
     action, _ = model.predict({"observation": np.zeros(1, np.float32), MASK_KEY: np.array([1, 1, 1, 0, 0, 1])})
     assert action.dtype == np.int8 and action.tolist()[1:] == [0, 1]
+
+
+def test_multidiscrete_to_box_warns_that_it_drops_the_envs_masks(recwarn):
+    from sb3_intsac import MultiDiscreteToBox
+
+    with pytest.warns(UserWarning, match="has action_masks\\(\\), which an algorithm given this wrapper never sees"):
+        MultiDiscreteToBox(MaskedBandit())
+    recwarn.clear()
+    MultiDiscreteToBox(ActionMaskObservation(MaskedBandit()))  # the masks ride in the observation: no warning
+    IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)  # it wraps the env itself, masks first
+    assert not [w for w in recwarn if "never sees" in str(w.message)]
