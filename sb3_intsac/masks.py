@@ -37,13 +37,19 @@ def check_mask(mask: np.ndarray, nvec: np.ndarray, where: str) -> np.ndarray:
     :param nvec: the number of integers of each dimension
     :param where: what the mask belongs to, for the error message (e.g. "after step 12")
     :return: the mask, ``bool``
-    :raises ValueError: another length, or a dimension with every integer masked
+    :raises ValueError: another length, entries other than booleans or 0 and 1 (0.5 or -1 would read as feasible
+        here and as masked, or the reverse, elsewhere), or a dimension with every integer masked
     """
     mask = np.asarray(mask)
     total = int(np.sum(nvec))
     if mask.shape[-1:] != (total,) or mask.ndim > 2:
         raise ValueError(f"action mask {where} has shape {mask.shape}, expected ({total},): one entry per integer "
                          f"of each dimension (nvec={np.asarray(nvec).tolist()})")
+    if mask.dtype != bool:
+        if not (np.issubdtype(mask.dtype, np.number) and np.isin(mask, (0, 1)).all()):
+            odd = np.unique(mask[~np.isin(mask, (0, 1))])[:5].tolist() if np.issubdtype(mask.dtype, np.number) else []
+            raise ValueError(f"action mask {where} must be boolean or 0 and 1 (True/1 feasible), got dtype "
+                             f"{mask.dtype}{' with values ' + str(odd) if odd else ''}")
     mask = mask.astype(bool)
     bounds = np.cumsum([0, *nvec])
     for k in range(len(nvec)):

@@ -1,5 +1,6 @@
 """Invalid-action masks: a masked integer is never sampled, stored or predicted; the law is renormalized."""
 
+import re
 from pathlib import Path
 
 import gymnasium as gym
@@ -366,3 +367,26 @@ def test_multidiscrete_to_box_warns_that_it_drops_the_envs_masks(recwarn):
     MultiDiscreteToBox(ActionMaskObservation(MaskedBandit()))  # the masks ride in the observation: no warning
     IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)  # it wraps the env itself, masks first
     assert not [w for w in recwarn if "never sees" in str(w.message)]
+
+
+@pytest.mark.parametrize("bad, shown", [(0.5, "[0.5]"), (-1, "[-1]"), (2, "[2]"), (np.nan, "[nan]")])
+def test_a_mask_that_is_not_boolean_or_0_and_1_is_refused_everywhere(bad, shown):
+    dtype = np.int8 if isinstance(bad, int) else np.float32
+    mask = np.ones(NVEC.sum(), dtype)
+    mask[3] = bad
+    with pytest.raises(ValueError, match=f"must be boolean or 0 and 1 .* with values {re.escape(shown)}"):
+        check_mask(mask, NVEC, "now")
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
+    observation = np.array([1, 0], np.float32)
+    with pytest.raises(ValueError, match="given to predict must be boolean or 0 and 1"):
+        model.predict(observation, action_masks=mask)
+    with pytest.raises(ValueError, match="in the observation given to predict must be boolean or 0 and 1"):
+        model.predict({"observation": observation, MASK_KEY: mask})
+
+    class OddMasks(MaskedBandit):
+        def action_masks(self):
+            return mask
+
+    with pytest.raises(ValueError, match="must be boolean or 0 and 1"):
+        IntegerSAC("MlpPolicy", OddMasks(), **{**TINY, "learning_starts": 5}).learn(10)
+    assert check_mask(np.array([0, 1, 1, 1, 0, 1, 1], np.float32), NVEC, "now").dtype == bool  # 0/1 floats are fine
