@@ -370,6 +370,8 @@ def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
     """
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from sb3_intsac.buffers import end_stored_episodes
+
     env = model.get_env()
     normalize = model.get_vec_normalize_env()  # not always the outermost wrapper: integer actions wrap it
     if found.vecnormalize is not None:
@@ -384,6 +386,7 @@ def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
     resumed = type(model).load(found.model, env=env, device=model.device)
     if found.replay_buffer is not None:
         resumed.load_replay_buffer(found.replay_buffer)
+        end_stored_episodes(resumed.replay_buffer)  # learn() starts a new episode: no n-step return runs across
     _checkpoint.restore_rng_states(found.rng_states(), resumed.get_env(), eval_env)
     resumed._last_obs = None  # learn() starts a new episode (the one in flight at the checkpoint is not saved)
     return resumed

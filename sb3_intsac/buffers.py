@@ -74,3 +74,21 @@ class DictNStepReplayBuffer(NStepReplayBuffer, DictReplayBuffer):
         samples = NStepReplayBuffer._get_samples(self, batch_inds, env)
         return DictReplayBufferSamples(*samples)  # type: ignore[arg-type]  # its observations are dicts here
 
+
+
+def end_stored_episodes(buffer: Any) -> None:
+    """
+    Mark the last stored transition of each env as the end of what is stored: a time-out where it is no terminal.
+
+    A run that goes on from a saved replay buffer (a checkpoint, the launcher's ``-i``) starts a new episode, so the
+    transition stored next does not follow the last one stored. Without the mark an n-step return
+    (``n_steps > 1``) would run across the two, into the next episode's rewards and observations; a time-out ends
+    it there, and a one-step target (which bootstraps from the stored next observation) is unchanged. SB3 makes the
+    same mark, for the time of one sample, at ``pos - 1``; this one stays. A terminal stays a terminal.
+
+    :param buffer: an SB3 replay buffer (``ReplayBuffer``, ``DictReplayBuffer`` or their n-step variants)
+    """
+    if buffer.size() == 0:
+        return
+    last = (buffer.pos - 1) % buffer.buffer_size
+    buffer.timeouts[last] = np.logical_or(buffer.timeouts[last], np.logical_not(buffer.dones[last]))

@@ -36,6 +36,7 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, convert_offpolicy_params
 from rl_zoo3.utils import ALGOS, get_wrapper_class
 
+from sb3_intsac.buffers import end_stored_episodes
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
 from sb3_intsac.family import INTEGER_ALGORITHMS
 from sb3_intsac.masks import is_masked_space, needs_mask_observation, unmasked_keys
@@ -557,6 +558,8 @@ class IntegerExperimentManager(ExperimentManager):
         print(f"Continuing training at step {done} of {self.n_timesteps}")
         warm_up = {}
         buffer = getattr(model, "replay_buffer", None)
+        if buffer is not None:
+            end_stored_episodes(buffer)  # training goes on with a new episode: no n-step return runs across
         if buffer is not None and buffer.size() == 0 and getattr(model, "learning_starts", 0) > 0:
             # saved without its replay buffer: past learning_starts, SAC would train at once on 1, 2, 3 transitions
             warm_up = {"learning_starts": done + model.learning_starts}

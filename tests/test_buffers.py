@@ -7,7 +7,7 @@ import pytest
 from gymnasium import spaces
 from stable_baselines3.common.buffers import NStepReplayBuffer
 
-from sb3_intsac.buffers import DictNStepReplayBuffer
+from sb3_intsac.buffers import DictNStepReplayBuffer, end_stored_episodes
 
 OBSERVATION = spaces.Box(-1, 1, (3,), np.float32)
 MASKED = spaces.Dict({"observation": OBSERVATION, "action_mask": spaces.MultiBinary(4)})
@@ -61,3 +61,28 @@ def test_the_buffer_pickles_with_its_n_step_settings():
     np.testing.assert_array_equal(before.rewards.numpy(), after.rewards.numpy())
     np.testing.assert_array_equal(before.next_observations["action_mask"].numpy(),
                                   after.next_observations["action_mask"].numpy())
+
+
+@pytest.mark.parametrize("masked", [False, True], ids=["flat", "dict"])
+def test_an_n_step_return_does_not_run_across_a_resume(masked):
+    """After a resume the next transition starts a new episode: the last one stored before is where returns end."""
+    space = MASKED if masked else OBSERVATION
+    buffer = (DictNStepReplayBuffer if masked else NStepReplayBuffer)(20, space, ACTIONS, n_steps=2, gamma=0.9)
+
+    def add(step: int, done: bool = False) -> None:
+        obs = np.full((1, 3), step, np.float32)
+        observation = {"observation": obs, "action_mask": np.ones((1, 4), np.int8)} if masked else obs
+        buffer.add(observation, observation, np.zeros((1, 2), np.float32), np.array([float(step)]),
+                   np.array([done]), [{}])
+
+    def target(index: int) -> tuple[float, float]:
+        sample = buffer._get_samples(np.array([index]))
+        return float(sample.rewards[0, 0]), float(sample.discounts[0, 0])
+
+    add(1), add(2, done=True), add(3)  # a terminal, then a step of an episode in flight at the checkpoint
+    end_stored_episodes(buffer)
+    add(10), add(11)  # the resumed run's new episode
+    assert target(2) == pytest.approx((3.0, 0.9))  # its own reward, bootstrapped from its own next observation
+    assert target(1) == pytest.approx((2.0, 0.9)) and bool(buffer.dones[1, 0])  # a terminal stays one
+    assert target(0) == pytest.approx((1 + 0.9 * 2, 0.81))  # returns within an episode are untouched
+    assert target(3) == pytest.approx((10 + 0.9 * 11, 0.81))
