@@ -78,6 +78,13 @@ def disk_full(error: OSError, path: Path, needed: int, kept: str) -> OSError:
                                  f"system; {kept}")
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it, then setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """
@@ -95,6 +102,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
         yield Path(tmp)
         with open(tmp, "rb") as file:
             os.fsync(file.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # as open() would have made it (mkstemp's is 0600): readable by others
         os.replace(tmp, path)
     except OSError as error:
         needed = max(size_on_disk(Path(tmp)), size_on_disk(path))

@@ -1404,3 +1404,17 @@ def test_a_full_disk_names_the_file_and_the_space_and_keeps_the_previous_checkpo
     with pytest.raises(OSError, match=f"to write {result}: .* {result} is kept as it was"):
         write_atomic(result, {"status": "done"})
     assert [path.name for path in result.parent.iterdir()] == ["seed_0.json"]
+
+
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX modes")
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_results_reports_and_figures_get_the_mode_the_umask_gives(tmp_path, umask, mode):
+    from benchmarks._results import write_text_atomic
+
+    old = os.umask(umask)
+    try:
+        write_atomic(tmp_path / "result.json", {"a": 1})
+        write_text_atomic(tmp_path / "table.md", "| a |\n")
+    finally:
+        os.umask(old)
+    assert {(tmp_path / name).stat().st_mode & 0o777 for name in ("result.json", "table.md")} == {mode}
