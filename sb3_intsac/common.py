@@ -20,6 +20,7 @@ from sb3_intsac.buffers import DictNStepReplayBuffer
 from sb3_intsac.masks import (
     MASK_KEY,
     ActionMaskObservation,
+    check_batch_sizes,
     check_mask,
     has_action_masks,
     is_masked_space,
@@ -380,7 +381,9 @@ class IntegerActionsMixin:
         if action_masks is not None:
             if not masked:
                 raise ValueError("action_masks given to a model trained without masks")
-            observation = masked_observation(observation, check_mask(action_masks, self.policy.nvec, "given to predict"))
+            mask = check_mask(action_masks, self.policy.nvec, "given to predict")
+            check_batch_sizes(observation, mask, self.observation_space)  # type: ignore[arg-type]  # masked: a Dict
+            observation = masked_observation(observation, mask)
         elif masked:
             if not (isinstance(observation, dict) and MASK_KEY in observation):
                 raise ValueError("this model was trained with invalid-action masks: pass action_masks= (the env's "

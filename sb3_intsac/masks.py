@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from sb3_contrib.common.maskable.utils import EXPECTED_METHOD_NAME, is_masking_supported
+from stable_baselines3.common.utils import is_vectorized_observation
 
 from sb3_intsac.spaces import MixedLayout, integer_space_nvec
 
@@ -136,6 +137,26 @@ class ActionMaskObservation(gym.Wrapper):
     def action_masks(self) -> np.ndarray:
         """The env's current mask (checked)."""
         return check_mask(self.env.get_wrapper_attr(EXPECTED_METHOD_NAME)(), self.nvec, "now")
+
+
+def check_batch_sizes(observation: Any, mask: np.ndarray, space: spaces.Dict) -> None:
+    """
+    Check that ``predict`` got one mask per observation: a batch of ``n`` observations takes masks of shape
+    ``(n, sum(n_k))``, one observation one mask (or a batch of one).
+
+    :param observation: the env's own observation (a dict of arrays for a ``Dict`` observation), one or a batch
+    :param mask: the flat mask, one or a batch (:func:`check_mask`)
+    :param space: the masked observation space (:func:`is_masked_space`)
+    :raises ValueError: naming both batch sizes
+    """
+    keys = unmasked_keys(space)
+    key = OBSERVATION_KEY if OBSERVATION_KEY in keys else keys[0]
+    own = np.asarray(observation[key] if isinstance(observation, dict) else observation)
+    observations = own.shape[0] if is_vectorized_observation(own, space[key]) else 1
+    masks = mask.shape[0] if mask.ndim == 2 else 1
+    if observations != masks:
+        raise ValueError(f"predict got {observations} observations and {masks} masks: give one mask per observation "
+                         f"(shape ({observations}, {mask.shape[-1]}) for this batch)")
 
 
 def masked_observation(observation: Any, action_masks: Any) -> dict[str, Any]:

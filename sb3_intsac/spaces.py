@@ -41,12 +41,23 @@ def check_nvec(nvec: Sequence[int] | np.ndarray) -> np.ndarray:
     return array.astype(np.int64)
 
 
-def check_finite_box(space: spaces.Box) -> None:
+def check_finite_box(space: spaces.Box, continuous: bool = False) -> None:
     """
-    :raises ValueError: the Box has an infinite bound, so it has no endpoint grid
+    :param space: the Box
+    :param continuous: whether it is the continuous part of a mixed action (mapped onto [-1, 1], not discretized),
+        for the message
+    :raises ValueError: the Box has an infinite bound, so it has no endpoint grid (nor an affine map onto
+        [-1, 1]), or bounds so far apart that ``high - low`` overflows float32 (``Box(-3e38, 3e38)``): the actions
+        mapped back would be infinite
     """
+    use = "a continuous part of a mixed action cannot be mapped onto [-1, 1]" if continuous else "cannot be discretized"
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
-        raise ValueError(f"a Box with infinite bounds cannot be discretized: {space}")
+        raise ValueError(f"a Box with infinite bounds {use}: {space}")
+    with np.errstate(over="ignore"):
+        width = space.high.astype(np.float32) - space.low.astype(np.float32)
+    if not np.all(np.isfinite(width)):
+        raise ValueError(f"a Box whose bounds are so far apart that high - low overflows float32 {use}: {space}; "
+                         "give it the range its actions really take")
 
 
 def check_finite(values: Any, what: str) -> None:
@@ -185,7 +196,7 @@ class MixedBox(spaces.Box):
         continuous_high = np.asarray(high, dtype=np.float32).reshape(-1)
         if continuous_low.size == 0 or continuous_low.shape != continuous_high.shape:
             raise ValueError(f"MixedBox needs one low and one high per continuous dimension, got {low!r} and {high!r}")
-        check_finite_box(spaces.Box(continuous_low, continuous_high, dtype=np.float32))
+        check_finite_box(spaces.Box(continuous_low, continuous_high, dtype=np.float32), continuous=True)
         if np.any(continuous_low >= continuous_high):
             raise ValueError(f"MixedBox needs low < high for every continuous dimension, got {low!r} and {high!r}")
         self.n_integer = len(self.nvec)
@@ -334,7 +345,7 @@ class MixedLayout:
                 nvec.append(entry_nvec)
                 start.append(entry_start)
             elif isinstance(entry, spaces.Box) and len(entry.shape) == 1:
-                check_finite_box(entry)
+                check_finite_box(entry, continuous=True)
                 self.continuous_keys.append(key)
                 low.append(entry.low.astype(np.float32))
                 high.append(entry.high.astype(np.float32))

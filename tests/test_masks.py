@@ -390,3 +390,18 @@ def test_a_mask_that_is_not_boolean_or_0_and_1_is_refused_everywhere(bad, shown)
     with pytest.raises(ValueError, match="must be boolean or 0 and 1"):
         IntegerSAC("MlpPolicy", OddMasks(), **{**TINY, "learning_starts": 5}).learn(10)
     assert check_mask(np.array([0, 1, 1, 1, 0, 1, 1], np.float32), NVEC, "now").dtype == bool  # 0/1 floats are fine
+
+
+@pytest.mark.parametrize("observations, masks, message", [(3, 2, "3 observations and 2 masks"),
+                                                           (3, 1, "3 observations and 1 masks"),
+                                                           (3, None, "3 observations and 1 masks"),
+                                                           (None, 2, "1 observations and 2 masks")])
+def test_predict_wants_one_mask_per_observation(observations, masks, message):
+    model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
+    observation = np.ones((observations, 2) if observations else (2,), np.float32)
+    mask = np.ones((masks, NVEC.sum()) if masks else (NVEC.sum(),), bool)
+    with pytest.raises(ValueError, match=f"predict got {message}: give one mask per observation"):
+        model.predict(observation, action_masks=mask)
+    fitting = np.ones((observations, NVEC.sum()) if observations else (NVEC.sum(),), bool)
+    actions, _ = model.predict(observation, action_masks=fitting)
+    assert actions.shape == ((observations, 2) if observations else (2,))

@@ -122,8 +122,10 @@ def test_mixed_box_samples_and_contains():
     assert box != MixedBox([2, 5], [-1.0], [2.0]) and box != IntegerBox([2, 5])
     with pytest.raises(ValueError, match="low < high"):
         MixedBox([2], [1.0], [1.0])
-    with pytest.raises(ValueError, match="infinite"):
+    with pytest.raises(ValueError, match="infinite bounds a continuous part of a mixed action cannot be mapped"):
         MixedBox([2], [-np.inf], [1.0])
+    with pytest.raises(ValueError, match="overflows float32 a continuous part of a mixed action"):
+        MixedBox([2], [-3e38], [3e38])
 
 
 @pytest.mark.parametrize("bad, match", [(np.array([0.5, 0, 0, 0, 0]), "integer grid"),

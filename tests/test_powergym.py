@@ -337,6 +337,8 @@ def test_bad_actions_name_the_device(data_dir):
         env.step(np.array([1, 0, 16, 16, 33, 16]))
     with pytest.raises(ValueError, match="Battery.batt1 must be in 0..32, got -1"):
         env.step(np.array([1, 0, 16, 16, 16, -1]))
+    with pytest.raises(ValueError, match="Regulator.reg2 must be in 0..32, got 1e[+]20"):  # not int64's wrap-around
+        env.step(np.array([1, 0, 16, 1e20, 16, 16]))
     with pytest.raises(ValueError, match="Regulator.reg1 must be an integer, got 16.5"):
         env.step(np.array([1, 0, 16.5, 16, 16, 16]))
     with pytest.raises(ValueError, match="must be integers"):

@@ -124,6 +124,8 @@ def test_discretize_per_dimension_bins_and_bad_input():
         Discretize(Box3(), [3, 3])
     with pytest.raises(ValueError, match="infinite"):
         Discretize(RecordActionEnv(spaces.Box(-np.inf, np.inf, (2,), np.float32)), 5)
+    with pytest.raises(ValueError, match="high - low overflows float32 cannot be discretized"):
+        Discretize(RecordActionEnv(spaces.Box(-3e38, 3e38, (2,), np.float32)), 5)
     with pytest.raises(TypeError, match="Box"):
         Discretize(gym.make("CartPole-v1"), 5)
 

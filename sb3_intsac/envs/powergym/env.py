@@ -619,21 +619,18 @@ class PowerGymEnv(gym.Env):
         if a.shape != (size,):
             raise ValueError(f"{self.system} action must have shape ({size},) (one entry per device: "
                              f"{self._device_list(size)}), got shape {a.shape}")
-        if a.dtype.kind in "iu" or a.dtype.kind == "b":
-            ints = a.astype(np.int64)
-        elif a.dtype.kind == "f":
+        if a.dtype.kind not in "iufb":
+            raise ValueError(f"{self.system} action must be integers, got dtype {a.dtype}")
+        if a.dtype.kind == "f":
             bad = ~np.isfinite(a) | (a != np.round(a))
             if bad.any():
                 k = int(np.flatnonzero(bad)[0])
                 raise ValueError(f"action for {self._device_name(k)} must be an integer, got {a[k]}")
-            ints = a.astype(np.int64)
-        else:
-            raise ValueError(f"{self.system} action must be integers, got dtype {a.dtype}")
-        bad = (ints < 0) | (ints >= nvec)
+        bad = (a < 0) | (a >= nvec)  # on the values as given (1e20 does not fit in an int64)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"action for {self._device_name(k)} must be in 0..{nvec[k] - 1}, got {ints[k]}")
-        return ints
+            raise ValueError(f"action for {self._device_name(k)} must be in 0..{nvec[k] - 1}, got {a[k]}")
+        return a.astype(np.int64)
 
     def _device_list(self, size: int) -> str:
         names = (self.cap_names + self.reg_names + self.bat_names)[:size]
