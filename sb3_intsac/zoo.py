@@ -20,9 +20,11 @@ import functools
 import importlib
 import inspect
 import io
+import os
 import signal
 import sys
 import types
+import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, cast
@@ -705,11 +707,22 @@ def _check_run_exists(parser: argparse.ArgumentParser, parsed: argparse.Namespac
 
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # "Loading latest experiment, id=..." comes again later
-            get_model_path(parsed.exp_id, parsed.folder, parsed.algo, parsed.env, parsed.load_best,
-                           parsed.load_checkpoint, parsed.load_last_checkpoint)
+            _, model_path, _ = get_model_path(parsed.exp_id, parsed.folder, parsed.algo, parsed.env, parsed.load_best,
+                                              parsed.load_checkpoint, parsed.load_last_checkpoint)
     except (AssertionError, ValueError) as error:
         if "rl-trained-agents" not in parsed.folder:  # rl_zoo3 downloads those from the hub
             parser.error(f"{error} (train one with python -m sb3_intsac.train, or give -f / --exp-id)")
+        return
+    _check_model_file(parser, str(model_path), "the model")
+
+
+def _check_model_file(parser: argparse.ArgumentParser, path: str, what: str) -> None:
+    """A model file must exist and be a zip archive (what SB3 saves): else one error line, exit 2."""
+    if not os.path.isfile(path):
+        parser.error(f"{what} {path} does not exist")
+    if not path.endswith(".zip") or not zipfile.is_zipfile(path):
+        parser.error(f"{what} {path} is not a model SB3 can load: not a zip archive (a truncated or corrupt file, "
+                     "or not a model)")
 
 
 def _parse_categorical(parser: argparse.ArgumentParser, values: list[str]) -> bool | list[int]:
@@ -781,6 +794,8 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
                 except HyperparameterError as error:
                     self.error(f"argument {error}")
             _check_env(self, str(parsed.env), parsed.gym_packages)
+            if command == "train" and parsed.trained_agent:
+                _check_model_file(self, parsed.trained_agent, "argument -i/--trained-agent:")
             if command == "enjoy":
                 _check_run_exists(self, parsed)
             return parsed

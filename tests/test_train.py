@@ -642,6 +642,18 @@ def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
                         "--no-render", "--exp-id", "3", cwd=tmp_path)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "Pendulum-v1_3 folder was not found" in result.stderr
+    # A missing or corrupt model file, for -i and for enjoy
+    corrupt = tmp_path / "corrupt" / "intsac" / "Pendulum-v1_1" / "Pendulum-v1.zip"
+    corrupt.parent.mkdir(parents=True)
+    corrupt.write_bytes(b"PK\x03\x04 truncated")
+    for missing_or_corrupt, expected in ((tmp_path / "missing.zip", "does not exist"), (corrupt, "is not a model SB3 can load")):
+        result = train("intsac", "Pendulum-v1", tmp_path / "logs", "-i", str(missing_or_corrupt))
+        assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+        assert f"argument -i/--trained-agent: {missing_or_corrupt} {expected}" in result.stderr
+    result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f",
+                        str(tmp_path / "corrupt"), "--no-render", cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert f"the model {corrupt} is not a model SB3 can load" in result.stderr
 
 
 @pytest.mark.parametrize("algo", ["intsac", "sac"])
