@@ -1,6 +1,8 @@
-"""Throughput of the PowerGym envs: env steps/s, reset ms and the bare OpenDSS solve, beside upstream's.
+"""Throughput of the PowerGym envs: env steps/s, reset ms and the bare OpenDSS solve, beside upstream's record.
 
-Measured the way upstream's own numbers were measured, on the same kind of machine (docs/powergym.md, Speed):
+Measured the way upstream's own numbers were measured (docs/powergym.md, Speed). The "upstream rec." columns are
+not measured in this run: they are :data:`UPSTREAM`, a record of upstream PowerGym measured once on another day on
+a 2-core VM of the same kind, so their ratio "x rec." carries the difference between two machines and two days.
 
 - reset: median of 20 resets (8500Node: 5);
 - steps/s: 24 / wall time of 24 random steps (reset excluded), median over 10 episodes (8500Node: 3);
@@ -25,7 +27,8 @@ import numpy as np
 from sb3_intsac.envs.powergym import PowerGymEnv
 from sb3_intsac.envs.powergym.circuit import REG_MAX_TAP, REG_MIN_TAP, REG_NUM_TAPS
 
-#: upstream PowerGym's own measurement (docs/powergym.md, Speed): steps/s, reset ms, solve-after-changes ms
+#: a record, not a measurement of this run: upstream PowerGym (commit c9fc6d8) timed once by this method on another
+#: day, on a 2-core VM of this project's kind (docs/powergym.md, Speed): steps/s, reset ms, solve-after-changes ms
 UPSTREAM = {
     "13Bus": (1192, 21.9, 0.11),
     "34Bus": (720, 59.7, 0.29),
@@ -88,8 +91,8 @@ def main(argv=None) -> None:
     parser.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = parser.parse_args(argv)
 
-    header = ("system", "steps/s", "upstream", "x", "CPU steps/s", "reset ms", "upstream", "solve ms",
-              "upstream solve", "make s")
+    header = ("system", "steps/s", "upstream rec.", "x rec.", "CPU steps/s", "reset ms", "upstream rec.", "solve ms",
+              "upstream rec. solve", "make s")
     rows = []
     for system in args.systems:
         r = measure(system, args.data_dir)
