@@ -257,6 +257,23 @@ class IntegerActionsMixin:
             model.env_action_space = space
         return model
 
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Any = "auto") -> None:
+        """
+        SB3's ``set_parameters``; parameters of another grid, network or algorithm are a ``ValueError`` that says
+        so, not PyTorch's list of tensor sizes.
+        """
+        try:
+            super().set_parameters(load_path_or_dict, exact_match, device)  # type: ignore[misc]
+        except RuntimeError as error:
+            if "Error(s) in loading state_dict" not in str(error):
+                raise
+            detail = str(error).strip().splitlines()
+            raise ValueError(
+                f"these parameters do not fit this {type(self).__name__} (integer grid nvec="
+                f"{self.policy.nvec.tolist()}, categorical dimensions {list(self.policy.categorical)}, "  # type: ignore[attr-defined]
+                f"{type(self.policy).__name__}): they come from a model of another algorithm, grid or network "
+                f"({detail[1].strip() if len(detail) > 1 else detail[0]})") from error
+
     def _setup_model(self) -> None:
         auto_target = self.target_entropy == "auto"
         # whether the target is the automatic one (a loaded model's target is already a number: keep its flag)

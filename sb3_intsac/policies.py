@@ -10,6 +10,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import (
     BaseFeaturesExtractor,
     CombinedExtractor,
+    FlattenExtractor,
     NatureCNN,
     create_mlp,
 )
@@ -223,6 +224,10 @@ class IntegerPolicyMixin:
         if gaussian:
             raise TypeError(f"{type(self).__name__} got an unexpected keyword argument {gaussian[0]!r}: it is a "
                             "parameter of the Gaussian actor, and the integer actor has none")
+        if isinstance(observation_space, spaces.Dict) and kwargs.get("features_extractor_class",
+                                                                     FlattenExtractor) is FlattenExtractor:
+            raise TypeError(f"{type(self).__name__} takes flat observations, and this one is a Dict "
+                            f"({list(observation_space.spaces)}): use IntegerMultiInputPolicy (\"MultiInputPolicy\")")
         # Set before the parent's __init__, which builds the actor through make_actor().
         self.nvec = self._resolve_nvec(action_space, n_bins, nvec)
         self.gumbel_temperature = gumbel_temperature

@@ -141,3 +141,36 @@ def test_predict_follows_the_env_the_model_is_attached_to(attach, tmp_path):
             IntegerSAC.load(tmp_path / "model.zip", env=other)
         else:
             model.set_env(other)
+
+
+def test_parameters_of_another_grid_or_algorithm_are_refused_by_name():
+    from sb3_intsac import IntegerTQC
+
+    def model(algorithm, n_bins):
+        return algorithm("MlpPolicy", Discretize(gym.make("Pendulum-v1"), n_bins=n_bins),
+                         policy_kwargs=dict(net_arch=[8]), seed=0)
+
+    nine = model(IntegerSAC, 9)
+    for other in (model(IntegerSAC, 5), model(IntegerTQC, 9)):
+        with pytest.raises(ValueError, match=r"do not fit this IntegerSAC \(integer grid nvec=\[9\].*another "
+                                             "algorithm, grid or network"):
+            nine.set_parameters(other.get_parameters())
+    nine.set_parameters(model(IntegerSAC, 9).get_parameters())  # the same kind of model: fine
+
+
+def test_the_flat_policy_refuses_a_dict_observation_by_name():
+    from gymnasium import spaces
+
+    class DictObservation(gym.Env):
+        observation_space = spaces.Dict(position=spaces.Box(-1, 1, (2,)), speed=spaces.Box(-1, 1, (1,)))
+        action_space = spaces.MultiDiscrete([3, 4])
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+    with pytest.raises(TypeError, match="takes flat observations, and this one is a Dict .* IntegerMultiInputPolicy"):
+        SAC(IntegerSACPolicy, MultiDiscreteToBox(DictObservation()))

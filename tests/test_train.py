@@ -646,7 +646,8 @@ def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
     corrupt = tmp_path / "corrupt" / "intsac" / "Pendulum-v1_1" / "Pendulum-v1.zip"
     corrupt.parent.mkdir(parents=True)
     corrupt.write_bytes(b"PK\x03\x04 truncated")
-    for missing_or_corrupt, expected in ((tmp_path / "missing.zip", "does not exist"), (corrupt, "is not a model SB3 can load")):
+    cases = ((tmp_path / "missing.zip", "does not exist"), (corrupt, "is not a model SB3 can load"))
+    for missing_or_corrupt, expected in cases:
         result = train("intsac", "Pendulum-v1", tmp_path / "logs", "-i", str(missing_or_corrupt))
         assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
         assert f"argument -i/--trained-agent: {missing_or_corrupt} {expected}" in result.stderr
