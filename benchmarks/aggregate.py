@@ -35,7 +35,7 @@ import numpy as np
 
 from benchmarks._algos import BASELINES, parse_algo
 from benchmarks._results import atomic_path, write_text_atomic
-from benchmarks.report import group_results, label, markdown_table, read_folders
+from benchmarks.report import group_results, label, markdown_table, read_folders, seed_std
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 LAST_EVALUATIONS = 3  # a run's final score: the mean of its last evaluations (one evaluation swings too much)
@@ -211,7 +211,7 @@ def aggregate(envs: dict[str, dict[str, list[dict[str, Any]]]], references: dict
             scores = np.array([final_score(result) for result in group])
             tasks.append(dict(
                 env=env, algo=algo, seeds=[r["run"]["seed"] for r in group], mean=float(scores.mean()),
-                std=float(scores.std(ddof=1)) if len(scores) > 1 else None,
+                std=seed_std(scores) if len(scores) > 1 else None,
                 normalized=float(normalized(scores, randoms[env], references[env].score).mean()),
                 random=randoms[env], reference=references[env]._asdict()))
     iqms, means = interval(matrices, _iqm, reps), interval(matrices, _mean, reps)

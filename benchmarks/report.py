@@ -9,7 +9,7 @@ writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
 * ``<preset>.png``, one per preset found: one panel per env, x = env steps, y = evaluation return, solid line =
   mean over seeds, shaded = its 95% confidence interval (Student's t over seeds); the baselines that do not learn
   (uniform random actions, OpenDSS's controllers) as horizontal lines;
-* ``table.md``: per env and algorithm the final return (mean ± std over seeds, and the interquartile mean),
+* ``table.md``: per env and algorithm the final return (mean ± std over seeds, ``ddof=1``, and the interquartile mean),
   integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
   else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
   the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds,
@@ -107,6 +107,12 @@ def style(algo: str) -> tuple[str | None, str]:
 def final_returns(group: list[dict[str, Any]]) -> np.ndarray:
     """The return of the last evaluation of each run of ``group``."""
     return np.array([result["curve"][-1]["mean"] for result in group], dtype=float)
+
+
+def seed_std(values: np.ndarray) -> float:
+    """The standard deviation over seeds, ``ddof=1`` (the sample's, not the population's); 0 for one seed."""
+    values = np.asarray(values, dtype=float)
+    return float(values.std(ddof=1)) if values.size > 1 else 0.0
 
 
 def extended_with_schedules(result: dict[str, Any]) -> bool:
@@ -322,7 +328,7 @@ def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[st
                 + (" (extended)" if any(extended_with_schedules(r) for r in group) else ""),
                 "UTD": _format_utd(utd),
                 "seeds": str(len(group)),
-                "final return": f"{returns.mean():.4g} ± {returns.std():.3g}",
+                "final return": f"{returns.mean():.4g} ± {seed_std(returns):.3g}",
                 "IQM": f"{interquartile_mean(returns):.4g}",
                 "vs": versus,
                 "ratio or difference [95% CI]": compared,
@@ -355,7 +361,7 @@ def area_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str
                             else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]")
             steps = sorted({r["curve"][-1]["timesteps"] for r in group})
             rows.append({"env": env, "algorithm": algo, "steps": "/".join(str(s) for s in steps),
-                         "seeds": str(len(group)), "mean return over training": f"{areas.mean():.4g} ± {areas.std():.3g}",
+                         "seeds": str(len(group)), "mean return over training": f"{areas.mean():.4g} ± {seed_std(areas):.3g}",
                          "vs": versus, "ratio or difference [95% CI]": compared})
     return rows
 
@@ -409,7 +415,7 @@ def term_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str
                 continue
             terms = np.array([[point["terms"][term] for term in TERMS] for point in finals])
             returns = final_returns(group)
-            cells = [f"{values.mean():.3g} ± {values.std():.2g}" for values in (*terms.T, returns - terms.sum(axis=1))]
+            cells = [f"{values.mean():.3g} ± {seed_std(values):.2g}" for values in (*terms.T, returns - terms.sum(axis=1))]
             rows.append({"env": env, "algorithm": algo, "seeds": str(len(group)), "final return": f"{returns.mean():.4g}",
                          **dict(zip(TERM_COLUMNS[4:], cells))})
     return rows
@@ -520,7 +526,7 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
         episodes = sorted({r["run"]["eval_episodes"] for algos in envs.values() for g in algos.values() for r in g})
         sections.append(
             f"### {preset}\n\nFinal return: the last evaluation of each run (deterministic policy, "
-            f"{'/'.join(map(str, episodes))} episodes on a separate env), mean ± std over seeds; IQM: interquartile "
+            f"{'/'.join(map(str, episodes))} episodes on a separate env), mean ± std over seeds (ddof 1); IQM: interquartile "
             "mean over seeds. Steps: env steps of the run (the reference experiments ran about 1e6; \"extended\": "
             "some run was extended to it from a smaller budget, its schedules restarting part-way, so it is not "
             "one run of that budget). UTD: gradient "
@@ -545,7 +551,7 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
         if rows:
             sections.append(
                 f"#### {preset}: where the cost goes\n\nThe reward's terms at the final evaluation (each a sum over "
-                "the day, averaged over the evaluation's episodes), mean ± std over seeds; the power losses are the "
+                "the day, averaged over the evaluation's episodes), mean ± std over seeds (ddof 1); the power losses are the "
                 "rest of the return (`-power_w * power_loss_ratio`).\n\n" + markdown_table(rows, TERM_COLUMNS)
                 + "\n")
     text = "\n".join(sections)

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._results import atomic_path, read_results, write_text_atomic
-from benchmarks.report import BOOTSTRAP_SAMPLES, bootstrap_ci, curve_area, final_returns, markdown_table
+from benchmarks.report import BOOTSTRAP_SAMPLES, bootstrap_ci, curve_area, final_returns, markdown_table, seed_std
 
 # Groups of results: {env: {algo: {variant label: [results by seed]}}}
 Grouped = dict[str, dict[str, dict[str, list[dict[str, Any]]]]]
@@ -78,7 +78,7 @@ def final_terms(results: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def _mean_std(values: np.ndarray) -> str:
-    return f"{values.mean():.3f} ± {values.std():.3f}"
+    return f"{values.mean():.3f} ± {seed_std(values):.3f}"
 
 
 def table(grouped: Grouped, terms: list[str] | None) -> tuple[str, list[str]]:

@@ -69,3 +69,13 @@ class RecordActionEnv(gym.Env):
         assert self.action_space.contains(action), f"{action!r} not in {self.action_space}"
         self.received.append(action)
         return np.zeros(2, np.float32), 0.0, False, False, {}
+
+
+def fake_result(out: Path, env: str, algo: str, seed: int, final: float, timesteps: int = 10) -> None:
+    """A finished result file of ``benchmarks.compare`` with one evaluation, of return ``final``."""
+    from benchmarks._results import FORMAT, result_path, write_atomic
+
+    run = dict(env=env, algo=algo, seed=seed, timesteps=timesteps, eval_freq=timesteps, eval_episodes=1)
+    write_atomic(result_path(out, env, algo, seed), dict(
+        format=FORMAT, status="done", preset="gumbel-rao", run=run, hyperparams={}, wall_time=1.0,
+        curve=[dict(timesteps=timesteps, mean=final, std=0.0, wall=1.0, returns=[final])]))

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import fake_result
 
 from benchmarks import compare, report
 from benchmarks._results import FORMAT, InvalidResult, read_result, result_path, write_atomic
@@ -111,7 +112,7 @@ def test_table_reads_back_to_the_result_files(quick_sweep):
         mean, std = row["final return"].split(" ± ")
         assert row["seeds"] == "2"
         assert float(mean) == pytest.approx(finals.mean(), rel=1e-3, abs=1e-3)
-        assert float(std) == pytest.approx(finals.std(), rel=1e-2, abs=1e-3)
+        assert float(std) == pytest.approx(finals.std(ddof=1), rel=1e-2, abs=1e-3)
         assert float(row["IQM"]) == pytest.approx(finals.mean(), rel=1e-3, abs=1e-3)  # 2 seeds: nothing cut
     assert by_name[("Pendulum-v1", "intsac-d9")]["vs"] == "sac"
     assert by_name[("PowerGym-13Bus-v0", "intsac")]["vs"] == "ppo"
@@ -968,13 +969,6 @@ def test_gumbel_rao_is_refused_for_other_algorithms(tmp_path):
     args = argparse.Namespace(algo="sac", env="Pendulum-v1", seed=0, n_bins=None)
     with pytest.raises(ValueError, match="setting of the integer algorithms"):
         BenchmarkExperimentManager(args, "sac", "Pendulum-v1", str(tmp_path), gumbel_rao_samples=8)
-
-
-def fake_result(out: Path, env: str, algo: str, seed: int, final: float) -> None:
-    run = dict(env=env, algo=algo, seed=seed, timesteps=10, eval_freq=10, eval_episodes=1)
-    write_atomic(result_path(out, env, algo, seed), dict(
-        format=FORMAT, status="done", preset="gumbel-rao", run=run, hyperparams={}, wall_time=1.0,
-        curve=[dict(timesteps=10, mean=final, std=0.0, wall=1.0, returns=[final])]))
 
 
 def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):

@@ -111,8 +111,8 @@ def test_variants_table_compares_with_the_reference(tmp_path, capsys):
     estimate, low, high = report.bootstrap_ci(np.array([-5.0, -5.5, -4.5]), np.array([-6.0, -8.0, -7.0]),
                                               "difference")
     assert rows[1]["difference [95% CI]"] == f"{estimate:+.3f} [{low:+.3f}, {high:+.3f}]"
-    assert rows[0]["final return"] == f"{-7.0:.3f} ± {np.std([-6.0, -8.0, -7.0]):.3f}"
-    assert rows[1]["ctrl_reward"] == f"{-1.25:.3f} ± {np.std([-1.25, -1.375, -1.125]):.3f}"
+    assert rows[0]["final return"] == f"{-7.0:.3f} ± {np.std([-6.0, -8.0, -7.0], ddof=1):.3f}"
+    assert rows[1]["ctrl_reward"] == f"{-1.25:.3f} ± {np.std([-1.25, -1.375, -1.125], ddof=1):.3f}"
     assert rows[1]["mean return over training"] == rows[1]["final return"]  # one evaluation: its return
     with open(tmp_path / "cmp" / "variants.csv", newline="") as file:
         table = list(csv.DictReader(file))
