@@ -4,10 +4,11 @@ the algorithm names and their grammar, the presets, and the env settings of a ru
 
 Algorithm names: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, the same for TQC
 (``tqc``, ``inttqc``, ``inttqc-d<N>``, ...) and CrossQ (``crossq``, ``intcrossq``, ...), ``ppo``, ``ppo-d<N>``, ``dqn``
-(SB3's DQN with rl_zoo3's own entries, Discrete actions only), and the baselines that do not learn, ``random`` and
-``dss``. An integer algorithm's name may end in ``-cat`` or ``-ord``: every integer dimension categorical (the critic
-sees its one-hot) or ordinal (the critic sees the integer), the launcher's ``--categorical all`` / ``none``; without
-it, the action space's default (categorical for ``Discrete``, ordinal otherwise).
+(SB3's DQN with rl_zoo3's own entries, Discrete actions only), and the baselines that do not learn, ``random``,
+``dss`` and ``oracle`` (PowerGym's upper reference, :mod:`sb3_intsac.envs.powergym.oracle`). An integer algorithm's
+name may end in ``-cat`` or ``-ord``: every integer dimension categorical (the critic sees its one-hot) or ordinal
+(the critic sees the integer), the launcher's ``--categorical all`` / ``none``; without it, the action space's
+default (categorical for ``Discrete``, ordinal otherwise).
 """
 
 import dataclasses
@@ -16,7 +17,8 @@ from typing import Any, NamedTuple
 
 from sb3_intsac.family import CONTINUOUS_PARENT, INTEGER_ALGORITHMS
 
-BASELINES = ("random", "dss")
+BASELINES = ("random", "dss", "oracle")
+POWERGYM_BASELINES = ("dss", "oracle")  # the baselines that exist for PowerGym only
 # the SAC family, integer and continuous: the algorithms whose update-to-data ratio --update-to-data sets
 SAC_ALGOS = (*INTEGER_ALGORITHMS, *CONTINUOUS_PARENT.values())
 _ALGO_PATTERN = re.compile(rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo|dqn)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?"
@@ -173,7 +175,7 @@ def parse_algo(name: str) -> Algo:
 
     :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, any of these ending
         in ``-cat`` or ``-ord`` (and the same with ``tqc``/``inttqc`` and ``crossq``/``intcrossq``), ``ppo``,
-        ``ppo-d<N>``, ``dqn``, ``random`` or ``dss``
+        ``ppo-d<N>``, ``dqn``, ``random``, ``dss`` or ``oracle``
     :return: the :class:`Algo`; all None for the baselines that do not learn
     :raise ValueError: for any other name, ``sac-d<N>`` or ``dqn-d<N>`` (no grid), ``-gr<R>``, ``-cat`` or ``-ord``
         on anything but an integer algorithm, ``N < 2`` or ``R < 1``
@@ -184,7 +186,7 @@ def parse_algo(name: str) -> Algo:
     if match is None or (match["zoo"] in (*CONTINUOUS_PARENT.values(), "dqn") and match["n_bins"]):
         raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, any "
                          "of these with -cat or -ord (or the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, "
-                         "dqn, random or dss")
+                         "dqn, random, dss or oracle")
     if match["rao"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
         raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of the integer algorithms only")
     if match["input"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:

@@ -58,10 +58,12 @@ whose straight-through gradient is averaged over R Gumbel draws given the sample
 plain STGS); the same names for TQC and CrossQ, sb3-contrib's SAC descendants (``tqc`` and ``crossq``
 continuous, ``inttqc``, ``inttqc-d<N>``, ``intcrossq``, ``intcrossq-d<N>``, ... integer); ``ppo`` /
 ``ppo-d<N>`` (PPO; on a Box env through ``Discretize``), ``dqn`` (SB3's DQN with rl_zoo3's entries; Discrete
-actions only), ``random`` (uniform random actions) and ``dss`` (PowerGym only: OpenDSS's own controllers,
-``dss_control=True``). An integer algorithm's name may end in ``-cat`` or ``-ord``: its critic sees every integer
+actions only), ``random`` (uniform random actions), ``dss`` (PowerGym only: OpenDSS's own controllers,
+``dss_control=True``) and ``oracle`` (PowerGym only: the upper reference, a search of each hour's action with the
+simulator as its model, :mod:`sb3_intsac.envs.powergym.oracle`; it refuses a feeder it would search for longer than
+:data:`ORACLE_HOURS` hours). An integer algorithm's name may end in ``-cat`` or ``-ord``: its critic sees every integer
 dimension's one-hot (categorical) or the integer itself (ordinal); without it, the action space's default.
-``random`` and ``dss`` do not learn: they are evaluated once, at step 0.
+``random``, ``dss`` and ``oracle`` do not learn: they are evaluated once, at step 0.
 
 Runs in parallel: a local process pool of ``--workers`` processes (default: the number of cores), one torch
 thread each; with ``--ray-address ADDR`` (``auto`` for the cluster this machine belongs to, ``local`` for a
@@ -93,6 +95,7 @@ from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also rea
     BASELINES,
     BULLET_ENVS,
     EVAL_DAYS,
+    POWERGYM_BASELINES,
     POWERGYM_ENVS,
     PRESETS,
     SAC_ALGOS,
@@ -107,6 +110,8 @@ from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also rea
 )
 from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
 from sb3_intsac.stopping import TrainingStopped
+
+ORACLE_HOURS = 3.0  # the longest search the oracle baseline may take for one run's evaluation (its estimate first)
 
 # ---------------------------------------------------------------------------------------------------------------
 # One run (executed in a worker process or a Ray task)
@@ -393,6 +398,7 @@ def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
 
 
 def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any]]:
+    import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -402,7 +408,17 @@ def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any
     if run.algo == "dss":
         env_kwargs["dss_control"] = True
     eval_env = make_vec_env(run.env, n_envs=1, seed=run.seed, env_kwargs=env_kwargs)
-    policy = RandomPolicy(eval_env.action_space, run.seed)  # with dss_control the env ignores the action
+    if run.algo == "oracle":
+        from sb3_intsac.envs.powergym.oracle import GreedyOracle
+
+        trial = gym.make(run.env, **env_kwargs).unwrapped  # times a few steps without drawing from eval_env's days
+        trial.reset()
+        seconds = GreedyOracle(trial).estimate_seconds(run.eval_episodes, limit_s=ORACLE_HOURS * 3600)
+        trial.close()
+        print(f"  {label}: searching {run.eval_episodes} days, about {seconds / 60:.0f} min", flush=True)
+        policy: Any = GreedyOracle(eval_env.envs[0].unwrapped)
+    else:
+        policy = RandomPolicy(eval_env.action_space, run.seed)  # with dss_control the env ignores the action
     terms = EpisodeTerms()
     returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run.eval_episodes, return_episode_rewards=True,
                                  callback=terms)
@@ -556,8 +572,9 @@ def _check_runs(runs: list[Run]) -> None:
             action_spaces[env_id] = env.action_space
             env.close()
         is_box = isinstance(action_spaces[env_id], spaces.Box)
-        if algo == "dss" and not is_powergym(env_id):
-            raise ValueError(f"algorithm 'dss' (OpenDSS's own controllers) is for PowerGym envs, not {env_id}")
+        if algo in POWERGYM_BASELINES and not is_powergym(env_id):
+            what = "the upper reference" if algo == "oracle" else "OpenDSS's own controllers"
+            raise ValueError(f"algorithm {algo!r} ({what}) is for PowerGym envs, not {env_id}")
         if algo == "sac" and not is_box:
             raise ValueError(f"algorithm 'sac' needs a Box action space; {env_id} has {action_spaces[env_id]}")
         if algo == "dqn" and not isinstance(action_spaces[env_id], spaces.Discrete):

@@ -8,7 +8,7 @@ writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
 
 * ``<preset>.png``, one per preset found: one panel per env, x = env steps, y = evaluation return, solid line =
   mean over seeds, shaded = its 95% confidence interval (Student's t over seeds); the baselines that do not learn
-  (uniform random actions, OpenDSS's controllers) as horizontal lines;
+  (uniform random actions, OpenDSS's controllers, the oracle) as horizontal lines;
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, ``ddof=1``, and the interquartile mean),
   integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
   else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
@@ -22,6 +22,8 @@ writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
   from uniform random actions to OpenDSS's controllers and (b) OpenDSS's controllers (their mean final
   returns), as the median over seeds, where a seed that never reaches it counts as never (so the median is
   "not reached" when half of the seeds or more never got there);
+* in ``table.md`` too, for an env with ``random`` and ``oracle`` results (PowerGym), the normalized score of every
+  other algorithm: 0 = uniform random, 1 = the oracle (:func:`normalized_ci`);
 * in ``table.md`` too, for an env whose evaluations recorded PowerGym's reward terms, where the cost of a day
   goes at the final evaluation: per algorithm the mean over seeds of ``vol_reward`` (voltage violations),
   ``ctrl_reward`` (capacitor switches, tap changes, battery use) and the rest of the return, which is the power
@@ -64,13 +66,16 @@ STYLE = {  # algorithm: (colour, line style)
     "dqn": ("tab:pink", "-"),
     "random": ("tab:gray", "--"),
     "dss": ("black", ":"),
+    "oracle": ("tab:purple", "-."),
 }
-LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers", "ppo": "PPO", "dqn": "DQN",
+LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers",
+          "oracle": "oracle (search, sees the hour ahead)", "ppo": "PPO", "dqn": "DQN",
           "intsac": "integer SAC", "tqc": "TQC (continuous)", "inttqc": "integer TQC", "crossq": "CrossQ (continuous)",
           "intcrossq": "integer CrossQ"}
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
 BOOTSTRAP_SAMPLES = 10_000
+NORMALIZED_COLUMNS = ("env", "algorithm", "seeds", "final return", "normalized score [95% CI]")
 AUC_COLUMNS = ("env", "algorithm", "steps", "seeds", "mean return over training", "vs", "ratio or difference [95% CI]")
 TERM_COLUMNS = ("env", "algorithm", "seeds", "final return", "voltage violations (vol_reward)",
                 "control (ctrl_reward)", "power losses (the rest)")
@@ -378,6 +383,43 @@ def _median_or_never(values: list[float | None]) -> float | None:
     return None if None in middle else (middle[0] + middle[1]) / 2  # type: ignore[operator]
 
 
+def normalized_ci(values: np.ndarray, floor: np.ndarray, ceiling: np.ndarray, n_samples: int = BOOTSTRAP_SAMPLES,
+                  seed: int = 0) -> tuple[float, float, float]:
+    """
+    The normalized score ``(mean(values) - mean(floor)) / (mean(ceiling) - mean(floor))`` with a 95% percentile
+    bootstrap interval, the three groups' seeds resampled independently.
+
+    :param values: final returns of the algorithm, one per seed
+    :param floor: final returns of the score-0 reference (uniform random), one per seed
+    :param ceiling: final returns of the score-1 reference (the oracle), one per seed
+    :return: ``(estimate, low, high)``
+    """
+    rng = np.random.default_rng(seed)
+    groups = [np.asarray(group, dtype=float) for group in (values, floor, ceiling)]
+    means = [rng.choice(group, size=(n_samples, len(group))).mean(axis=1) for group in groups]
+    estimate = (groups[0].mean() - groups[1].mean()) / (groups[2].mean() - groups[1].mean())
+    low, high = np.percentile((means[0] - means[1]) / (means[2] - means[1]), [2.5, 97.5])
+    return float(estimate), float(low), float(high)
+
+
+def normalized_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
+    """The rows of the normalized-score table (:data:`NORMALIZED_COLUMNS`): for an env with ``random`` and
+    ``oracle`` results, every other algorithm's final return on the scale 0 = random, 1 = oracle."""
+    rows = []
+    for env, algos in envs.items():
+        if "random" not in algos or "oracle" not in algos:
+            continue
+        floor, ceiling = final_returns(algos["random"]), final_returns(algos["oracle"])
+        for algo, group in algos.items():
+            if algo in ("random", "oracle"):
+                continue
+            estimate, low, high = normalized_ci(final_returns(group), floor, ceiling)
+            rows.append({"env": env, "algorithm": algo, "seeds": str(len(group)),
+                         "final return": f"{final_returns(group).mean():.4g}",
+                         "normalized score [95% CI]": f"{estimate:.3f} [{low:.3f}, {high:.3f}]"})
+    return rows
+
+
 def time_to_target_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
     """The rows of the time-to-a-good-policy table (see the module docstring and :data:`TIME_COLUMNS`)."""
     rows = []
@@ -387,7 +429,7 @@ def time_to_target_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> lis
         random_return, dss_return = final_returns(algos["random"]).mean(), final_returns(algos["dss"]).mean()
         targets = (("halfway random to dss", (random_return + dss_return) / 2), ("dss", dss_return))
         for algo, group in algos.items():
-            if algo in ("random", "dss"):
+            if algo in BASELINES:
                 continue
             for name, target in targets:
                 points = [first_reached(result, target) for result in group]
@@ -547,6 +589,14 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
                 "gets there counting as never. Wall-clock: since the run started, evaluations included.\n\n"
                 + markdown_table(time_rows, TIME_COLUMNS) + "\n"
             )
+        normalized = normalized_rows(envs)
+        if normalized:
+            sections.append(
+                f"#### {preset}: normalized score\n\nThe final return on the scale 0 = uniform random actions (`random`), "
+                "1 = the upper reference (`oracle`: a search of each hour's action with the simulator as its model, "
+                "which sees the hour ahead; `sb3_intsac.envs.powergym.oracle`), from the means over seeds; 95% "
+                "percentile bootstrap over the seeds of all three.\n\n"
+                + markdown_table(normalized, NORMALIZED_COLUMNS) + "\n")
         rows = term_rows(envs)
         if rows:
             sections.append(

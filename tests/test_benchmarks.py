@@ -13,6 +13,7 @@ import json
 import os
 import pickle
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -850,6 +851,7 @@ def test_ray_local_instance(tmp_path, data_dir):
     [
         (["--envs", "PowerGym-13Bus-v0", "--algos", "sac"], "needs a Box action space"),
         (["--envs", "Pendulum-v1", "--algos", "dss"], "for PowerGym envs"),
+        (["--envs", "Pendulum-v1", "--algos", "oracle"], r"'oracle' \(the upper reference\) is for PowerGym envs"),
         (["--envs", "PowerGym-13Bus-v0", "--algos", "intsac-d9"], "discretizes a Box action space"),
         (["--envs", "CartPole-v1"], "give --algos"),
         (["--envs", "NoSuchEnv-v0", "--algos", "intsac"], "unknown environment"),
@@ -1062,11 +1064,31 @@ def test_several_folders_are_reported_as_one_and_a_run_in_two_is_refused(tmp_pat
 def curve_result(out: Path, env: str, algo: str, seed: int, means: list[float]) -> None:
     """A finished result file whose run evaluated ``means`` at steps 100, 200, ... (one minute apart)."""
     run = dict(env=env, algo=algo, seed=seed, timesteps=100 * len(means), eval_freq=100, eval_episodes=1)
-    steps = [0] if algo in ("random", "dss") else [100 * (k + 1) for k in range(len(means))]
+    steps = [0] if algo in ("random", "dss", "oracle") else [100 * (k + 1) for k in range(len(means))]
     write_atomic(result_path(out, env, algo, seed), dict(
         format=FORMAT, status="done", preset="powergym", run=run, hyperparams={}, wall_time=60.0 * len(means),
         curve=[dict(timesteps=t, mean=m, std=0.0, wall=60.0 * (k + 1), returns=[m])
                for k, (t, m) in enumerate(zip(steps, means))]))
+
+
+def test_normalized_score_runs_from_random_to_the_oracle(tmp_path):
+    env = "PowerGym-13Bus-v0"
+    for seed, (low, high, learned) in enumerate([(-40.0, -4.0, -6.0), (-44.0, -5.0, -8.0), (-42.0, -4.5, -7.0)]):
+        curve_result(tmp_path, env, "random", seed, [low])
+        curve_result(tmp_path, env, "oracle", seed, [high])
+        curve_result(tmp_path, env, "intsac", seed, [-20.0, learned])
+        curve_result(tmp_path, env, "dss", seed, [-5.2])
+    text = report.write_report(tmp_path)
+    rows = {row["algorithm"]: row for row in report.parse_table(text, report.NORMALIZED_COLUMNS)}
+    assert set(rows) == {"intsac", "dss"}  # random and the oracle are the scale's ends
+    estimate, low, high = (float(x) for x in rows["intsac"]["normalized score [95% CI]"].replace("[", "").replace(
+        "]", "").replace(",", "").split())
+    assert estimate == pytest.approx((-7.0 + 42.0) / (-4.5 + 42.0), abs=1e-3)
+    assert low < estimate < high < 1.0
+    assert float(rows["dss"]["normalized score [95% CI]"].split()[0]) == pytest.approx((-5.2 + 42) / (-4.5 + 42), abs=1e-3)
+    # without oracle results there is no normalized table
+    shutil.rmtree(tmp_path / env / "oracle")
+    assert "normalized score" not in report.write_report(tmp_path)
 
 
 def test_time_to_a_good_policy(tmp_path):

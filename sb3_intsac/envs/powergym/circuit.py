@@ -329,6 +329,17 @@ class Circuit:
     def hour(self) -> float:
         return self.dss.ActiveCircuit.Solution.dblHour
 
+    def clock(self) -> tuple[int, float]:
+        """The daily-mode clock: (hour, seconds), what the next :meth:`solve` advances from."""
+        solution = self.dss.ActiveCircuit.Solution
+        return int(solution.Hour), float(solution.Seconds)
+
+    def set_clock(self, hour: int, seconds: float) -> None:
+        """Set the daily-mode clock back (the inverse of :meth:`clock`)."""
+        solution = self.dss.ActiveCircuit.Solution
+        solution.Hour = int(hour)
+        solution.Seconds = float(seconds)
+
     def bus_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
         """(x, y) per bus in ``bus_names`` order; NaN where the data has no coordinate."""
         c = self.dss.ActiveCircuit

@@ -38,6 +38,26 @@ OBS_DIS_BOUNDS = (-10.0, 10.0)
 
 
 @dataclass(frozen=True)
+class EnvSnapshot:
+    """What one step changes, so that :meth:`PowerGymEnv.restore` can set an env back (:meth:`PowerGymEnv.snapshot`).
+
+    The devices are written into OpenDSS from these at every step, so the env's own copies and the daily-mode clock
+    are the whole state; the power flow's starting point is the last solution, which moves a converged result by
+    less than the solver's tolerance.
+    """
+
+    t: int
+    load_profile: int
+    clock: tuple[int, float]
+    needs_compile: bool
+    arrays: dict[str, np.ndarray]
+
+
+_STEP_STATE = ("cap_status", "reg_tap_number", "reg_tap", "bat_kwh", "bat_soc", "bat_state", "bat_cmd_kw",
+               "bat_actual_kw")  # the env's attributes a step rewrites
+
+
+@dataclass(frozen=True)
 class SystemInfo:
     """Upstream's ``_SYS_INFO`` and reward weights for one feeder (docs/powergym.md, Reward weights)."""
 
@@ -539,6 +559,40 @@ class PowerGymEnv(gym.Env):
         if self._feeder_layout is None:  # depends on the circuit only
             self._feeder_layout = feeder_layout(self.circuit)
         return render_feeder(self.device_state(), self._feeder_layout, self.system)
+
+    def snapshot(self) -> EnvSnapshot:
+        """
+        The env's state between two steps, to try a step and take it back (:meth:`restore`): a model-based
+        controller's lookahead (:mod:`sb3_intsac.envs.powergym.oracle`).
+
+        :raise RuntimeError: before ``reset()``, after ``close()``, or with ``dss_control`` (OpenDSS's controllers
+            keep state of their own)
+        """
+        if self.load_profile is None or self.circuit is None:
+            raise RuntimeError("call reset() first" if self.circuit is not None else "the env is closed")
+        if self.dss_control:
+            raise RuntimeError("snapshot() needs the agent's actions: with dss_control OpenDSS's controllers keep "
+                               "state of their own")
+        arrays = {name: np.array(getattr(self, name), copy=True) for name in _STEP_STATE}
+        return EnvSnapshot(self.t, self.load_profile, self.circuit.clock(), self._needs_compile, arrays)
+
+    def restore(self, snapshot: EnvSnapshot) -> None:
+        """
+        Set the env back to a :meth:`snapshot` taken in the same episode (the next ``step`` then gives what it would
+        have given then).
+
+        :raise ValueError: a snapshot of another day (``reset()`` since, with another load profile)
+        """
+        if self.circuit is None:
+            raise RuntimeError("the env is closed")
+        if snapshot.load_profile != self.load_profile:
+            raise ValueError(f"the snapshot is of load profile {snapshot.load_profile}, the env is on "
+                             f"{self.load_profile}: restore() works within one episode")
+        self.t = snapshot.t
+        self._needs_compile = snapshot.needs_compile
+        for name, value in snapshot.arrays.items():
+            setattr(self, name, value.copy())
+        self.circuit.set_clock(*snapshot.clock)
 
     def _tap_rate_masks(self) -> np.ndarray:
         """
