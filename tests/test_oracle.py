@@ -61,6 +61,8 @@ def test_the_oracle_beats_opendss_controllers_on_a_recorded_day(data_dir):
     # measured: about -4.9 against OpenDSS's -5.22 and random's -44 on this day
     assert oracle_return > dss_return > random_return
     assert oracle.steps_tried > 24 * oracle.tries_per_sweep  # it searched every hour
+    # the count behind the time estimate (estimate_seconds) is that of a day's search, to within a factor of 2
+    assert 0.5 < oracle.steps_tried / oracle.power_flows_per_day() < 2
 
 
 def test_the_oracle_keeps_to_the_tap_rate_limit_and_masks(data_dir):

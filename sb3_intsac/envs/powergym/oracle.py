@@ -211,11 +211,11 @@ class GreedyOracle:
         """
         env = self.env
         snapshot = env.snapshot()
-        action, tries = self.start(), 3
+        action, steps = self.start(), self.steps_tried
         began = time.perf_counter()
-        for _ in range(tries):
+        for _ in range(3):
             self._try(snapshot, action)
-        step_s = (time.perf_counter() - began) / tries
+        step_s = (time.perf_counter() - began) / (self.steps_tried - steps)
         env.restore(snapshot)
         days = min(episodes, len(env.profile_pool))  # a day drawn twice is searched once (the answers are kept)
         estimate = days * self.power_flows_per_day() * step_s
