@@ -83,6 +83,20 @@ def test_the_oracle_keeps_to_the_tap_rate_limit_and_masks(data_dir):
     assert moved > 0  # from tap 32, where the day starts, the voltages call for lower taps
 
 
+def test_the_oracle_commands_relative_moves(data_dir):
+    env = PowerGymEnv("13Bus", data_dir=data_dir, load_profiles="test", tap_moves=2)
+    oracle = GreedyOracle(env, lookahead=2)
+    env.reset(options=dict(load_profile=DAY))
+    n_cap, n_reg = env.n_cap, env.n_reg
+    for _ in range(3):
+        mask, action = env.action_masks(), oracle.act()
+        offsets = np.concatenate([[0], np.cumsum(env.nvec)[:-1]])
+        assert mask[offsets + action].all() and (action[n_cap:n_cap + n_reg] <= 4).all()
+        env.step(action)
+    assert (env.reg_tap_number < 32).any()  # it lowered the taps from 32, a move of at most 2 an hour
+    assert (env.reg_tap_number >= 32 - 2 * 3).all()
+
+
 def test_the_oracle_refuses_what_it_cannot_search(data_dir):
     with pytest.raises(ValueError, match="continuous_battery"):
         GreedyOracle(PowerGymEnv("13Bus", data_dir=data_dir, continuous_battery=True))

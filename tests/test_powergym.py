@@ -592,6 +592,43 @@ def test_tap_rate_limit_masks_and_cuts_tap_moves(data_dir):
         PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=2, tap_masks="no")
 
 
+def test_relative_tap_actions_move_from_the_current_tap(data_dir):
+    """tap_moves=k: each regulator's integer j moves its tap by j - k; the masks forbid only moves past 0 and 32."""
+    from sb3_intsac.masks import check_mask
+
+    env = PowerGymEnv("13Bus", data_dir=data_dir, tap_moves=2)
+    n_cap, n_reg, n_bat = env.n_cap, env.n_reg, env.n_bat
+    assert env.nvec.tolist() == [2] * n_cap + [5] * n_reg + [33] * n_bat
+    env.reset(seed=0, options={"load_profile": 0})
+    mask = check_mask(env.action_masks(), env.nvec, "at reset")
+    blocks = mask[2 * n_cap: 2 * n_cap + 5 * n_reg].reshape(n_reg, 5)
+    assert blocks.tolist() == [[True, True, True, False, False]] * n_reg  # at tap 32 only lower or stay
+    hold = env.hold_action()
+    assert hold[n_cap:n_cap + n_reg].tolist() == [2] * n_reg and hold[n_cap + n_reg:].tolist() == [16] * n_bat
+    action = hold.copy()
+    action[n_cap:n_cap + n_reg] = [0, 1, 2]  # down 2, down 1, stay
+    _, _, _, _, info = env.step(action)
+    assert env.device_state()["taps"].tolist() == [30, 31, 32]
+    assert info["av_reg_err"] == pytest.approx(3 / n_reg)  # three taps moved, paid as such
+    action[n_cap:n_cap + n_reg] = 2  # holding is the middle integer
+    env.step(action)
+    assert env.device_state()["taps"].tolist() == [30, 31, 32]
+    # without masks a move past the end stops there
+    unmasked = PowerGymEnv("13Bus", data_dir=data_dir, tap_moves=2, tap_masks=False)
+    assert not hasattr(unmasked, "action_masks")
+    unmasked.reset(seed=0, options={"load_profile": 0})
+    action[n_cap:n_cap + n_reg] = 4
+    unmasked.step(action)
+    assert unmasked.device_state()["taps"].tolist() == [32] * n_reg
+    for bad, message in (({"tap_moves": 0}, "tap_moves must be a whole number between 1 and 32"),
+                         ({"tap_moves": 33}, "between 1 and 32"),
+                         ({"tap_moves": 2, "max_tap_change": 2}, "give one")):
+        with pytest.raises(ValueError, match=message):
+            PowerGymEnv("13Bus", data_dir=data_dir, **bad)
+    env.close()
+    unmasked.close()
+
+
 def test_integer_sac_trains_within_the_tap_rate_limit(data_dir):
     from sb3_intsac import IntegerSAC
 

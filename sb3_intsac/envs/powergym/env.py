@@ -202,8 +202,13 @@ class PowerGymEnv(gym.Env):
         tap (a larger move is cut to the limit; the tap starts each day at 32, as upstream's); the env then has
         ``action_masks()`` (sb3-contrib's convention, one entry per integer of each dimension) giving the taps
         within reach, which the integer algorithms train with (docs/masks.md). Default None: no limit, no masks
-    :param tap_masks: with ``max_tap_change``, whether the env offers ``action_masks()`` (default True); False keeps
-        the limit (larger moves are cut) but does not tell the agent: the ablation of the masks
+    :param tap_masks: with ``max_tap_change`` or ``tap_moves``, whether the env offers ``action_masks()`` (default
+        True); False keeps the limit (larger moves are cut, moves past the tap range's ends stop at them) but does
+        not tell the agent: the ablation of the masks
+    :param tap_moves: relative tap actions, as utilities command regulators (raise / lower): each regulator's action
+        is a move of ``-k..+k`` taps from its current tap (integer ``j`` moves ``j - k``), so the rate limit is the
+        action space itself; the masks then forbid only the moves past the ends of the tap range (0..32).
+        Capacitors and batteries as without it. Default None: absolute tap numbers. Not with ``max_tap_change``
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}  # type: ignore[misc]
@@ -225,18 +230,25 @@ class PowerGymEnv(gym.Env):
         render_mode: str | None = None,
         max_tap_change: int | None = None,
         tap_masks: bool = True,
+        tap_moves: int | None = None,
     ):
         super().__init__()
-        if max_tap_change is not None and not (isinstance(max_tap_change, (int, np.integer))
-                                               and not isinstance(max_tap_change, bool) and max_tap_change >= 1):
-            raise ValueError(f"max_tap_change must be a whole number >= 1 (or None), not {max_tap_change!r}")
+        for name, value, top in (("max_tap_change", max_tap_change, None), ("tap_moves", tap_moves, REG_NUM_TAPS)):
+            if value is not None and not (isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+                                          and 1 <= value <= (top or value)):
+                bound = f"between 1 and {top}" if top else ">= 1"
+                raise ValueError(f"{name} must be a whole number {bound} (or None), not {value!r}")
+        if max_tap_change is not None and tap_moves is not None:
+            raise ValueError("max_tap_change and tap_moves are two forms of the rate limit: give one (tap_moves=k "
+                             "limits each move to k taps by its action space)")
         if not isinstance(tap_masks, (bool, np.bool_)):
             raise ValueError(f"tap_masks must be True or False, not {tap_masks!r}")
-        if not tap_masks and max_tap_change is None:
-            raise ValueError("tap_masks=False is a setting of the tap-rate limit: give max_tap_change too")
+        if not tap_masks and max_tap_change is None and tap_moves is None:
+            raise ValueError("tap_masks=False is a setting of the tap-rate limit: give max_tap_change or tap_moves too")
         self.max_tap_change = None if max_tap_change is None else int(max_tap_change)
-        if self.max_tap_change is not None and tap_masks:  # only then does the env have masks (found by get_wrapper_attr)
-            self.action_masks = self._tap_rate_masks
+        self.tap_moves = None if tap_moves is None else int(tap_moves)
+        if (self.max_tap_change is not None or self.tap_moves is not None) and tap_masks:
+            self.action_masks = self._tap_rate_masks  # only then does the env have masks (found by get_wrapper_attr)
         if system not in SYSTEMS:
             raise ValueError(f"unknown PowerGym system {system!r}; choose one of {list(SYSTEMS)}")
         if physics not in PHYSICS_MODES:
@@ -321,7 +333,8 @@ class PowerGymEnv(gym.Env):
     def _set_up_spaces(self) -> None:
         """The action space (one integer per device, or the continuous-battery Tuple) and the observation space."""
         c = self.circuit
-        self.nvec = np.array([2] * self.n_cap + [REG_ACT_NUM] * self.n_reg + [BAT_ACT_NUM] * self.n_bat, dtype=np.int64)
+        reg_integers = REG_ACT_NUM if self.tap_moves is None else 2 * self.tap_moves + 1
+        self.nvec = np.array([2] * self.n_cap + [reg_integers] * self.n_reg + [BAT_ACT_NUM] * self.n_bat, dtype=np.int64)
         if self.continuous_battery:
             self.action_space = spaces.Tuple(
                 (
@@ -495,8 +508,7 @@ class PowerGymEnv(gym.Env):
         """
         c = self.circuit
         caps, taps, bat = self._parse_action(action)
-        if self.max_tap_change is not None:  # a regulator cannot move further than the limit in one hour
-            taps = np.clip(taps, self.reg_tap_number - self.max_tap_change, self.reg_tap_number + self.max_tap_change)
+        taps = self.tap_numbers(taps)
         cap_list, tap_list = caps.tolist(), taps.tolist()
         cap_diff = sum(abs(p - a) for p, a in zip(self.cap_status.tolist(), cap_list))
         ratios = [n * ((REG_MAX_TAP - REG_MIN_TAP) / REG_NUM_TAPS) + REG_MIN_TAP for n in tap_list]
@@ -594,21 +606,52 @@ class PowerGymEnv(gym.Env):
             setattr(self, name, value.copy())
         self.circuit.set_clock(*snapshot.clock)
 
+    def tap_numbers(self, regulator_action: np.ndarray) -> np.ndarray:
+        """
+        The tap numbers (0..32) a step moves the regulators to, from the regulators' part of an action: the
+        integers themselves, cut to ``max_tap_change`` from the current taps when it is set, or with ``tap_moves``
+        the current taps moved by ``integer - tap_moves``, stopping at the ends of the range.
+
+        :param regulator_action: one integer per regulator
+        :return: int64, one tap number per regulator
+        """
+        taps = np.asarray(regulator_action, dtype=np.int64)
+        if self.tap_moves is not None:
+            return np.clip(self.reg_tap_number + taps - self.tap_moves, 0, REG_NUM_TAPS)
+        if self.max_tap_change is not None:  # a regulator cannot move further than the limit in one hour
+            return np.clip(taps, self.reg_tap_number - self.max_tap_change, self.reg_tap_number + self.max_tap_change)
+        return taps
+
+    def hold_action(self) -> np.ndarray:
+        """
+        The integer action that leaves the capacitors and taps where they are and the batteries idle (the integers
+        of :attr:`nvec`; with ``continuous_battery``, the integer part only).
+        """
+        taps = np.full(self.n_reg, self.tap_moves) if self.tap_moves is not None else self.reg_tap_number
+        idle = [] if self.continuous_battery else np.full(self.n_bat, BAT_MODE_NUM)
+        return np.concatenate([self.cap_status, taps, idle]).astype(np.int64)
+
     def _tap_rate_masks(self) -> np.ndarray:
         """
-        The integers within reach this hour (``action_masks()`` with ``max_tap_change``): every capacitor and battery
-        integer, and for each regulator the taps at most ``max_tap_change`` from its current one.
+        The integers a step would not cut (``action_masks()`` with ``max_tap_change`` or ``tap_moves``): every
+        capacitor and battery integer, and for each regulator the taps at most ``max_tap_change`` from its current
+        one, or the moves that keep it within 0..32.
 
         :return: flat boolean mask, one entry per integer of each integer dimension (``sum`` of the ``nvec`` of the
             integer part of the action space)
         """
-        assert self.max_tap_change is not None
         n_int = self.n_cap + self.n_reg + (0 if self.continuous_battery else self.n_bat)
         mask = np.ones(int(self.nvec[:n_int].sum()), dtype=bool)
-        taps = np.arange(REG_ACT_NUM)
+        width = int(self.nvec[self.n_cap]) if self.n_reg else 0
+        integers = np.arange(width)
         for r, current in enumerate(self.reg_tap_number.tolist()):
-            start = 2 * self.n_cap + r * REG_ACT_NUM
-            mask[start:start + REG_ACT_NUM] = np.abs(taps - current) <= self.max_tap_change
+            start = 2 * self.n_cap + r * width
+            if self.tap_moves is not None:
+                allowed = (current + integers - self.tap_moves >= 0) & (current + integers - self.tap_moves <= REG_NUM_TAPS)
+            else:
+                assert self.max_tap_change is not None
+                allowed = np.abs(integers - current) <= self.max_tap_change
+            mask[start:start + width] = allowed
         return mask
 
     def device_state(self) -> dict[str, Any]:

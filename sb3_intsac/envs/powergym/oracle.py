@@ -16,7 +16,7 @@ The search, per hour (coordinate descent on the reward of a short lookahead, con
 
 ``r`` is the env's own ``step`` reward, tried from a :meth:`~PowerGymEnv.snapshot` that is restored after every
 try, so the search scores what the env pays. The integers a device may take are its whole range, or, with
-``max_tap_change``, a regulator's taps within reach (the env's ``action_masks()``). Why the lookahead and the common
+``max_tap_change`` or ``tap_moves``, a regulator's integers the env's ``action_masks()`` allow. Why the lookahead and the common
 shift (measured on three 13Bus test days, against OpenDSS's -5.22, -5.46, -5.15 a day): the day starts with every
 tap at 32, too high; moving the taps to where the voltages want them costs about 1.0 of control cost once and saves
 about 0.03 an hour afterwards, so a one-step search never pays it (-10.6, -10.0, -10.3), and moving one regulator at
@@ -108,10 +108,10 @@ class GreedyOracle:
         return EXPECTED_SWEEPS * self.tries_per_sweep * held
 
     def allowed(self) -> list[np.ndarray]:
-        """The integers each device may take this hour: its whole range, or a regulator's taps within reach of
-        ``max_tap_change`` (the env's masks)."""
+        """The integers each device may take this hour: its whole range, or with ``max_tap_change`` or ``tap_moves``
+        the regulators' integers the env's masks allow (those no step would cut)."""
         nvec = self.env.nvec
-        if self.env.max_tap_change is None:
+        if self.env.max_tap_change is None and self.env.tap_moves is None:
             return [np.arange(n) for n in nvec.tolist()]
         mask = self.env._tap_rate_masks()
         ends = np.cumsum(nvec)
@@ -119,9 +119,7 @@ class GreedyOracle:
 
     def start(self) -> np.ndarray:
         """The search's starting action: capacitors and taps where they stand, batteries idle."""
-        env = self.env
-        idle = np.full(env.n_bat, env.nvec[-1] // 2 if env.n_bat else 0, dtype=np.int64)
-        return np.concatenate([env.cap_status, env.reg_tap_number, idle]).astype(np.int64)
+        return self.env.hold_action()
 
     def _try(self, snapshot: Any, action: np.ndarray) -> float:
         """The rewards of ``action`` now, then of holding it (batteries idle) for the rest of the lookahead."""
