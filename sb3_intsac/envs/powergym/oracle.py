@@ -14,22 +14,22 @@ The search, per hour (coordinate descent on the reward of a short lookahead, con
         stop when a sweep changed nothing
     score(a) = r(s, a) + the rewards of holding a's capacitors and taps, batteries idle, for lookahead - 1 hours
 
-``r`` is the env's own ``step`` reward, tried from a :meth:`~PowerGymEnv.snapshot` that is restored after every
-try, so the search scores what the env pays. The integers a device may take are its whole range, or, with
-``max_tap_change`` or ``tap_moves``, a regulator's integers the env's ``action_masks()`` allow. Why the lookahead and the common
-shift (measured on three 13Bus test days, against OpenDSS's -5.22, -5.46, -5.15 a day): the day starts with every
-tap at 32, too high; moving the taps to where the voltages want them costs about 1.0 of control cost once and saves
-about 0.03 an hour afterwards, so a one-step search never pays it (-10.6, -10.0, -10.3), and moving one regulator at
-a time leaves a capacitor opened early in a local optimum (-5.58, -5.64, -5.59 with a lookahead of 6); with the
-common shift, -4.74, -5.02, -4.73 (lookahead 6; 24 gives -4.74, -4.98, -4.73 at about 2.5 times the time). It does
-not plan the batteries' charge beyond the lookahead, so with ``soc_penalty`` (a cost at the day's end) it is a
-weaker reference. A day seen twice (an evaluation draws days with replacement) is searched once.
+``r`` is the env's own ``step`` reward, tried from a :meth:`~PowerGymEnv.snapshot` that is restored after every try,
+so the search scores what the env pays. The integers a device may take are its whole range, or, with
+``max_tap_change`` or ``tap_moves``, a regulator's integers the env's ``action_masks()`` allow. Why the lookahead
+and the common shift (``python -m benchmarks.oracle_search --system 13Bus --days 3``,
+docs/benchmarks/oracle/search-13bus.md): the day starts with every tap at 32, too high; moving the taps to where the
+voltages want them costs about 1.0 of control cost once and saves a few hundredths an hour afterwards, so a one-step
+search never pays it (worse than OpenDSS's controllers by 5 a day), and moving one regulator at a time leaves a
+capacitor opened early in a local optimum (still behind OpenDSS's); with both, the search is ahead of OpenDSS's
+controllers on every day measured, and a lookahead of 24 hours adds little at about 2.5 times the time. It does not
+plan the batteries' charge beyond the lookahead, so with ``soc_penalty`` (a cost at the day's end) it is a weaker
+reference. A day seen twice (an evaluation draws days with replacement) is searched once.
 
-Cost: a sweep tries ``sum(nvec - 1)`` actions (13Bus 130, 34Bus 258, 123Bus 356, 8500Node 714) and about 32
-common shifts, each stepping up to ``lookahead`` hours; about 2 sweeps an hour. Measured per day, lookahead 6, beside
-two training runs on a 2-core machine: 13Bus 12 s, 34Bus 75 s, 123Bus 160 s.
-:meth:`GreedyOracle.estimate_seconds` times the step and refuses (:class:`SearchTooSlow`) a search that would take
-longer than it is given.
+Cost: a sweep tries ``sum(nvec - 1)`` actions (13Bus 130, 34Bus 258, 123Bus 356, 8500Node 714) and about 32 common
+shifts, each stepping up to ``lookahead`` hours; about 2 sweeps an hour (the time of a day per setting: the probe
+above; of each benchmark run: the wall-clock column of its table). :meth:`GreedyOracle.estimate_seconds` times the
+step and refuses (:class:`SearchTooSlow`) a search that would take longer than it is given.
 """
 
 from __future__ import annotations
