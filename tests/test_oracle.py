@@ -135,3 +135,14 @@ def test_the_runner_scores_the_oracle_beside_the_other_baselines(tmp_path, data_
               for algo in ("oracle", "dss")}
     assert scores["oracle"]["mean"] > scores["dss"]["mean"]  # the same day (the same seed draws it)
     assert "ctrl_reward" in scores["oracle"]["terms"]
+
+
+def test_the_docs_example_runs(data_dir, monkeypatch):
+    from pathlib import Path
+
+    monkeypatch.setenv("SB3_INTSAC_POWERGYM_DATA", str(data_dir))
+    text = (Path(__file__).resolve().parent.parent / "docs" / "powergym.md").read_text()
+    code = text.split("## Upper reference", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    namespace: dict = {}
+    exec(compile(code, "docs/powergym.md", "exec"), namespace)
+    assert len(namespace["returns"]) == 2 and max(namespace["returns"]) > -10  # random is about -45 a day
