@@ -9,6 +9,9 @@ writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
 * ``<preset>.png``, one per preset found: one panel per env, x = env steps, y = evaluation return, solid line =
   mean over seeds, shaded = its 95% confidence interval (Student's t over seeds); the baselines that do not learn
   (uniform random actions, OpenDSS's controllers, the oracle) as horizontal lines;
+* ``<preset>-vs-dss.png``, for the envs with ``dss`` results (PowerGym): the same curves as the daily cost relative
+  to OpenDSS's controllers (``return / dss's mean return``: 1 is ``dss``, lower is better), on an axis zoomed to
+  where the learners and ``dss`` differ, uniform random named in the legend with its value when off the axis;
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, ``ddof=1``, and the interquartile mean),
   integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
   else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
@@ -263,39 +266,54 @@ def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.
 # Outputs
 
 
-def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: str) -> None:
+def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: str, relative: bool = False) -> None:
     """
     One figure, one panel per env (see the module docstring), saved as PNG.
 
     :param envs: ``{env: {algo: results}}`` of one preset
     :param path: the PNG file
     :param title: the figure's title
+    :param relative: plot the daily cost relative to OpenDSS's controllers, ``return / mean return of dss`` (1 =
+        ``dss``, lower is better), on an axis zoomed to the learners and the references near 1 (those beyond it named
+        in the legend with their value); only the envs with ``dss`` results
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if relative:
+        envs = {env: algos for env, algos in envs.items() if "dss" in algos}
     n_columns = min(len(envs), 4)
     n_rows = -(-len(envs) // n_columns)
     width = max(4.2 * n_columns, 6.0)  # a single panel still has room for the figure's title
     figure, axes = plt.subplots(n_rows, n_columns, figsize=(width, 3.4 * n_rows), squeeze=False)
     for axis, (env, algos) in zip(axes.flat, envs.items()):
         learned_steps = [p["timesteps"] for g in algos.values() for r in g for p in r["curve"] if len(r["curve"]) > 1]
+        scale = final_returns(algos["dss"]).mean() if relative else 1.0  # a negative return: cost / dss's cost
+        top = 0.0
         for algo, group in algos.items():
             colour, line = style(algo)
             name = f"{label(algo)} ({len(group)})"
             steps, mean, half_width = mean_curve(group)
+            mean, half_width = mean / scale, half_width / abs(scale)
             if len(steps) == 1 and steps[0] == 0:  # a baseline that does not learn: a horizontal line
+                if relative and mean[0] > 3:
+                    axis.plot([], [], color=colour, linestyle=line, label=f"{name}: {mean[0]:.3g}, off the axis")
+                    continue
                 axis.axhline(mean[0], color=colour, linestyle=line, label=name)
+                top = max(top, mean[0])
                 continue
             axis.plot(steps, mean, color=colour, linestyle=line, label=name)
             axis.fill_between(steps, mean - half_width, mean + half_width, color=colour, alpha=0.2, linewidth=0)
+            top = max(top, mean[-1] + half_width[-1])
         if learned_steps:
             axis.set_xlim(0, max(learned_steps))
+        if relative:
+            axis.set_ylim(0, min(max(1.5, 1.3 * top), 5.0))
         axis.set_title(env)
         axis.set_xlabel("env steps")
-        axis.set_ylabel("evaluation return")
+        axis.set_ylabel("daily cost / OpenDSS's (lower is better)" if relative else "evaluation return")
         axis.grid(alpha=0.3)
         axis.legend(fontsize=7, title="(seeds)", title_fontsize=7)
     for axis in list(axes.flat)[len(envs):]:
@@ -565,6 +583,9 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
     sections = []
     for preset, envs in group_results(results).items():
         plot(envs, dest / f"{preset}.png", f"{preset}: evaluation return (mean over seeds, 95% CI)")
+        if any("dss" in algos and final_returns(algos["dss"]).mean() < 0 for algos in envs.values()):
+            plot(envs, dest / f"{preset}-vs-dss.png",
+                 f"{preset}: daily cost relative to OpenDSS's controllers (mean over seeds, 95% CI)", relative=True)
         episodes = sorted({r["run"]["eval_episodes"] for algos in envs.values() for g in algos.values() for r in g})
         sections.append(
             f"### {preset}\n\nFinal return: the last evaluation of each run (deterministic policy, "

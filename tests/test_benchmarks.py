@@ -1086,9 +1086,14 @@ def test_normalized_score_runs_from_random_to_the_oracle(tmp_path):
     assert estimate == pytest.approx((-7.0 + 42.0) / (-4.5 + 42.0), abs=1e-3)
     assert low < estimate < high < 1.0
     assert float(rows["dss"]["normalized score [95% CI]"].split()[0]) == pytest.approx((-5.2 + 42) / (-4.5 + 42), abs=1e-3)
-    # without oracle results there is no normalized table
+    assert (tmp_path / "powergym-vs-dss.png").stat().st_size > 0  # the costs relative to dss's, beside the returns
+    # without oracle results there is no normalized table; without dss, no relative figure
     shutil.rmtree(tmp_path / env / "oracle")
     assert "normalized score" not in report.write_report(tmp_path)
+    shutil.rmtree(tmp_path / env / "dss")
+    (tmp_path / "powergym-vs-dss.png").unlink()
+    report.write_report(tmp_path)
+    assert (tmp_path / "powergym.png").exists() and not (tmp_path / "powergym-vs-dss.png").exists()
 
 
 def test_time_to_a_good_policy(tmp_path):
