@@ -75,7 +75,18 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 "docs/masks.md)", stacklevel=2)
 
     def action(self, action: np.ndarray) -> np.ndarray | int:
-        """One action of the :class:`IntegerBox` (shape ``(K,)``) as the env's own action."""
+        """
+        One action of the :class:`IntegerBox` (floats, shape ``(K,)``) as the env's own action; an action of an
+        integer dtype is taken to be the env's own already (what :meth:`sb3_intsac.IntegerSAC.predict` returns,
+        so that ``evaluate_policy(model, model.get_env())`` works), checked against the env's space, as
+        :class:`VecMultiDiscreteToBox` does.
+        """
+        if np.issubdtype(np.asarray(action).dtype, np.integer):  # the env's own action (IntegerSAC.predict)
+            space = self.env.action_space
+            own = np.asarray(action).reshape(space.shape or ())
+            if not space.contains(own.astype(space.dtype) if own.ndim else own.item()):
+                raise ValueError(f"integer action {own.tolist()} is not an action of the env's space {space}")
+            return int(own) if isinstance(space, spaces.Discrete) else own.astype(space.dtype)
         if np.shape(action) != self.action_space.shape:  # a batch belongs to VecMultiDiscreteToBox
             raise ValueError(f"action has shape {np.shape(action)}, expected {self.action_space.shape} (one action "
                              "of this env; for a batch of envs wrap the VecEnv with VecMultiDiscreteToBox)")

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, cast
 
 import gymnasium as gym
+import numpy as np
 import optuna
 import yaml
 from gymnasium import spaces
@@ -37,6 +38,7 @@ from rl_zoo3 import exp_manager as zoo_exp_manager
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER, convert_offpolicy_params
 from rl_zoo3.utils import ALGOS, get_wrapper_class
+from stable_baselines3.common.callbacks import EvalCallback
 
 from sb3_intsac.buffers import end_stored_episodes
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
@@ -547,6 +549,28 @@ class IntegerExperimentManager(ExperimentManager):
         if request:
             print(f"{request.signal}: training stopped at step {model.num_timesteps}; the model is saved as after "
                   "Ctrl-C")
+        print(self.outcome(model), flush=True)
+
+    def outcome(self, model: Any) -> str:
+        """
+        The run's last line: what was trained, for how many steps, and its last evaluation (rl_zoo3's
+        ``EvalCallback``, with ``--eval-freq``), so that a run ends on its score rather than on a log table.
+
+        :param model: the trained model
+        :return: e.g. ``"Trained intsac on Pendulum-v1 for 6000 steps; last evaluation (step 6000, 10 episodes,
+            deterministic): -170.31 +- 98.20; the model goes to logs/intsac/Pendulum-v1_1"``
+        """
+        line = f"Trained {self.algo} on {self.env_name.gym_id} for {model.num_timesteps} steps"
+        evaluations = [c for c in self.callbacks if isinstance(c, EvalCallback) and c.evaluations_results]
+        if evaluations:
+            callback = evaluations[-1]
+            returns = np.asarray(callback.evaluations_results[-1], dtype=float)
+            line += (f"; last evaluation (step {callback.evaluations_timesteps[-1]}, {len(returns)} episodes, "
+                     f"{'deterministic' if callback.deterministic else 'stochastic'}): "
+                     f"{returns.mean():.2f} +- {returns.std():.2f}")
+        else:
+            line += "; no evaluation (--eval-freq off): enjoy or evaluate_policy scores it"
+        return f"{line}; the model goes to {self.save_path}"
 
     def _learn(self, model: Any) -> None:
         """rl_zoo3's ``learn``, continued from the saved model's step with ``-i``."""

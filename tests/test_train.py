@@ -3,6 +3,7 @@
 import argparse
 import importlib.util
 import os
+import re
 import shutil
 import signal
 import site
@@ -70,8 +71,23 @@ def runs(tmp_path_factory) -> Path:
     """One tiny run per algorithm on Pendulum-v1 (intsac and ppo with --n-bins 9), shared by the tests below."""
     log_folder = tmp_path_factory.mktemp("runs") / "logs"
     for algo, extra in [("intsac", ["--n-bins", "9"]), ("sac", []), ("ppo", ["--n-bins", "9"])]:
-        assert_ok(train(algo, "Pendulum-v1", log_folder, *extra))
+        result = train(algo, "Pendulum-v1", log_folder, *extra)
+        assert_ok(result)
+        steps = 256 if algo == "ppo" else 200  # PPO trains whole rollouts
+        assert f"Trained {algo} on Pendulum-v1 for {steps} steps; no evaluation (--eval-freq off)" in result.stdout
     return log_folder
+
+
+def test_a_run_ends_on_its_last_evaluation(tmp_path: Path):
+    result = train("intsac", "Pendulum-v1", tmp_path / "logs", "--n-bins", "9", "--eval-freq", "100",
+                   "--eval-episodes", "2")
+    assert_ok(result)
+    line = next(line for line in result.stdout.splitlines() if line.startswith("Trained intsac"))
+    score = re.fullmatch(r"Trained intsac on Pendulum-v1 for 200 steps; last evaluation \(step 200, 2 episodes, "
+                         r"deterministic\): (-?[\d.]+) \+- ([\d.]+); the model goes to .*Pendulum-v1_1", line)
+    assert score is not None, line
+    evaluations = np.load(run_dir(tmp_path / "logs", "intsac", "Pendulum-v1") / "evaluations.npz")
+    assert float(score.group(1)) == pytest.approx(evaluations["results"][-1].mean(), abs=0.01)
 
 
 @pytest.mark.parametrize("algo", ["intsac", "sac", "ppo"])

@@ -189,3 +189,33 @@ def test_finite_horizon_needs_a_time_limit():
 
     with pytest.raises(ValueError, match="TimeLimit"):
         FiniteHorizon(gym.make("Pendulum-v1").unwrapped)
+
+
+@pytest.mark.parametrize("space, own, box", [
+    (spaces.Discrete(3, start=1), 3, np.array([2.0])),
+    (spaces.MultiDiscrete([3, 2], start=[1, 0]), np.array([3, 1]), np.array([2.0, 1.0])),
+    (spaces.MultiBinary(3), np.array([1, 0, 1], np.int8), np.array([1.0, 0.0, 1.0])),
+])
+def test_multidiscrete_to_box_takes_the_envs_own_integer_actions(space, own, box):
+    """An integer action is the env's own (IntegerSAC.predict's answer), a float one the IntegerBox's: both arrive
+    as the same action, so evaluate_policy(model, model.get_env()) works."""
+    env = MultiDiscreteToBox(RecordActionEnv(space))
+    env.reset()
+    env.step(np.asarray(own))
+    env.step(box)
+    first, second = env.unwrapped.received
+    assert np.array_equal(first, second) and np.array_equal(first, own)
+    with pytest.raises(ValueError, match="is not an action of the env's space"):
+        env.step(np.zeros(np.shape(own), dtype=np.int64) - 1)
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1"])
+def test_evaluate_policy_on_the_models_own_env(env_id):
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from sb3_intsac import IntegerSAC
+
+    model = IntegerSAC("MlpPolicy", env_id, learning_starts=10, batch_size=8, policy_kwargs=dict(net_arch=[8]))
+    model.learn(20)
+    mean, _ = evaluate_policy(model, model.get_env(), n_eval_episodes=2)
+    assert 1 <= mean <= 500

@@ -628,7 +628,7 @@ class PowerGymEnv(gym.Env):
         of :attr:`nvec`; with ``continuous_battery``, the integer part only).
         """
         taps = np.full(self.n_reg, self.tap_moves) if self.tap_moves is not None else self.reg_tap_number
-        idle = [] if self.continuous_battery else np.full(self.n_bat, BAT_MODE_NUM)
+        idle = np.full(0 if self.continuous_battery else self.n_bat, BAT_MODE_NUM)
         return np.concatenate([self.cap_status, taps, idle]).astype(np.int64)
 
     def _tap_rate_masks(self) -> np.ndarray:
