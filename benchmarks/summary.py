@@ -7,7 +7,9 @@ last evaluation of each run, mean over seeds: the per-task tables' ``final retur
 baseline's mean is positive) or the difference of the two with the 95% percentile bootstrap interval of
 ``benchmarks.report`` (the same numbers as the tables), and a verdict: **ahead** or **behind** where the interval
 excludes no difference (1 for a ratio, 0 for a difference), else **tied** (not separated at these seeds). A claim
-whose runs are not all there yet has a row that says so.
+whose runs are not all there yet has a row that says so. Where the folders hold ``random`` and ``oracle`` runs
+(PowerGym's upper reference), the row also gives the normalized score (0 = uniform random, 1 = the oracle) of the
+integer algorithm, its baseline and ``dss`` (OpenDSS's controllers), with their 95% bootstrap intervals.
 
 The table goes to ``docs/benchmarks/README.md`` and, between the markers :data:`START` and :data:`END`, into the
 project's ``README.md``; ``--check`` exits 1 when either differs from what the files give (the test suite runs it)::
@@ -43,6 +45,8 @@ class Claim:
     :param baseline: the baseline's folder name (``sac``, ``ppo``)
     :param folders: the results folders under ``docs/benchmarks`` that hold the two algorithms' runs
     :param page: the page (relative to ``docs/benchmarks``) where the campaign is described
+    :param references: more folders to find the reference runs in (``random``, ``oracle``, ``dss`` on the same env
+        and evaluation days), after ``folders``
     """
 
     task: str
@@ -51,6 +55,7 @@ class Claim:
     baseline: str
     folders: tuple[str, ...]
     page: str
+    references: tuple[str, ...] = ()
 
 
 BULLET = ("bullet-1e5",)
@@ -59,7 +64,7 @@ CLAIMS = [
       for name in ("Reacher", "Hopper", "HalfCheetah", "Walker2D") for grid in ("d17", "d9")),
     Claim("PowerGym 13Bus, finite-horizon entries", "PowerGym-13Bus-v0", "intsac", "ppo",
           ("powergym-13bus-rescore/test-intsac-finite", "powergym-13bus-finite-1e5"),
-          "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps"),
+          "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps", ("powergym-tuned-1e5",)),
     Claim("PowerGym 34Bus, first-study entries", "PowerGym-34Bus-v0", "intsac", "ppo", ("powergym-tuned-1e5",),
           "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps"),
     Claim("PowerGym 123Bus, finite-horizon entries", "PowerGym-123Bus-v0", "intsac", "ppo", ("powergym-tuned-1e5",),
@@ -70,7 +75,8 @@ CLAIMS = [
           "../benchmarks.md#the-sac-family-integer-sac-tqc-and-crossq-pendulum-d17-and-powergym-13bus-5-seeds"),
 ]
 COLUMNS = ("task", "budget", "seeds", "integer", "baseline", "integer's final return", "baseline's",
-           "integer vs baseline [95% CI]", "verdict")
+           "integer vs baseline [95% CI]", "verdict", "normalized: 0 random, 1 oracle [95% CI]")
+REFERENCES = ("random", "oracle", "dss")
 
 
 def _steps(group: list[dict]) -> str:
@@ -89,10 +95,12 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
     :return: the row, one string per :data:`COLUMNS`
     """
     groups: dict[str, list[dict]] = {}  # each algorithm from the first of the folders that has it
-    for folder in (root / RESULTS / name for name in claim.folders):
+    for name in (*claim.folders, *claim.references):
+        folder = root / RESULTS / name
+        wanted = (*REFERENCES, *((claim.algo, claim.baseline) if name in claim.folders else ()))
         found: dict[str, list[dict]] = {}
         for result in report.read_folders([folder])[0] if folder.is_dir() else []:
-            if result["run"]["env"] == claim.env and result["run"]["algo"] in (claim.algo, claim.baseline):
+            if result["run"]["env"] == claim.env and result["run"]["algo"] in wanted:
                 found.setdefault(result["run"]["algo"], []).append(result)
         groups = {**found, **groups}
     page, _, anchor = claim.page.partition("#")
@@ -101,7 +109,7 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
     if len(mine) < 2 or len(theirs) < 2:
         seeds = f"{len(mine)} / {len(theirs)}"
         return dict(zip(COLUMNS, (task, "", seeds, f"`{claim.algo}`", f"`{claim.baseline}`", "", "", "",
-                                  "not measured yet (fewer than 2 seeds)")))
+                                  "not measured yet (fewer than 2 seeds)", "")))
     a, b = report.final_returns(mine), report.final_returns(theirs)
     statistic = "ratio" if b.mean() > 0 else "difference"
     estimate, low, high = report.bootstrap_ci(a, b, statistic)
@@ -113,7 +121,22 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
         versus = f"{estimate:+.3g} [{low:+.3g}, {high:+.3g}]"
     return dict(zip(COLUMNS, (
         task, _steps(mine), f"{len(mine)} / {len(theirs)}", f"`{claim.algo}`", f"`{claim.baseline}`",
-        f"{a.mean():.4g} ± {report.seed_std(a):.3g}", f"{b.mean():.4g} ± {report.seed_std(b):.3g}", versus, verdict)))
+        f"{a.mean():.4g} ± {report.seed_std(a):.3g}", f"{b.mean():.4g} ± {report.seed_std(b):.3g}", versus, verdict,
+        normalized(groups, claim))))
+
+
+def normalized(groups: dict[str, list[dict]], claim: Claim) -> str:
+    """The normalized scores of the integer algorithm, its baseline and ``dss`` (0 = uniform random, 1 = the oracle,
+    :func:`benchmarks.report.normalized_ci`), or ``""`` without both references."""
+    if not groups.get("random") or not groups.get("oracle"):
+        return ""
+    floor, ceiling = report.final_returns(groups["random"]), report.final_returns(groups["oracle"])
+    cells = []
+    for algo in (claim.algo, claim.baseline, "dss"):
+        if groups.get(algo):
+            estimate, low, high = report.normalized_ci(report.final_returns(groups[algo]), floor, ceiling)
+            cells.append(f"{algo} {estimate:.2f} [{low:.2f}, {high:.2f}]")
+    return "; ".join(cells)
 
 
 def table(root: Path = ROOT, base: str = "") -> str:
@@ -122,6 +145,8 @@ def table(root: Path = ROOT, base: str = "") -> str:
     legend = ("Final return: the last evaluation of each run, mean ± std (ddof 1) over seeds; seeds: integer / "
               "baseline; the interval: 95% percentile bootstrap over seeds (`benchmarks.report`'s). **ahead** / "
               "**behind**: the interval excludes no difference; tied: it does not (not separated at these seeds). "
+              "Normalized (PowerGym): the final return on the scale 0 = uniform random actions, 1 = the oracle "
+              "(a search of each hour's action with the simulator as its model, which sees the hour ahead). "
               "Generated by `python -m benchmarks.summary` from the committed result files.")
     return legend + "\n\n" + report.markdown_table(rows, COLUMNS)
 
