@@ -26,6 +26,7 @@ import numpy as np
 
 from benchmarks._lifetime import exit_with_parent
 from benchmarks._results import write_atomic, write_text_atomic
+from sb3_intsac.spaces import mask_bounds
 
 BAR = 90.0  # SB3's reward_threshold for the identity tasks (of 100: 100 steps of reward 1)
 EVAL_EPISODES = 20
@@ -83,7 +84,7 @@ class CountInvalid(gym.Wrapper):
 
     def step(self, action: Any) -> Any:
         mask = self.action_masks()
-        offsets = np.cumsum([0, *np.atleast_1d(getattr(self.action_space, "nvec", [0]))[:-1]])
+        offsets = mask_bounds(np.atleast_1d(getattr(self.action_space, "nvec", [len(mask)])))[:-1]
         self.invalid += int(not mask[np.atleast_1d(action) + offsets].all())
         return self.env.step(action)
 

@@ -37,6 +37,7 @@ from sb3_intsac.spaces import (
     check_finite_box,
     grid_index,
     grid_value,
+    mask_blocks,
     resolve_categorical,
 )
 from sb3_intsac.wrappers import (
@@ -324,8 +325,7 @@ class IntegerActionsMixin:
                 a_int = random.integers(0, nvec, size=(n_envs, len(nvec)))
             else:  # uniform among the feasible integers of each dimension: the largest random score wins
                 scores = np.where(mask.astype(bool), random.random(mask.shape), -1.0)
-                bounds = np.cumsum([0, *nvec])
-                a_int = np.stack([scores[:, bounds[k]:bounds[k + 1]].argmax(axis=1) for k in range(len(nvec))], 1)
+                a_int = np.stack([block.argmax(axis=1) for block in mask_blocks(scores, nvec)], 1)
             continuous = random.uniform(-1, 1, size=(n_envs, n_continuous)).astype(np.float32) if n_continuous else None
         else:
             assert self._last_obs is not None, "self._last_obs was not set"
@@ -343,8 +343,7 @@ class IntegerActionsMixin:
         """With masks and ``target_entropy="auto"``: the target follows the feasible sets of the collected states."""
         if not self._auto_target:
             return
-        bounds = np.cumsum([0, *nvec])
-        feasible = np.stack([mask[:, bounds[k]:bounds[k + 1]].sum(axis=1) for k in range(len(nvec))], 1)
+        feasible = np.stack([block.sum(axis=1) for block in mask_blocks(mask, nvec)], 1)
         self._feasible_entropy[0] += float(np.log(feasible).sum())
         self._feasible_entropy[1] += len(mask)
         mean = self._feasible_entropy[0] / self._feasible_entropy[1]

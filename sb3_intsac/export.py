@@ -47,7 +47,7 @@ from torch import nn
 
 from sb3_intsac.distributions import PAD_LOGIT, IntegerDistribution
 from sb3_intsac.masks import MASK_KEY, OBSERVATION_KEY, is_masked_space, masked_observation
-from sb3_intsac.spaces import IntegerBox, IntegerSpace, MixedLayout, as_integers, integer_space_nvec
+from sb3_intsac.spaces import IntegerBox, IntegerSpace, MixedLayout, as_integers, integer_space_nvec, mask_bounds
 
 DEFAULT_OPSET = 17
 VECNORMALIZE_FILE = "vecnormalize.pkl"
@@ -392,7 +392,7 @@ def check_onnx(
         nvec: np.ndarray = actor.action_dist.nvec
         rng = np.random.default_rng(seed)
         masks = rng.random((n_observations, int(nvec.sum()))) < 0.5
-        bounds = np.cumsum([0, *nvec])
+        bounds = mask_bounds(nvec)
         for k in range(len(nvec)):
             masks[np.arange(n_observations), bounds[k] + rng.integers(0, nvec[k], n_observations)] = True
     space.seed(seed)

@@ -23,7 +23,7 @@ from gymnasium import spaces
 from sb3_contrib.common.maskable.utils import EXPECTED_METHOD_NAME, is_masking_supported
 from stable_baselines3.common.utils import is_vectorized_observation
 
-from sb3_intsac.spaces import MixedLayout, integer_space_nvec
+from sb3_intsac.spaces import MixedLayout, integer_space_nvec, mask_blocks
 
 MASK_KEY = "action_mask"  # the key of the mask in a masked observation
 OBSERVATION_KEY = "observation"  # the key of a non-Dict env's own observation
@@ -52,10 +52,8 @@ def check_mask(mask: np.ndarray, nvec: np.ndarray, where: str) -> np.ndarray:
             raise ValueError(f"action mask {where} must be boolean or 0 and 1 (True/1 feasible), got dtype "
                              f"{mask.dtype}{' with values ' + str(odd) if odd else ''}")
     mask = mask.astype(bool)
-    bounds = np.cumsum([0, *nvec])
-    for k in range(len(nvec)):
-        feasible = mask[..., bounds[k]:bounds[k + 1]].any(axis=-1)
-        if not np.all(feasible):
+    for k, block in enumerate(mask_blocks(mask, nvec)):
+        if not np.all(block.any(axis=-1)):
             raise ValueError(f"action mask {where} leaves no feasible integer in dimension {k} "
                              f"(its {nvec[k]} integers are all masked)")
     return mask

@@ -283,6 +283,30 @@ def resolve_categorical(
     return tuple(sorted(set(indices)))
 
 
+def mask_bounds(nvec: ArrayLike) -> np.ndarray:
+    """
+    Where each dimension's entries lie in a flat action mask (sb3-contrib's convention: one entry per integer of
+    each dimension, dimension after dimension): dimension ``k`` is ``mask[..., bounds[k]:bounds[k + 1]]``, and
+    integer ``a_k`` of it is entry ``bounds[k] + a_k``.
+
+    :param nvec: integers per dimension, shape ``(K,)``
+    :return: ``bounds``, shape ``(K + 1,)``, int64, from 0 to ``sum(nvec)``
+    """
+    return np.concatenate([[0], np.cumsum(np.asarray(nvec, dtype=np.int64))]).astype(np.int64)
+
+
+def mask_blocks(mask: np.ndarray, nvec: ArrayLike) -> list[np.ndarray]:
+    """
+    A flat action mask split into its dimensions (views): ``mask_blocks(mask, nvec)[k]`` has shape
+    ``(..., nvec[k])``, one entry per integer of dimension ``k`` (:func:`mask_bounds`).
+
+    :param mask: shape ``(..., sum(nvec))``
+    :param nvec: integers per dimension, shape ``(K,)``
+    """
+    bounds = mask_bounds(nvec)
+    return [mask[..., bounds[k]:bounds[k + 1]] for k in range(len(bounds) - 1)]
+
+
 def integer_box(space: spaces.Space) -> "IntegerBox":
     """
     The :class:`IntegerBox` SAC sees for a ``Discrete``, flat ``MultiDiscrete`` or flat ``MultiBinary`` space.

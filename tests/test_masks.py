@@ -405,3 +405,16 @@ def test_predict_wants_one_mask_per_observation(observations, masks, message):
     fitting = np.ones((observations, NVEC.sum()) if observations else (NVEC.sum(),), bool)
     actions, _ = model.predict(observation, action_masks=fitting)
     assert actions.shape == ((observations, 2) if observations else (2,))
+
+
+@pytest.mark.parametrize("nvec", [[3], [2, 33, 5], [4, 1, 2]])
+def test_mask_blocks_are_the_dimensions_of_a_flat_mask(nvec):
+    from sb3_intsac.spaces import mask_blocks, mask_bounds
+
+    flat = np.arange(sum(nvec))
+    bounds = mask_bounds(nvec)
+    assert bounds.tolist() == [0, *np.cumsum(nvec).tolist()] and bounds.dtype == np.int64
+    blocks = mask_blocks(np.stack([flat, -flat]), nvec)  # a batch of two
+    assert [block.shape for block in blocks] == [(2, n) for n in nvec]
+    assert np.concatenate(blocks, axis=1).tolist() == [flat.tolist(), (-flat).tolist()]
+    assert all(blocks[k][0, 0] == bounds[k] for k in range(len(nvec)))  # integer 0 of dimension k

@@ -9,6 +9,7 @@ pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (ds
 
 from sb3_intsac.envs.powergym import PowerGymEnv  # noqa: E402
 from sb3_intsac.envs.powergym.oracle import GreedyOracle, SearchTooSlow  # noqa: E402
+from sb3_intsac.spaces import mask_bounds  # noqa: E402
 
 DAY = 1  # a 13Bus test day
 
@@ -75,7 +76,7 @@ def test_the_oracle_keeps_to_the_tap_rate_limit_and_masks(data_dir):
         mask, taps = env.action_masks(), env.reg_tap_number.copy()
         action = oracle.act()
         np.testing.assert_array_equal(env.reg_tap_number, taps)  # the search left the env as it was
-        offsets = np.concatenate([[0], np.cumsum(env.nvec)[:-1]])
+        offsets = mask_bounds(env.nvec)[:-1]
         assert mask[offsets + action].all(), "the oracle chose an integer its mask forbids"
         assert np.abs(action[n_cap:n_cap + n_reg] - taps).max() <= 2
         moved += int(np.abs(action[n_cap:n_cap + n_reg] - taps).sum())
@@ -90,7 +91,7 @@ def test_the_oracle_commands_relative_moves(data_dir):
     n_cap, n_reg = env.n_cap, env.n_reg
     for _ in range(3):
         mask, action = env.action_masks(), oracle.act()
-        offsets = np.concatenate([[0], np.cumsum(env.nvec)[:-1]])
+        offsets = mask_bounds(env.nvec)[:-1]
         assert mask[offsets + action].all() and (action[n_cap:n_cap + n_reg] <= 4).all()
         env.step(action)
     assert (env.reg_tap_number < 32).any()  # it lowered the taps from 32, a move of at most 2 an hour

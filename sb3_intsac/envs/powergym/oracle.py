@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from ...spaces import mask_blocks
 from .env import PowerGymEnv
 
 #: Sweeps assumed per hour by :meth:`GreedyOracle.estimate_seconds` (measured on 13Bus: 1.6 to 1.8, the last one
@@ -113,9 +114,7 @@ class GreedyOracle:
         nvec = self.env.nvec
         if self.env.max_tap_change is None and self.env.tap_moves is None:
             return [np.arange(n) for n in nvec.tolist()]
-        mask = self.env._tap_rate_masks()
-        ends = np.cumsum(nvec)
-        return [np.flatnonzero(mask[end - n:end]) for n, end in zip(nvec.tolist(), ends.tolist())]
+        return [np.flatnonzero(block) for block in mask_blocks(self.env._tap_rate_masks(), nvec)]
 
     def start(self) -> np.ndarray:
         """The search's starting action: capacitors and taps where they stand, batteries idle."""
