@@ -71,6 +71,18 @@ class RecordActionEnv(gym.Env):
         return np.zeros(2, np.float32), 0.0, False, False, {}
 
 
+def assert_only_the_box_range_warning(check) -> None:
+    """Run ``check`` (SB3's ``check_env(env, warn=True)``) and assert that it warns of nothing but the Box's range:
+    an integer box spans the integers ``0..n_k-1``, which the integer policies map onto [-1, 1] themselves."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check()
+    others = [str(w.message) for w in caught if "symmetric and normalized Box action space" not in str(w.message)]
+    assert others == [], others
+
+
 def fake_result(out: Path, env: str, algo: str, seed: int, final: float, timesteps: int = 10) -> None:
     """A finished result file of ``benchmarks.compare`` with one evaluation, of return ``final``."""
     from benchmarks._results import FORMAT, result_path, write_atomic

@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import RecordActionEnv
+from conftest import RecordActionEnv, assert_only_the_box_range_warning
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3 import SAC
@@ -105,7 +105,7 @@ def test_box_layout_integers_first():
 def test_check_env(name):
     env = MixedToBox(RecordActionEnv(MIXED_SPACES[name]))
     gym_check_env(env, skip_render_check=True)
-    sb3_check_env(env, warn=False)
+    assert_only_the_box_range_warning(lambda: sb3_check_env(env, warn=True))
 
 
 def test_mixed_box_samples_and_contains():

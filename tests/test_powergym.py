@@ -509,9 +509,16 @@ def test_ppo_trains_on_13bus(data_dir):
 
     env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [32]}, seed=0)
+    before = [parameter.detach().clone() for parameter in model.policy.parameters()]
     model.learn(256)
-    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert model.num_timesteps == 256
+    assert any(not np.array_equal(a.numpy(), b.detach().numpy()) for a, b in zip(before, model.policy.parameters()))
+    obs = env.reset(seed=0)[0]
+    action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action)
+    # one categorical per device, over that device's integers (PPO's MultiCategorical on the MultiDiscrete space)
+    distribution = model.policy.get_distribution(model.policy.obs_to_tensor(obs)[0]).distribution
+    assert [d.probs.shape[-1] for d in distribution] == env.unwrapped.nvec.tolist()
 
 
 @pytest.mark.parametrize("kind", ["IntegerSAC", "SAC(IntegerSACPolicy)"])

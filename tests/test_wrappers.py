@@ -1,7 +1,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import RecordActionEnv
+from conftest import RecordActionEnv, assert_only_the_box_range_warning
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -26,7 +26,7 @@ WRAPPED_ENVS = {
 def test_check_env(name):
     env = WRAPPED_ENVS[name]()
     gym_check_env(env, skip_render_check=True)
-    sb3_check_env(env, warn=False)
+    assert_only_the_box_range_warning(lambda: sb3_check_env(env, warn=True))
 
 
 @pytest.mark.parametrize("space", INTEGER_SPACES, ids=str)
