@@ -1139,9 +1139,10 @@ def test_where_the_cost_goes(tmp_path):
     rows = report.parse_table(text, report.TERM_COLUMNS)
     assert [row["algorithm"] for row in rows] == ["intsac"]
     assert rows[0]["final return"] == "-8.25" and rows[0]["seeds"] == "2"
-    assert rows[0]["voltage violations (vol_reward)"] == "-2 ± 1"
+    # the std over seeds is the sample's (ddof 1): sqrt(2) for -1 and -3, sqrt(2) / 4 for -4 and -4.5
+    assert rows[0]["voltage violations (vol_reward)"] == "-2 ± 1.4"
     assert rows[0]["control (ctrl_reward)"] == "-2 ± 0"
-    assert rows[0]["power losses (the rest)"] == "-4.25 ± 0.25"
+    assert rows[0]["power losses (the rest)"] == "-4.25 ± 0.35"
 
 
 @pytest.mark.parametrize("env_id", ["PowerGym-13Bus-v0", "PowerGym-8500Node-v0"])

@@ -200,14 +200,16 @@ def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path)
 
 
 def test_env_without_entry_uses_default(tmp_path: Path):
-    # CartPole-v1 has no entry in intsac.yml, and a Discrete action space (no n_bins)
+    # MountainCar-v0 has no entry in intsac.yml (CartPole-v1 has one, for the classic benchmark), and a Discrete
+    # action space (no n_bins)
+    assert "MountainCar-v0" not in yaml.safe_load((Path(zoo.__file__).parent / "hyperparams" / "intsac.yml").read_text())
     log_folder = tmp_path / "logs"
-    result = train("intsac", "CartPole-v1", log_folder, "--n-bins", "9", n_timesteps=150)
+    result = train("intsac", "MountainCar-v0", log_folder, "--n-bins", "9", n_timesteps=150)
     assert_ok(result)
     assert "Using 'default' hyperparameters" in result.stdout
-    model = IntegerSAC.load(run_dir(log_folder, "intsac", "CartPole-v1") / "CartPole-v1.zip", device="cpu")
-    assert model.policy.nvec.tolist() == [2]
-    assert "n_bins" not in saved_config(log_folder, "intsac", "CartPole-v1")
+    model = IntegerSAC.load(run_dir(log_folder, "intsac", "MountainCar-v0") / "MountainCar-v0.zip", device="cpu")
+    assert model.policy.nvec.tolist() == [3]
+    assert "n_bins" not in saved_config(log_folder, "intsac", "MountainCar-v0")
 
 
 @pytest.mark.parametrize("flag, expected", [(["--categorical", "none"], ()), ([], (0,))])
@@ -684,8 +686,8 @@ def test_launcher_warns_when_the_budget_never_leaves_warm_up(tmp_path: Path, alg
 def test_intsac_with_vecnormalize_is_evaluated_on_an_env_wrapped_like_its_training_env(tmp_path: Path):
     """A Discrete env with VecNormalize: EvalCallback copies the statistics (it crashed before) and does not warn."""
     result = train("intsac", "CartPole-v1", tmp_path / "logs", "--eval-freq", "100", "--eval-episodes", "2",
-                   n_timesteps=300, params=["-params", "learning_starts:100", "normalize:True",
-                                            "policy_kwargs:dict(net_arch=[8])"])
+                   n_timesteps=300, params=["-params", "learning_starts:100", "normalize:True", "train_freq:1",
+                                            "gradient_steps:1", "policy_kwargs:dict(net_arch=[8])"])
     assert_ok(result)
     assert "not of the same type" not in result.stderr
     evaluations = np.load(run_dir(tmp_path / "logs", "intsac", "CartPole-v1") / "evaluations.npz")
