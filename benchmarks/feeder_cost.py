@@ -1,10 +1,12 @@
 """What a step of integer SAC costs on each PowerGym feeder, with its full observation: env steps and gradient steps,
-timed in one process in alternating rounds, and what a run of 1e5 steps at one gradient step per env step would take.
+timed in one process in alternating rounds, and what a run of 1e5 steps at one gradient step per env step would take;
+with every node's voltage (upstream's observation) and with the devices' observation (``observation="devices"``,
+docs/powergym.md).
 
 The feeders' observations differ in width (13Bus 48 numbers, 8500Node 8573), and so does the first layer of every
 network; the question is which budget fits (docs/benchmarks.md, 8500Node). Each round times, for every feeder in
-turn, ``--gradient-steps`` bare ``train()`` updates and ``--env-steps`` env steps of a uniform random policy (the
-env alone); the table gives the medians over rounds, and ratios to the first feeder::
+turn and each observation, ``--gradient-steps`` bare ``train()`` updates and ``--env-steps`` env steps of a uniform
+random policy (the env alone); the table gives the medians over rounds, and ratios to the first row::
 
     python -m benchmarks.feeder_cost --out docs/benchmarks/feeder_cost.json
 
@@ -23,14 +25,15 @@ import torch as th
 import sb3_intsac.envs.powergym  # noqa: F401  (registers the ids)
 from benchmarks._results import write_text_atomic
 from sb3_intsac import IntegerSAC
+from sb3_intsac.envs.powergym.env import OBSERVATIONS
 
 FEEDERS = ("13Bus", "34Bus", "123Bus", "8500Node")
 
 
-def make(system: str) -> gym.Env:
+def make(system: str, observation: str = "nodes") -> gym.Env:
     """The feeder's env (8500Node with its one-profile substitute load shape, as the benchmarks run it)."""
     kwargs = dict(substitute_load_shape=True) if system == "8500Node" else {}
-    return gym.make(f"PowerGym-{system}-v0", **kwargs)
+    return gym.make(f"PowerGym-{system}-v0", observation=observation, **kwargs)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -39,6 +42,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--gradient-steps", type=int, default=20, help="updates per feeder per round")
     parser.add_argument("--env-steps", type=int, default=48, help="env steps per feeder per round")
+    parser.add_argument("--observations", nargs="+", default=list(OBSERVATIONS), choices=OBSERVATIONS,
+                        help="the env's observation setting(s) to time (default: both)")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--out", type=Path, help="JSON file to write (the table goes beside it, .md)")
     args = parser.parse_args(argv)
@@ -46,43 +51,45 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--rounds, --gradient-steps and --env-steps must be at least 1")
     th.set_num_threads(1)
     models, envs = {}, {}
-    for system in args.feeders:
-        envs[system] = make(system)
-        envs[system].reset(seed=0)
-        models[system] = IntegerSAC("MlpPolicy", make(system), buffer_size=4 * args.batch_size, seed=0,
-                                    batch_size=args.batch_size, learning_starts=args.batch_size)
-        models[system].learn(args.batch_size + 1)  # fills the buffer past learning_starts: one update
-        print(f"{system}: observation {envs[system].observation_space.shape[0]} numbers, ready", flush=True)
-    gradient: dict[str, list[float]] = {system: [] for system in args.feeders}
-    stepping: dict[str, list[float]] = {system: [] for system in args.feeders}
+    keys = [(system, observation) for system in args.feeders for observation in args.observations]
+    for key in keys:
+        envs[key] = make(*key)
+        envs[key].reset(seed=0)
+        models[key] = IntegerSAC("MlpPolicy", make(*key), buffer_size=4 * args.batch_size, seed=0,
+                                 batch_size=args.batch_size, learning_starts=args.batch_size)
+        models[key].learn(args.batch_size + 1)  # fills the buffer past learning_starts: one update
+        print(f"{key[0]} ({key[1]}): observation {envs[key].observation_space.shape[0]} numbers, ready", flush=True)
+    gradient: dict[tuple[str, str], list[float]] = {key: [] for key in keys}
+    stepping: dict[tuple[str, str], list[float]] = {key: [] for key in keys}
     for round_ in range(args.rounds):
-        for system in args.feeders:
+        for key in keys:
             start = time.perf_counter()
-            models[system].train(gradient_steps=args.gradient_steps, batch_size=args.batch_size)
-            gradient[system].append((time.perf_counter() - start) / args.gradient_steps)
-            env = envs[system]
+            models[key].train(gradient_steps=args.gradient_steps, batch_size=args.batch_size)
+            gradient[key].append((time.perf_counter() - start) / args.gradient_steps)
+            env = envs[key]
             start = time.perf_counter()
             for _ in range(args.env_steps):
                 _, _, terminated, truncated, _ = env.step(env.action_space.sample())
                 if terminated or truncated:
                     env.reset()
-            stepping[system].append((time.perf_counter() - start) / args.env_steps)
+            stepping[key].append((time.perf_counter() - start) / args.env_steps)
         print(f"round {round_ + 1}/{args.rounds} done", flush=True)
-    first = args.feeders[0]
+    first = keys[0]
     rows = []
-    for system in args.feeders:
-        grad_s, env_s = float(np.median(gradient[system])), float(np.median(stepping[system]))
-        rows.append(dict(feeder=system, observation=int(envs[system].observation_space.shape[0]),
-                         actor_params=sum(p.numel() for p in models[system].actor.parameters()),
+    for key in keys:
+        grad_s, env_s = float(np.median(gradient[key])), float(np.median(stepping[key]))
+        rows.append(dict(feeder=key[0], observation_kind=key[1], observation=int(envs[key].observation_space.shape[0]),
+                         actor_params=sum(p.numel() for p in models[key].actor.parameters()),
                          gradient_step_ms=grad_s * 1e3, env_step_ms=env_s * 1e3,
                          gradient_vs_first=grad_s / float(np.median(gradient[first])),
                          run_1e5_hours=1e5 * (grad_s + env_s) / 3600))
-    lines = [f"| feeder | observation | actor params | gradient step (ms) | vs {first} | env step (ms) | "
-             "1e5 steps at UTD 1 (h) |", "|---" * 7 + "|"]
-    lines += [f"| {r['feeder']} | {r['observation']} | {r['actor_params']} | {r['gradient_step_ms']:.1f} | "
-              f"{r['gradient_vs_first']:.1f} | {r['env_step_ms']:.2f} | {r['run_1e5_hours']:.2f} |" for r in rows]
+    lines = [f"| feeder | observation | numbers | actor params | gradient step (ms) | vs {first[0]} ({first[1]}) | "
+             "env step (ms) | 1e5 steps at UTD 1 (h) |", "|---" * 8 + "|"]
+    lines += [f"| {r['feeder']} | {r['observation_kind']} | {r['observation']} | {r['actor_params']} | "
+              f"{r['gradient_step_ms']:.1f} | {r['gradient_vs_first']:.1f} | {r['env_step_ms']:.2f} | "
+              f"{r['run_1e5_hours']:.2f} |" for r in rows]
     text = (f"Integer SAC, [256, 256], batch {args.batch_size}, one PyTorch thread; medians over {args.rounds} rounds "
-            f"of {args.gradient_steps} updates and {args.env_steps} env steps per feeder (`python -m "
+            f"of {args.gradient_steps} updates and {args.env_steps} env steps per feeder and observation (`python -m "
             "benchmarks.feeder_cost`); the last column: 1e5 x (gradient step + env step), the learner's own "
             "collection cost left out.\n\n" + "\n".join(lines) + "\n")
     print(text)

@@ -185,7 +185,7 @@ def test_validation_env_draws_validation_days(data_dir):
     assert drawn <= set(range(2, 73, 4)) and len(drawn) > 5
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"continuous_battery": True, "soc_penalty": True}])
+@pytest.mark.parametrize("kwargs", [{}, {"continuous_battery": True, "soc_penalty": True}, {"observation": "devices"}])
 def test_env_checkers(data_dir, kwargs):
     from gymnasium.utils.env_checker import check_env
 
@@ -193,7 +193,7 @@ def test_env_checkers(data_dir, kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
-    if not kwargs:  # SB3 has no Tuple action spaces, so its checker is for the discrete-battery env
+    if "continuous_battery" not in kwargs:  # SB3 has no Tuple action spaces, so its checker is for the discrete-battery env
         from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
         with warnings.catch_warnings():
@@ -471,6 +471,39 @@ def test_corrected_physics_is_opt_in(data_dir):
     assert corrected.bat_kwh[0] != round(corrected.bat_kwh[0])  # B7: no kWh rounding
 
 
+@pytest.mark.parametrize("system", ["13Bus", "123Bus"])
+def test_the_devices_observation_is_the_device_buses_voltages_and_four_statistics(data_dir, system):
+    full = PowerGymEnv(system, data_dir=data_dir)
+    small = PowerGymEnv(system, data_dir=data_dir, observation="devices")
+    c = full.circuit
+    device_buses = {b for kind in c.device_buses().values() for b in kind}
+    assert None not in device_buses and len(device_buses) < len(c.bus_names)
+    nodes = small._obs_nodes
+    assert set(c.node_bus[nodes]) == device_buses  # every node of the devices' buses, no other
+    assert len(nodes) == sum(c.bus_nnodes[b] for b in device_buses) and np.all(np.diff(nodes) > 0)
+    n_devices = full.n_cap + full.n_reg + 2 * full.n_bat
+    assert small.observation_space.shape == (len(nodes) + 4 + n_devices,)
+    rng = np.random.default_rng(0)
+    full_obs, _ = full.reset(options={"load_profile": 1})
+    small_obs, _ = small.reset(options={"load_profile": 1})
+    for step in range(6):
+        voltages = full_obs[: c.num_nodes].astype(np.float64)
+        assert small_obs in small.observation_space
+        np.testing.assert_array_equal(small_obs[: len(nodes)], full_obs[nodes])
+        np.testing.assert_array_equal(small_obs[len(nodes) + 4 :], full_obs[c.num_nodes :])
+        lowest, highest, under, over = small_obs[len(nodes) : len(nodes) + 4]
+        assert lowest == pytest.approx(voltages.min()) and highest == pytest.approx(voltages.max())
+        if step:  # the reward's voltage term is the two mean violations times the number of buses
+            assert -(under + over) * len(c.bus_names) == pytest.approx(info["vol_reward"], rel=1e-5, abs=1e-6)
+        assert under >= 0 and over >= 0
+        action = rng.integers(0, full.nvec)
+        full_obs, reward, _, _, info = full.step(action)
+        small_obs, small_reward, _, _, small_info = small.step(action)
+        assert small_reward == reward and small_info == info  # the same env; only what it shows differs
+    with pytest.raises(ValueError, match="observation must be one of .*'nodes'.*'devices'.*not 'buses'"):
+        PowerGymEnv(system, data_dir=data_dir, observation="buses")
+
+
 def test_8500node_needs_its_load_shape_or_the_substitute(data_dir):
     if (data_dir / "systems" / "8500-Node" / "loadshape" / "bic_loadshape.csv").exists():
         pytest.skip("this data copy has bic_loadshape.csv")
@@ -487,6 +520,8 @@ def test_8500node_needs_its_load_shape_or_the_substitute(data_dir):
     for _ in range(3):
         obs, reward, _, _, info = env.step(rng.integers(0, u.nvec))
         assert obs in env.observation_space and info["converged"] and np.isfinite(reward)
+    small = PowerGymEnv("8500Node", data_dir=data_dir, substitute_load_shape=True, observation="devices")
+    assert small.obs_dim == 84 and small.reset(seed=0)[0] in small.observation_space  # docs/powergym.md's count
 
 
 def test_render_rgb_array(data_dir):

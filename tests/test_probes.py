@@ -17,12 +17,13 @@ def test_feeder_cost_times_each_feeder(tmp_path, data_dir, monkeypatch):
     out = tmp_path / "cost.json"
     feeder_cost.main(["--feeders", "13Bus", "34Bus", "--rounds", "1", "--gradient-steps", "2", "--env-steps", "3",
                       "--batch-size", "8", "--out", str(out)])
-    rows = {row["feeder"]: row for row in json.loads(out.read_text())["rows"]}
-    assert [rows[f]["observation"] for f in ("13Bus", "34Bus")] == [48, 107]
-    assert rows["13Bus"]["gradient_vs_first"] == 1.0 and rows["34Bus"]["gradient_step_ms"] > 0
-    assert rows["34Bus"]["run_1e5_hours"] == pytest.approx(
-        1e5 * (rows["34Bus"]["gradient_step_ms"] + rows["34Bus"]["env_step_ms"]) / 1e3 / 3600)
-    assert "| 34Bus | 107 |" in out.with_suffix(".md").read_text()
+    rows = {(row["feeder"], row["observation_kind"]): row for row in json.loads(out.read_text())["rows"]}
+    assert list(rows) == [("13Bus", "nodes"), ("13Bus", "devices"), ("34Bus", "nodes"), ("34Bus", "devices")]
+    assert [rows[key]["observation"] for key in rows] == [48, 21, 107, 34]
+    assert rows["13Bus", "nodes"]["gradient_vs_first"] == 1.0 and rows["34Bus", "nodes"]["gradient_step_ms"] > 0
+    one = rows["34Bus", "devices"]
+    assert one["run_1e5_hours"] == pytest.approx(1e5 * (one["gradient_step_ms"] + one["env_step_ms"]) / 1e3 / 3600)
+    assert "| 34Bus | nodes | 107 |" in out.with_suffix(".md").read_text()
     with pytest.raises(SystemExit):
         feeder_cost.main(["--rounds", "0"])
 

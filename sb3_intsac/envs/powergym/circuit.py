@@ -373,6 +373,21 @@ class Circuit:
         bus = c.ActiveCktElement.BusNames[terminal].split(".")[0].lower()
         return self.bus_names.index(bus) if bus in self.bus_names else None
 
+    def device_buses(self) -> dict[str, list[int | None]]:
+        """
+        Index in ``bus_names`` of each device's bus, by kind, in the action's device order.
+
+        A capacitor's bus, the bus of a regulator's second winding (the one it regulates) and a battery's (its
+        generator's) bus; None where the bus is not among ``bus_names``.
+
+        :return: ``{"cap": [...], "reg": [...], "bat": [...]}``
+        """
+        return {
+            "cap": [self.element_bus(f"Capacitor.{n}") for n in self.cap_names],
+            "reg": [self.element_bus(f"Transformer.{n}", terminal=1) for n in self.reg_names],
+            "bat": [self.element_bus(f"Generator.{n}") for n in self.bat_names],
+        }
+
     def command(self, text: str) -> None:
         self.dss.Text.Command = text
 

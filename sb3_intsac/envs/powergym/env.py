@@ -36,6 +36,12 @@ V_LOW, V_HIGH = 0.95, 1.05
 OBS_V_BOUNDS = (0.0, 10.0)
 OBS_DIS_BOUNDS = (-10.0, 10.0)
 
+#: What ``PowerGymEnv(observation=...)`` takes: every node's voltage (upstream's), or the devices' buses' with four
+#: statistics of every node's (docs/powergym.md, "The devices' observation").
+OBSERVATIONS = ("nodes", "devices")
+#: The four statistics of the ``"devices"`` observation, in order.
+VOLTAGE_STATISTICS = ("lowest voltage", "highest voltage", "mean under-voltage", "mean over-voltage")
+
 
 @dataclass(frozen=True)
 class EnvSnapshot:
@@ -209,6 +215,13 @@ class PowerGymEnv(gym.Env):
         is a move of ``-k..+k`` taps from its current tap (integer ``j`` moves ``j - k``), so the rate limit is the
         action space itself; the masks then forbid only the moves past the ends of the tap range (0..32).
         Capacitors and batteries as without it. Default None: absolute tap numbers. Not with ``max_tap_change``
+    :param observation: ``"nodes"`` (default, upstream's): every node's per-unit voltage, then the devices' states;
+        ``"devices"``: the voltages of the nodes of the buses the devices connect to (each capacitor's bus, the bus a
+        regulator regulates, each battery's; each bus once, in ``bus_names`` order), four statistics of every node's
+        voltage (:data:`VOLTAGE_STATISTICS`: the lowest and highest node voltage, and the under- and over-voltage
+        beyond 0.95 / 1.05 pu summed over the buses and divided by their number: the reward's voltage term in two
+        parts, per bus), then the devices' states as with ``"nodes"``. For the large feeders: 8500Node's 8573
+        numbers become 84 (docs/powergym.md, "The devices' observation"). The reward is the same
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}  # type: ignore[misc]
@@ -231,8 +244,12 @@ class PowerGymEnv(gym.Env):
         max_tap_change: int | None = None,
         tap_masks: bool = True,
         tap_moves: int | None = None,
+        observation: str = "nodes",
     ):
         super().__init__()
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, not {observation!r}")
+        self.observation = observation
         for name, value, top in (("max_tap_change", max_tap_change, None), ("tap_moves", tap_moves, REG_NUM_TAPS)):
             if value is not None and not (isinstance(value, (int, np.integer)) and not isinstance(value, bool)
                                           and 1 <= value <= (top or value)):
@@ -344,15 +361,26 @@ class PowerGymEnv(gym.Env):
             )
         else:
             self.action_space = spaces.MultiDiscrete(self.nvec)
-        n = c.num_nodes
+        self._obs_nodes: np.ndarray | None = None  # the nodes whose voltages the observation holds (None: all)
+        n_stats = 0
+        if self.observation == "devices":
+            buses = sorted({b for kind in c.device_buses().values() for b in kind if b is not None})
+            self._obs_nodes = np.concatenate(
+                [np.arange(c.bus_nnodes[b]) + c.bus_first_node[b] for b in buses]).astype(np.intp)
+            n_stats = len(VOLTAGE_STATISTICS)
+        n = c.num_nodes if self._obs_nodes is None else len(self._obs_nodes)
+        # the statistics: two voltages, then two mean violations, each at most the largest voltage's
+        stats_low = [OBS_V_BOUNDS[0]] * 2 + [0.0] * 2
+        stats_high = [OBS_V_BOUNDS[1]] * 4
         low = np.concatenate(
-            [np.full(n, OBS_V_BOUNDS[0]), np.zeros(self.n_cap), np.full(self.n_reg, REG_MIN_TAP),
+            [np.full(n, OBS_V_BOUNDS[0]), stats_low[:n_stats], np.zeros(self.n_cap), np.full(self.n_reg, REG_MIN_TAP),
              np.tile([0.0, OBS_DIS_BOUNDS[0]], self.n_bat)]
         ).astype(np.float32)
         high = np.concatenate(
-            [np.full(n, OBS_V_BOUNDS[1]), np.ones(self.n_cap), np.full(self.n_reg, REG_MAX_TAP),
+            [np.full(n, OBS_V_BOUNDS[1]), stats_high[:n_stats], np.ones(self.n_cap), np.full(self.n_reg, REG_MAX_TAP),
              np.tile([1.0, OBS_DIS_BOUNDS[1]], self.n_bat)]
         ).astype(np.float32)
+        n += n_stats
         # the tap ratio is computed in float64 and may round above 1.1 in float32; widen by one ulp
         high[n + self.n_cap : n + self.n_cap + self.n_reg] = np.nextafter(np.float32(REG_MAX_TAP), np.float32(2))
         low[n + self.n_cap : n + self.n_cap + self.n_reg] = np.nextafter(np.float32(REG_MIN_TAP), np.float32(0))
@@ -773,14 +801,25 @@ class PowerGymEnv(gym.Env):
         bat = np.empty(2 * self.n_bat)
         bat[0::2] = self.bat_soc
         bat[1::2] = -self.bat_actual_kw / self.bat_max_kw
-        obs = np.concatenate([voltages, self.cap_status, self.reg_tap, bat]).astype(np.float32)
+        if self._obs_nodes is None:
+            block = voltages
+        else:
+            under, over = self._violations(voltages)
+            stats = [voltages.min(), voltages.max(), under.mean(), over.mean()]
+            block = np.concatenate([voltages[self._obs_nodes], stats])
+        obs = np.concatenate([block, self.cap_status, self.reg_tap, bat]).astype(np.float32)
         np.maximum(obs, self._obs_low, out=obs)
         return np.minimum(obs, self._obs_high, out=obs)
 
-    def _voltage_reward(self, voltages: np.ndarray) -> float:
+    def _violations(self, voltages: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per bus, how far its lowest node is below 0.95 pu and its highest above 1.05 pu (0 within the band)."""
         vmax = np.maximum.reduceat(voltages, self._bus_first_node)
         vmin = np.minimum.reduceat(voltages, self._bus_first_node)
-        return float(np.sum(np.minimum(0.0, V_HIGH - vmax) + np.minimum(0.0, vmin - V_LOW)))
+        return np.maximum(0.0, V_LOW - vmin), np.maximum(0.0, vmax - V_HIGH)
+
+    def _voltage_reward(self, voltages: np.ndarray) -> float:
+        under, over = self._violations(voltages)
+        return -float(np.sum(under + over))
 
 
 def make_upstream(name: str, *, upstream_scale_parsing: bool = False, **kwargs) -> PowerGymEnv:

@@ -91,12 +91,8 @@ def feeder_layout(circuit: Circuit) -> FeederLayout:
     s = min(w / span[0], h / span[1])
     px = MARGIN + (xy[:, 0] - lo[0]) * s + (w - span[0] * s) / 2
     py = MARGIN + 30 + h - ((xy[:, 1] - lo[1]) * s + (h - span[1] * s) / 2)
-    devices = {
-        "cap": [circuit.element_bus(f"Capacitor.{n}") for n in circuit.cap_names],
-        "reg": [circuit.element_bus(f"Transformer.{n}", terminal=1) for n in circuit.reg_names],
-        "bat": [circuit.element_bus(f"Generator.{n}") for n in circuit.bat_names],
-    }
-    return FeederLayout(np.stack([px, py], axis=1), list(edges), devices, np.asarray(circuit.bus_first_node))
+    return FeederLayout(np.stack([px, py], axis=1), list(edges), circuit.device_buses(),
+                        np.asarray(circuit.bus_first_node))
 
 
 def render_feeder(state: dict[str, Any], layout: FeederLayout, system: str) -> np.ndarray:
