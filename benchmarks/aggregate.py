@@ -33,9 +33,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from benchmarks._algos import BASELINES, parse_algo
-from benchmarks._results import atomic_path, write_text_atomic
-from benchmarks.report import group_results, label, markdown_table, read_folders, seed_std
+from benchmarks.report import markdown_table
+from benchmarks.runner.algos import BASELINES, parse_algo
+from benchmarks.runner.results import atomic_path, write_text_atomic
+from benchmarks.runner.statistics import seed_std
+from benchmarks.runner.tables import group_results, label, read_folders, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 LAST_EVALUATIONS = 3  # a run's final score: the mean of its last evaluations (one evaluation swings too much)
@@ -90,7 +92,7 @@ def score_matrices(
     """
     The normalized final scores of each learner as rliable's ``runs x tasks`` matrix.
 
-    :param envs: ``{env: {algo: results sorted by seed}}`` of one preset (:func:`benchmarks.report.group_results`)
+    :param envs: ``{env: {algo: results sorted by seed}}`` of one preset (:func:`benchmarks.tables.group_results`)
     :param references: score 1 of each env
     :return: ``({algo: matrix}, {env: random's score}, {algo: the seeds used})``; tasks in the order of ``envs``;
         an algorithm that lacks a task is left out (:func:`missing_tasks`)
@@ -129,25 +131,25 @@ def missing_tasks(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str,
 
 
 def _iqm(scores: np.ndarray) -> np.ndarray:
-    from rliable import metrics
+    from rliable import metrics  # lazy: rliable comes with the extra extra
 
     return np.array([metrics.aggregate_iqm(scores)])
 
 
 def _mean(scores: np.ndarray) -> np.ndarray:
-    from rliable import metrics
+    from rliable import metrics  # lazy: rliable comes with the extra extra
 
     return np.array([metrics.aggregate_mean(scores)])
 
 
 def _iqm_ratio(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
-    from rliable import metrics
+    from rliable import metrics  # lazy: rliable comes with the extra extra
 
     return np.array([metrics.aggregate_iqm(scores_x) / metrics.aggregate_iqm(scores_y)])
 
 
 def _improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
-    from rliable import metrics
+    from rliable import metrics  # lazy: rliable comes with the extra extra
 
     return np.array([metrics.probability_of_improvement(scores_x, scores_y)])
 
@@ -163,7 +165,7 @@ def interval(score_dict: dict[str, Any], func: Any, reps: int = BOOTSTRAP_REPS,
     :param seed: of the resampling (the numbers are reproducible)
     :return: ``{name: (estimate, low, high)}``, a :data:`CONFIDENCE` interval
     """
-    from rliable import library as rly
+    from rliable import library as rly  # lazy: rliable comes with the extra extra
 
     with warnings.catch_warnings():  # rliable hands arch the RandomState that arch now calls deprecated
         warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
@@ -193,13 +195,13 @@ def aggregate(envs: dict[str, dict[str, list[dict[str, Any]]]], references: dict
     """
     Every number of the aggregate report of one preset's results.
 
-    :param envs: ``{env: {algo: results}}`` (:func:`benchmarks.report.group_results`)
+    :param envs: ``{env: {algo: results}}`` (:func:`benchmarks.tables.group_results`)
     :param references: score 1 of each env (default :data:`REFERENCE_SCORES`)
     :param reps: bootstrap resamples of every interval
     :return: ``tasks`` (per env and algorithm), ``aggregates`` (per algorithm), ``comparisons`` (per pair),
         ``profiles`` (per algorithm: taus, the fraction above each, its interval)
     """
-    from rliable import library as rly
+    from rliable import library as rly  # lazy: rliable comes with the extra extra
 
     references = REFERENCE_SCORES if references is None else references
     matrices, randoms, seeds_used = score_matrices(envs, references)
@@ -283,12 +285,10 @@ def markdown(numbers: dict[str, Any]) -> str:
 
 def plot(numbers: dict[str, Any], path: Path, title: str) -> None:
     """``aggregate.png``: the IQMs with their intervals, the performance profiles, the probabilities of improvement."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib comes with the extra extra
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from benchmarks.report import style
+    import matplotlib.pyplot as plt  # lazy: matplotlib comes with the extra extra
 
     algos = list(numbers["aggregates"])
     figure, axes = plt.subplots(1, 3, figsize=(15, 3.8))

@@ -8,7 +8,7 @@ a separate eval env every ``--eval-freq`` steps (SB3's ``EvalCallback``) and onc
 curve (timesteps, mean return, std, wall time), its full configuration, the versions and the seed go to its own
 JSON file, written atomically. Re-running the same command skips finished runs and redoes unfinished, corrupt or
 half-written ones. Every ``--checkpoint-every`` env steps (and at its end) a run saves its state
-(``benchmarks._checkpoint``: model and optimizers, replay buffer, ``VecNormalize`` statistics, random states, the
+(``benchmarks.runner.checkpoint``: model and optimizers, replay buffer, ``VecNormalize`` statistics, random states, the
 curve so far) under ``--checkpoint-dir``; re-running the command continues an unfinished run from its last
 checkpoint ("resuming ... at 180000/300000 steps"), so a killed sweep loses at most the steps since each run's last
 checkpoint, and a larger ``--timesteps`` extends finished runs from their final checkpoint. The result file records
@@ -72,408 +72,35 @@ fresh local instance) the runs are Ray tasks of one CPU each and the results com
 """
 
 import argparse
-import ast
-import contextlib
-import datetime
-import importlib.metadata
-import io
-import json
 import os
-import platform
 import re
-import signal
-import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
-from benchmarks import _checkpoint, _lifetime, _results
-from benchmarks._algos import (  # noqa: F401 (the grammar and presets, also read from here)
+import gymnasium as gym
+from gymnasium import spaces
+
+from benchmarks import report
+from benchmarks.runner import checkpoint, tables
+from benchmarks.runner.algos import (
     BASELINES,
-    BULLET_ENVS,
     EVAL_DAYS,
     POWERGYM_BASELINES,
-    POWERGYM_ENVS,
     PRESETS,
     SAC_ALGOS,
-    Algo,
-    Group,
-    Preset,
     Run,
     env_settings,
-    gumbel_rao_twin,
     is_powergym,
     parse_algo,
 )
-from benchmarks._results import InvalidResult, read_result, result_path, write_atomic
+from benchmarks.runner.bookkeeping import finish, finished_meanwhile, modified_ns, plan, steps_trained_here, unwritable_folder
+from benchmarks.runner.execute import execute_local, execute_ray
+from benchmarks.runner.results import result_path
+from benchmarks.runner.spec import checkpoint_spec, env_kwarg, given_entry
+from sb3_intsac import zoo
 from sb3_intsac.stopping import TrainingStopped
-
-ORACLE_HOURS = 3.0  # the longest search the oracle baseline may take for one run's evaluation (its estimate first)
-
-# ---------------------------------------------------------------------------------------------------------------
-# One run (executed in a worker process or a Ray task)
-
-
-def run_one(run: Run) -> dict[str, Any]:
-    """
-    Train and evaluate one run (or evaluate a baseline) and return its result.
-
-    :param run: the run's specification (see :func:`make_runs`)
-    :return: ``curve``, ``hyperparams``, ``resumed_from`` (the steps at which the run continued from a checkpoint),
-        ``wall_time`` (over all legs of a resumed run, up to the checkpoints they continued from), ``cpu_time`` (of
-        this leg), ``versions`` and ``machine``; the runner adds the rest of the result file
-    """
-    with _lifetime.worker_run():
-        return _run_one(run)
-
-
-def _run_one(run: Run) -> dict[str, Any]:
-    if _lifetime.WORKER_STOP:  # queued in the pool when the sweep was stopped
-        raise TrainingStopped(f"not started: the sweep was stopped by {_lifetime.WORKER_STOP.signal}")
-    import torch
-
-    torch.set_num_threads(1)
-    from sb3_intsac import zoo
-
-    zoo.register_algorithm()
-    zoo.import_env_packages()
-    start, cpu_start = time.time(), time.process_time()
-    label = run.label
-    resumed_from: list[int] = []
-    budgets = [run.timesteps]
-    if run.algo in BASELINES:
-        curve, hyperparams = _evaluate_baseline(run, start, label), {}
-    else:
-        claim = _checkpoint.claim(Path(run.checkpoint["run_dir"])) if run.checkpoint else contextlib.nullcontext()
-        with claim:  # no other process trains this run beside this one (RunInProgress)
-            curve, hyperparams, resumed_from, earlier, budgets = _train(run, start, label)
-        start -= earlier  # a resumed run's wall-clock time counts its earlier legs (up to their checkpoint)
-    return dict(
-        curve=curve,
-        hyperparams=hyperparams,
-        resumed_from=resumed_from,
-        extension=extension(budgets, hyperparams),
-        wall_time=time.time() - start,
-        cpu_time=time.process_time() - cpu_start,
-        versions=versions(),
-        machine=dict(platform=platform.platform(), python=platform.python_version(), cpu_count=os.cpu_count()),
-    )
-
-
-def extension(budgets: list[int], hyperparams: dict[str, Any]) -> dict[str, Any] | None:
-    """
-    What a run extended to a larger budget is, said plainly; None for a run trained to one budget.
-
-    rl_zoo3 runs a schedule (``learning_rate: lin_7.3e-4``) over the budget of ``learn``: an extended run goes on
-    with the larger budget, so at each extension its schedule jumps back up (to ``1 - steps / new budget`` of its
-    start), and its curve is not that of one run of the larger budget. Without schedules it is such a run.
-
-    :param budgets: the budget of each leg, in order
-    :param hyperparams: its recorded hyperparameters
-    :return: ``budgets``, ``schedules`` (the entry's, :func:`sb3_intsac.zoo.schedules`) and ``note``
-    """
-    if len(budgets) < 2:
-        return None
-    from sb3_intsac.zoo import schedules
-
-    steps = " then ".join(str(budget) for budget in budgets)
-    found = schedules(hyperparams)
-    if found:
-        named = ", ".join(f"{key} {value}" for key, value in found.items())
-        note = (f"extended, not one run of {budgets[-1]} steps: trained to {steps} steps, its schedules ({named}) "
-                "running over each budget in turn and jumping back up at each extension")
-    else:
-        note = f"extended: trained to {steps} steps; it has no schedule, so it is as one run of {budgets[-1]} steps"
-    return dict(budgets=budgets, schedules=found, note=note)
-
-
-def _train(
-    run: Run, start: float, label: str
-) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float, list[int]]:
-    """
-    Train one run, from its last checkpoint where there is one, and evaluate it along the way.
-
-    :return: the curve, the hyperparameters, the steps it was resumed at, the wall-clock seconds of its earlier
-        legs (0 for a run that started from step 0), and the budget of each leg (more than one for an extension)
-    """
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from benchmarks._zoo import CheckpointEvery, TermsEvalCallback
-    from sb3_intsac.stopping import StopTrainingOnRequest, stop_on_signals
-
-    curve: list[dict[str, Any]] = []
-    resumed_from: list[int] = []
-    budgets = [run.timesteps]
-    earlier = 0.0
-    checkpointing = run.checkpoint
-    with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder:
-        manager = _experiment_manager(run, log_folder)
-        with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
-            model, saved_hyperparams = manager.setup_experiment()  # type: ignore[misc]
-        hyperparams = _recorded_hyperparams(manager, saved_hyperparams)
-        eval_env = manager.create_envs(manager.n_eval_envs, eval_env=True)
-        run_dir = Path(checkpointing["run_dir"]) if checkpointing else None
-        if run_dir is not None:
-            found = _checkpoint.latest(run_dir, checkpoint_spec(run), run.timesteps,
-                                       log=lambda message: print(f"  {label}: {message}", flush=True))
-            if found is not None:
-                changed = changed_entry(found.hyperparams, hyperparams)
-                if changed:
-                    raise EntryChanged(f"the checkpoints in {run_dir} were trained with another YAML entry: {changed}; "
-                                       "delete them to train this run from step 0 with the entry it has now, or "
-                                       "use another --checkpoint-dir")
-                if found.hyperparams is None:
-                    print(f"  {label}: {found.folder} records no hyperparameters (an older version made it): "
-                          "resumed without checking them against the entry", flush=True)
-                model = _resume(model, found, eval_env)
-                curve, resumed_from = found.curve, [*found.resumed_from, found.num_timesteps]
-                budgets = list(found.budgets or [found.run["timesteps"]])
-                if budgets[-1] != run.timesteps:
-                    budgets.append(run.timesteps)
-                earlier = found.elapsed
-                start -= earlier  # the curve's wall-clock times go on from the checkpoint's
-                print(f"  {label}: resuming at {found.num_timesteps}/{run.timesteps} steps from {found.folder}",
-                      flush=True)
-
-        def save_checkpoint() -> None:
-            assert run_dir is not None
-            _checkpoint.save(run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start,
-                             hyperparams, budgets)
-
-        class Record(BaseCallback):
-            """After each evaluation: append it to the curve and print a progress line."""
-
-            def _on_step(self) -> bool:
-                evaluation = self.parent
-                curve.append(_point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start,
-                                    evaluation.terms.take()))
-                _print_point(label, curve[-1], run.timesteps)
-                return True
-
-        evaluation = TermsEvalCallback(
-            eval_env,
-            n_eval_episodes=run.eval_episodes,
-            eval_freq=max(run.eval_freq // manager.n_envs, 1),
-            log_path=os.path.join(log_folder, "evaluations"),
-            deterministic=manager.deterministic_eval,
-            callback_after_eval=Record(),
-            verbose=0,
-        )
-        evaluation.n_calls = model.num_timesteps // manager.n_envs  # a resumed run keeps its evaluation schedule
-        callbacks = [*manager.callbacks, evaluation]
-        if run_dir is not None:
-            callbacks.append(CheckpointEvery(checkpointing["every"], save_checkpoint, model.num_timesteps))
-        # SIGTERM (from the runner, which forwards its SIGTERM and Ctrl-C) ends training at the next step
-        with stop_on_signals(signal.SIGTERM, request=_lifetime.WORKER_STOP) as request:
-            if model.num_timesteps < run.timesteps:
-                model.learn(run.timesteps - model.num_timesteps, callback=[*callbacks, StopTrainingOnRequest(request)],
-                            reset_num_timesteps=not resumed_from)
-            if request:
-                where = ""
-                if run_dir is not None:
-                    save_checkpoint()
-                    where = f"; its checkpoint continues it when the same command is re-run ({run_dir})"
-                raise TrainingStopped(f"stopped by {request.signal} at {model.num_timesteps}/{run.timesteps} steps{where}")
-        if not curve or curve[-1]["timesteps"] != model.num_timesteps:
-            evaluation.eval_freq, evaluation.n_calls = 1, 0  # one more evaluation, of the final policy
-            evaluation.num_timesteps = model.num_timesteps
-            evaluation.on_step()
-        if run_dir is not None:
-            save_checkpoint()  # the final state: a later, larger --timesteps continues from here
-        model.get_env().close()
-        eval_env.close()
-    return curve, hyperparams, resumed_from, earlier, budgets
-
-
-def _experiment_manager(run: Run, log_folder: str) -> Any:
-    """The RL Zoo experiment manager that builds a run (its YAML entry, ``--params``, wrappers, envs, seed)."""
-    from benchmarks._zoo import BenchmarkExperimentManager
-
-    algo = parse_algo(run.algo)
-    config = None
-    if run.entry is not None:  # rl_zoo3's -conf: a file of {env id: entry}, in the run's own (temporary) folder
-        import yaml
-
-        config = os.path.join(log_folder, "entry.yml")
-        with open(config, "w") as file:
-            yaml.safe_dump({run.env: run.entry}, file, sort_keys=False)
-    return BenchmarkExperimentManager(
-        argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins, categorical=algo.categorical),
-        algo.zoo,
-        run.env,
-        log_folder,
-        config=config,
-        n_timesteps=run.timesteps,
-        eval_freq=-1,  # the runner's own EvalCallback, on the env rl_zoo3 builds for evaluation
-        seed=run.seed,
-        hyperparams=dict(run.params),
-        env_kwargs=dict(run.env_kwargs),
-        eval_env_kwargs=dict(run.eval_env_kwargs),
-        verbose=0,
-        update_to_data=run.update_to_data,
-        gumbel_rao_samples=algo.gumbel_rao_samples,
-    )
-
-
-def _recorded_hyperparams(manager: Any, saved_hyperparams: dict[str, Any]) -> dict[str, Any]:
-    """The hyperparameters as a result file and a checkpoint record them: rl_zoo3's, then the runner's changes."""
-    return json.loads(json.dumps({**saved_hyperparams, **manager.record}, default=str))
-
-
-def entry_hyperparams(run: Run) -> dict[str, Any]:
-    """
-    The hyperparameters a run gets now: its YAML entry (``hyperparams/*.yml``) with ``--params`` and the runner's
-    changes, as its result file and its checkpoints record them (``hyperparams``); none for a baseline.
-
-    A finished result or a checkpoint that records others was made with an entry edited since, so it is not this
-    run's (:func:`plan` refuses the result, :func:`_train` the checkpoint).
-
-    :param run: the run's specification
-    """
-    if run.algo in BASELINES:
-        return {}
-    with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder, \
-            contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3 says where it reads the entry from
-        manager = _experiment_manager(run, log_folder)
-        _, saved_hyperparams = manager.read_hyperparameters()
-    return _recorded_hyperparams(manager, saved_hyperparams)
-
-
-class EntryChanged(ValueError):
-    """A run's checkpoint was trained with other hyperparameters than its YAML entry gives now."""
-
-
-def changed_entry(recorded: dict[str, Any] | None, now: dict[str, Any]) -> str | None:
-    """
-    How the hyperparameters a result or checkpoint recorded differ from those the run gets now.
-
-    Not the entry's ``n_timesteps``: the runner's ``--timesteps`` is the budget.
-
-    :param recorded: its ``hyperparams``; None where it recorded none (made by an older version)
-    :param now: :func:`entry_hyperparams`
-    :return: the keys that differ, as ``key <recorded> (now <now>)``; None when none does, or none were recorded
-    """
-    if recorded is None:
-        return None
-    before, after = ({key: value for key, value in record.items() if key != "n_timesteps"}
-                     for record in (recorded, now))
-    return _differences(before, after, "now") or None
-
-
-def checkpoint_spec(run: Run) -> dict[str, Any]:
-    """What a run's checkpoint must match: its specification without the budget (which may grow)."""
-    return {key: value for key, value in spec_key(run).items() if key != "timesteps"}
-
-
-def _resume(model: Any, found: "_checkpoint.Checkpoint", eval_env: Any) -> Any:
-    """
-    The model of a checkpoint, on the envs rl_zoo3 built for this run, with its replay buffer, ``VecNormalize``
-    statistics and random states.
-    """
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from sb3_intsac.buffers import end_stored_episodes
-
-    env = model.get_env()
-    normalize = model.get_vec_normalize_env()  # not always the outermost wrapper: integer actions wrap it
-    if found.vecnormalize is not None:
-        if normalize is None:
-            raise _checkpoint.InvalidCheckpoint(f"{found.folder}: has VecNormalize statistics, the run has none")
-        # The statistics go into the run's own VecNormalize; its settings are the entry's (checked against the
-        # checkpoint's hyperparameters before this)
-        saved = VecNormalize.load(str(found.vecnormalize), normalize.venv)
-        normalize.obs_rms, normalize.ret_rms = saved.obs_rms, saved.ret_rms
-    elif normalize is not None:
-        raise _checkpoint.InvalidCheckpoint(f"{found.folder}: has no VecNormalize statistics, the run normalizes")
-    resumed = type(model).load(found.model, env=env, device=model.device)
-    if found.replay_buffer is not None:
-        resumed.load_replay_buffer(found.replay_buffer)
-        end_stored_episodes(resumed.replay_buffer)  # learn() starts a new episode: no n-step return runs across
-    _checkpoint.restore_rng_states(found.rng_states(), resumed.get_env(), eval_env)
-    resumed._last_obs = None  # learn() starts a new episode (the one in flight at the checkpoint is not saved)
-    return resumed
-
-
-def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any]]:
-    import gymnasium as gym
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.evaluation import evaluate_policy
-
-    from benchmarks._zoo import EpisodeTerms
-
-    env_kwargs = dict(run.eval_env_kwargs)
-    if run.algo == "dss":
-        env_kwargs["dss_control"] = True
-    eval_env = make_vec_env(run.env, n_envs=1, seed=run.seed, env_kwargs=env_kwargs)
-    if run.algo == "oracle":
-        from sb3_intsac.envs.powergym.oracle import GreedyOracle
-
-        trial = gym.make(run.env, **env_kwargs).unwrapped  # times a few steps without drawing from eval_env's days
-        trial.reset()
-        seconds = GreedyOracle(trial).estimate_seconds(run.eval_episodes, limit_s=ORACLE_HOURS * 3600)
-        trial.close()
-        print(f"  {label}: searching {run.eval_episodes} days, about {seconds / 60:.0f} min", flush=True)
-        policy: Any = GreedyOracle(eval_env.envs[0].unwrapped)
-    else:
-        policy = RandomPolicy(eval_env.action_space, run.seed)  # with dss_control the env ignores the action
-    terms = EpisodeTerms()
-    returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run.eval_episodes, return_episode_rewards=True,
-                                 callback=terms)
-    eval_env.close()
-    point = _point(0, returns, start, terms.take())
-    _print_point(label, point, 0)
-    return [point]
-
-
-class RandomPolicy:
-    """
-    Uniform random actions, with the ``predict()`` of an SB3 model (for ``evaluate_policy``).
-
-    :param action_space: the (vectorized env's) action space
-    :param seed: seed of the action space's sampler
-    """
-
-    def __init__(self, action_space, seed: int) -> None:
-        self.action_space = action_space
-        self.action_space.seed(seed)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
-        """One uniform action per env of the batch ``observation``; the state is passed through."""
-        import numpy as np
-
-        return np.stack([self.action_space.sample() for _ in range(len(observation))]), state
-
-
-def _point(timesteps: int, returns: Iterable[float], start: float, terms: dict[str, float]) -> dict[str, Any]:
-    import numpy as np
-
-    returns = [float(value) for value in returns]
-    return dict(timesteps=int(timesteps), mean=float(np.mean(returns)), std=float(np.std(returns)),
-                wall=time.time() - start, returns=returns, terms=terms)
-
-
-def _print_point(label: str, point: dict[str, Any], timesteps: int) -> None:
-    budget = f"{point['timesteps']}/{timesteps} steps" if timesteps else "evaluation"
-    print(f"  {label}: {budget}, return {point['mean']:.2f} +- {point['std']:.2f} ({point['wall']:.0f} s)", flush=True)
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python and of the packages a run depends on (those installed)."""
-    found = {"python": platform.python_version()}
-    for package in ("sb3-intsac", "stable-baselines3", "rl_zoo3", "torch", "gymnasium", "numpy", "dss-python",
-                    "pybullet", "pybullet_envs_gymnasium", "ray"):
-        try:
-            found[package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            pass
-    return found
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# The sweep
 
 
 def make_runs(args: argparse.Namespace) -> list[Run]:
@@ -523,32 +150,8 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
     return runs
 
 
-def given_entry(path: Path, env_id: str) -> dict[str, Any]:
-    """
-    The YAML entry of ``env_id`` in an ``--entry`` file (``{env id: entry}``, the launcher's ``-conf`` format).
-
-    :raise ValueError: a file that cannot be read, is no such mapping, or has no entry for the env
-    """
-    import yaml
-
-    try:
-        entries = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ValueError(f"--entry {path}: cannot read it ({error})") from error
-    if not isinstance(entries, dict) or not all(isinstance(entry, dict) for entry in entries.values()):
-        raise ValueError(f"--entry {path}: not a YAML mapping of env ids to entries (what benchmarks.tune writes)")
-    if env_id not in entries:
-        raise ValueError(f"--entry {path} has no entry for {env_id} (it has {', '.join(map(str, entries)) or 'none'})")
-    return json.loads(json.dumps(entries[env_id]))  # as a result file records it
-
-
 def _check_runs(runs: list[Run]) -> None:
     """Every env is registered and every algorithm fits its env's action space, before anything starts."""
-    import gymnasium as gym
-    from gymnasium import spaces
-
-    from sb3_intsac import zoo
-
     zoo.import_env_packages()
     zoo.register_algorithm()
     action_spaces: dict[str, spaces.Space] = {}
@@ -585,207 +188,6 @@ def _check_runs(runs: list[Run]) -> None:
                              f"{re.sub(r'-d[0-9]+', '', algo)!r})")
 
 
-def spec_key(run: Run | dict[str, Any]) -> dict[str, Any]:
-    """
-    The part of a run's specification that must match for a finished result to count: not the preset's name,
-    nor where its checkpoints go.
-
-    :param run: a run, or the ``run`` entry of a result file
-    """
-    entries = run.as_dict() if isinstance(run, Run) else run
-    # no ``params`` / ``entry`` is the same as none given (result files written before them have no such key)
-    return {key: value for key, value in entries.items()
-            if key not in ("preset", "checkpoint") and not (key in ("params", "entry") and not value)}
-
-
-def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
-    """
-    Which runs are left to do.
-
-    A finished run with a smaller budget and otherwise the same specification is to do as well: it is extended
-    (continued from its last checkpoint, where there is one).
-
-    :param runs: every run of the sweep
-    :param results_dir: the sweep's folder
-    :return: the runs to do and the number already finished
-    :raise ValueError: a finished result was made with another specification (another budget, say), or with other
-        hyperparameters than the run's YAML entry gives now (:func:`entry_hyperparams`)
-    """
-    todo, done, mismatched = [], 0, []
-    entries: dict[str, dict[str, Any]] = {}  # the seeds of a learner share its entry
-    for run in runs:
-        path = result_path(results_dir, run.env, run.algo, run.seed)
-        if not path.exists():
-            todo.append(run)
-            continue
-        try:
-            result = read_result(path)
-        except InvalidResult as error:
-            print(f"invalid result, redoing the run: {error}", flush=True)
-            todo.append(run)
-            continue
-        old, new = json.loads(json.dumps(spec_key(result["run"]))), json.loads(json.dumps(spec_key(run)))
-        if run.algo not in BASELINES and {**old, "timesteps": None} == {**new, "timesteps": None}:
-            entry = json.dumps({**new, "seed": None, "timesteps": None}, sort_keys=True)
-            if entry not in entries:
-                entries[entry] = entry_hyperparams(run)
-            changed = changed_entry(result.get("hyperparams"), entries[entry])
-            if changed:
-                mismatched.append(f"  {path}: made with another YAML entry (commit {result.get('git_commit')}): "
-                                  f"{changed}")
-                continue
-        if old == new:
-            done += 1
-        elif ({**old, "timesteps": None} == {**new, "timesteps": None} and old["timesteps"] < new["timesteps"]
-              and run.algo not in BASELINES):
-            found = extension([old["timesteps"], new["timesteps"]], result.get("hyperparams") or {})
-            caveat = f" ({found['note']})" if found and found["schedules"] else ""
-            print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps{caveat}", flush=True)
-            todo.append(run)
-        else:
-            mismatched.append(f"  {path}: {_differences(spec_key(result['run']), spec_key(run), 'asked')}")
-    if mismatched:
-        raise ValueError("finished runs were made with other settings; use another --out, or delete them to redo "
-                         "them:\n" + "\n".join(mismatched))
-    return todo, done
-
-
-def _differences(before: dict[str, Any], after: dict[str, Any], word: str) -> str:
-    """The keys on which two records differ, as ``key <before> (<word> <after>)``."""
-    keys = sorted(set(before) | set(after))
-    return ", ".join(f"{key} {before.get(key)!r} ({word} {after.get(key)!r})" for key in keys
-                     if before.get(key) != after.get(key))
-
-
-def finish(run: Run, output: dict[str, Any], results_dir: Path, command: list[str]) -> Path:
-    """
-    Write one finished run's result file (atomically).
-
-    :param run: the run's specification
-    :param output: what :func:`run_one` returned
-    :param results_dir: the sweep's folder
-    :param command: the command line of the sweep
-    :return: the file's path
-    """
-    path = result_path(results_dir, run.env, run.algo, run.seed)
-    write_atomic(path, dict(
-        format=_results.FORMAT,
-        status="done",
-        preset=run.preset,
-        run=run.as_dict(),
-        **output,
-        command=command,
-        git_commit=_git_commit(),
-        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    ))
-    return path
-
-
-def _git_commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
-Outcome = tuple[Run, dict[str, Any] | None, BaseException | None]
-
-
-def execute_local(todo: list[Run], workers: int) -> Iterator[Outcome]:
-    """
-    Run ``todo`` on a local pool of ``workers`` fresh processes (one torch thread each).
-
-    :param todo: the runs
-    :param workers: the pool's size
-    :return: ``(run, output, None)``, or ``(run, None, error)`` for a run that raised, as the runs finish
-    """
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    from benchmarks.compare import run_one as task  # by module name, also when this file runs as __main__
-
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    # a worker ends with the runner: a killed runner leaves no run training on (the re-run would train it twice)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_lifetime.start_worker,
-                               initargs=(os.getpid(),))
-    stopping: list[str] = []
-
-    def stop(signum: int, frame: Any) -> None:
-        """SIGTERM or Ctrl-C: each run in progress saves its checkpoint and ends; no other run starts."""
-        name = signal.Signals(signum).name
-        if not stopping:
-            print(f"{name}: stopping; each run in progress saves its checkpoint and ends (again: at once)",
-                  file=sys.stderr, flush=True)
-        stopping.append(name)
-        for child in multiprocessing.active_children():
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(child.pid, signal.SIGTERM)  # type: ignore[arg-type]
-
-    import threading
-
-    previous = ({signum: signal.signal(signum, stop) for signum in (signal.SIGTERM, signal.SIGINT)}
-                if threading.current_thread() is threading.main_thread() else {})  # handlers: main thread only
-    try:
-        pending = {pool.submit(task, run): run for run in todo}
-        while pending:
-            finished, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
-            if stopping:
-                for future in pending:
-                    future.cancel()  # those not started
-            for future in finished:
-                run = pending.pop(future)
-                if future.cancelled():
-                    yield run, None, TrainingStopped(f"not started: the sweep was stopped by {stopping[0]}")
-                    continue
-                error = future.exception()
-                yield run, None if error else future.result(), error
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def execute_ray(todo: list[Run], address: str, workers: int) -> Iterator[Outcome]:
-    """
-    Run ``todo`` as Ray tasks of one CPU each; the results come back to this process.
-
-    :param todo: the runs
-    :param address: a Ray cluster's address, ``auto``, or ``local`` (a fresh local instance of ``workers`` CPUs)
-    :param workers: CPUs of the local instance (ignored for a cluster)
-    :return: ``(run, output, None)``, or ``(run, None, error)`` for a run that raised, as the runs finish
-    """
-    try:
-        import ray
-    except ImportError as error:
-        raise SystemExit('error: --ray-address needs Ray: pip install "sb3-intsac[ray]"') from error
-    import benchmarks
-    from benchmarks.compare import run_one
-
-    env_vars = {"OMP_NUM_THREADS": "1"}
-    if "SB3_INTSAC_POWERGYM_DATA" in os.environ:
-        env_vars["SB3_INTSAC_POWERGYM_DATA"] = os.environ["SB3_INTSAC_POWERGYM_DATA"]
-    # Ship the benchmark code with the tasks: the nodes need sb3-intsac installed, not this checkout
-    ray.cloudpickle.register_pickle_by_value(benchmarks)
-    init = dict(num_cpus=workers, include_dashboard=False) if address == "local" else dict(address=address)
-    ray.init(**init, runtime_env={"env_vars": env_vars}, log_to_driver=True)
-    try:
-        task = ray.remote(num_cpus=1)(run_one)
-        pending = {task.remote(run): run for run in todo}
-        while pending:
-            finished, _ = ray.wait(list(pending), num_returns=1)
-            for ref in finished:
-                run = pending.pop(ref)
-                try:
-                    yield run, ray.get(ref), None
-                except ray.exceptions.RayError as error:
-                    yield run, None, error
-    finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        ray.shutdown()
-
-
 def sweep(args: argparse.Namespace, command: list[str]) -> int:
     """
     Run every unfinished run of the command line, write its result, show progress; then the report.
@@ -804,10 +206,10 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     for run in todo:
         run.checkpoint = None if not args.checkpoint_every else dict(
             every=args.checkpoint_every,
-            run_dir=str(_checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
+            run_dir=str(checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
     print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
           f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
-    stamps = {run.label: _stamp(result_path(args.out, run.env, run.algo, run.seed)) for run in todo}
+    stamps = {run.label: modified_ns(result_path(args.out, run.env, run.algo, run.seed)) for run in todo}
     failed = busy = 0
     steps_left, steps_done = sum(steps_trained_here(run) for run in todo), 0
     if todo:
@@ -817,7 +219,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
         start = time.time()
         for count, (run, output, error) in enumerate(execute(), 1):
             steps_left -= steps_trained_here(run)
-            if isinstance(error, _checkpoint.RunInProgress):  # not ours to run: neither done nor failed
+            if isinstance(error, checkpoint.RunInProgress):  # not ours to run: neither done nor failed
                 busy += 1
                 print(f"[{count}/{len(todo)}] {run.label}: skipped: {error}", flush=True)
                 continue
@@ -845,9 +247,7 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     if busy:
         print(f"{busy} runs left to the other processes that are training them; re-run the command after they "
               "end to include them", flush=True)
-    from benchmarks import report
-
-    if (failed or busy) and not report.read_folders([args.out])[0]:  # nothing finished yet: no report to write
+    if (failed or busy) and not tables.read_folders([args.out])[0]:  # nothing finished yet: no report to write
         print(f"no finished result in {args.out} yet: no report", flush=True)
         return failed
     table = report.write_report(args.out)
@@ -855,82 +255,10 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     return failed
 
 
-def _stamp(path: Path) -> int | None:
-    """A file's modification time (ns), None where there is none: whether it was written since."""
-    try:
-        return path.stat().st_mtime_ns
-    except FileNotFoundError:
-        return None
-
-
-def finished_meanwhile(run: Run, results_dir: Path, stamp: int | None) -> bool:
-    """
-    Whether another process wrote this run's finished result since the sweep planned it (``stamp``, its file's
-    :func:`_stamp` then): two runners on one folder, the other one first. Its file is then kept, not replaced.
-    """
-    path = result_path(results_dir, run.env, run.algo, run.seed)
-    if _stamp(path) == stamp:
-        return False
-    try:
-        result = read_result(path)
-    except InvalidResult:  # gone again, or half written: this run's result replaces it
-        return False
-    return json.loads(json.dumps(spec_key(result["run"]))) == json.loads(json.dumps(spec_key(run)))
-
-
-def steps_trained_here(run: Run, output: dict[str, Any] | None = None) -> int:
-    """
-    The env steps that ``run`` trains in this process: the progress lines' ETA counts work in these.
-
-    :param run: the run
-    :param output: its result (:func:`run_one`), or None for a run still to do (counted as trained from step 0,
-        though it may resume from a checkpoint)
-    :return: 0 for a baseline; else the run's budget less the step its last leg resumed at
-    """
-    if run.algo in BASELINES:
-        return 0
-    resumed_from = output["resumed_from"] if output else []
-    return run.timesteps - (resumed_from[-1] if resumed_from else 0)
-
-
 def _duration(seconds: float) -> str:
     minutes, seconds = divmod(int(seconds), 60)
     hours, minutes = divmod(minutes, 60)
     return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{seconds:02d}s"
-
-
-def unwritable_folder(folder: Path) -> str | None:
-    """
-    Why results could not be written into ``folder`` (created if missing), or None when they can.
-
-    :param folder: a results or checkpoint folder
-    :return: the problem in words, or None
-    """
-    if folder.exists() and not folder.is_dir():
-        return f"{folder} is a file, not a folder"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as error:
-        return f"cannot write into {folder}: {error.strerror or error}"
-    return None
-
-
-def env_kwarg(text: str) -> tuple[str, Any]:
-    """
-    One ``--env-kwargs`` or ``--params`` item: ``KEY=VALUE`` with VALUE a Python literal (``2``, ``True``, ``None``,
-    ``'fit'``, ``[0, 1]``); a VALUE that is no literal is kept as a string (``load_profiles=fit``).
-
-    :raise argparse.ArgumentTypeError: without ``=`` or with a KEY that is not a Python identifier
-    """
-    key, equals, value = text.partition("=")
-    if not equals or not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with KEY a keyword argument name, got {text!r}")
-    try:
-        return key, ast.literal_eval(value)
-    except (ValueError, SyntaxError):
-        return key, value
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -965,12 +293,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "per trial) instead of hyperparams/<algo>.yml; one learning algorithm; put such runs "
                              "in their own --out folder")
     parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
-    parser.add_argument("--checkpoint-every", type=int, default=_checkpoint.DEFAULT_EVERY, metavar="N",
+    parser.add_argument("--checkpoint-every", type=int, default=checkpoint.DEFAULT_EVERY, metavar="N",
                         help="save each run's state every N env steps, and at its end, so that re-running the "
-                             f"command continues it (default {_checkpoint.DEFAULT_EVERY}; 0: no checkpoints)")
-    parser.add_argument("--checkpoint-dir", type=Path, default=_checkpoint.default_checkpoint_dir(),
+                             f"command continues it (default {checkpoint.DEFAULT_EVERY}; 0: no checkpoints)")
+    parser.add_argument("--checkpoint-dir", type=Path, default=checkpoint.default_checkpoint_dir(),
                         help="where checkpoints go (default: the user cache, "
-                             f"{_checkpoint.default_checkpoint_dir()})")
+                             f"{checkpoint.default_checkpoint_dir()})")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: cores)")
     parser.add_argument("--ray-address", help="run on Ray: a cluster address, 'auto', or 'local'")
     args = parser.parse_args(argv)

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from benchmarks._results import read_results, result_path, write_atomic
+from benchmarks.runner.results import read_results, result_path, write_atomic
 
 
 def published(result: dict[str, Any], dest: Path, home: Path, root: Path) -> dict[str, Any]:

@@ -41,43 +41,30 @@ taken.
 import argparse
 import csv
 import sys
-from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchmarks._algos import BASELINES, PRESETS, critic_input_twin, gumbel_rao_twin, parse_algo
-from benchmarks._results import atomic_path, read_results, result_path, write_text_atomic
+from benchmarks.runner.algos import BASELINES, critic_input_twin, gumbel_rao_twin, parse_algo
+from benchmarks.runner.results import atomic_path, write_text_atomic
+from benchmarks.runner.statistics import (
+    BOOTSTRAP_SAMPLES,
+    bootstrap_ci,
+    curve_area,
+    extended_with_schedules,
+    final_returns,
+    interquartile_mean,
+    mean_curve,
+    normalized_ci,
+    seed_std,
+)
+from benchmarks.runner.tables import group_results, label, read_folders, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
-STYLE = {  # algorithm: (colour, line style)
-    "sac": ("tab:blue", "-"),
-    "intsac-d9": ("tab:orange", "-"),
-    "intsac-d17": ("tab:green", "-"),
-    "intsac": ("tab:green", "-"),
-    "tqc": ("tab:purple", "--"),
-    "inttqc": ("tab:purple", "-"),
-    "inttqc-d17": ("tab:purple", "-"),
-    "crossq": ("tab:brown", "--"),
-    "intcrossq": ("tab:brown", "-"),
-    "intcrossq-d17": ("tab:brown", "-"),
-    "intsac-ord": ("tab:green", "-"),
-    "intsac-cat": ("tab:olive", "-"),
-    "ppo": ("tab:red", "-"),
-    "dqn": ("tab:pink", "-"),
-    "random": ("tab:gray", "--"),
-    "dss": ("black", ":"),
-    "oracle": ("tab:purple", "-."),
-}
-LABELS = {"sac": "SAC (continuous)", "random": "uniform random", "dss": "OpenDSS controllers",
-          "oracle": "oracle (search, sees the hour ahead)", "ppo": "PPO", "dqn": "DQN",
-          "intsac": "integer SAC", "tqc": "TQC (continuous)", "inttqc": "integer TQC", "crossq": "CrossQ (continuous)",
-          "intcrossq": "integer CrossQ"}
 COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
            "wall-clock per run")
-BOOTSTRAP_SAMPLES = 10_000
 NORMALIZED_COLUMNS = ("env", "algorithm", "seeds", "final return", "normalized score [95% CI]")
 AUC_COLUMNS = ("env", "algorithm", "steps", "seeds", "mean return over training", "vs", "ratio or difference [95% CI]")
 TERM_COLUMNS = ("env", "algorithm", "seeds", "final return", "voltage violations (vol_reward)",
@@ -87,99 +74,8 @@ TIME_COLUMNS = ("env", "algorithm", "target", "target return", "seeds that reach
                 "median wall-clock")
 
 
-def label(algo: str) -> str:
-    """The legend's name of a benchmark algorithm, e.g. ``integer SAC d17, Gumbel-Rao R=8`` for ``intsac-d17-gr8``."""
-    if algo in LABELS:
-        return LABELS[algo]
-    try:
-        parsed = parse_algo(algo)
-    except ValueError:  # a folder of some other runner: its own name
-        return algo
-    name = LABELS.get(parsed.zoo or algo, algo) + (f" d{parsed.n_bins}" if parsed.n_bins else "")
-    name += f", Gumbel-Rao R={parsed.gumbel_rao_samples}" if parsed.gumbel_rao_samples else ""
-    return name + ("" if parsed.categorical is None else ", categorical" if parsed.categorical else ", ordinal")
-
-
-def style(algo: str) -> tuple[str | None, str]:
-    """``(colour, line style)`` of an algorithm: a Gumbel-Rao variant has its STGS twin's colour, dash-dotted."""
-    twin = gumbel_rao_twin(algo)
-    if twin is not None:
-        return STYLE.get(twin[0], (None, "-"))[0], "-."
-    return STYLE.get(algo, (None, "-"))
-
-
 # ---------------------------------------------------------------------------------------------------------------
 # Statistics
-
-
-def final_returns(group: list[dict[str, Any]]) -> np.ndarray:
-    """The return of the last evaluation of each run of ``group``."""
-    return np.array([result["curve"][-1]["mean"] for result in group], dtype=float)
-
-
-def seed_std(values: np.ndarray) -> float:
-    """The standard deviation over seeds, ``ddof=1`` (the sample's, not the population's); 0 for one seed."""
-    values = np.asarray(values, dtype=float)
-    return float(values.std(ddof=1)) if values.size > 1 else 0.0
-
-
-def extended_with_schedules(result: dict[str, Any]) -> bool:
-    """Whether a run was extended to a larger budget with schedules, so is not one run of its budget
-    (:func:`benchmarks.compare.extension`)."""
-    return bool((result.get("extension") or {}).get("schedules"))
-
-
-def curve_area(result: dict[str, Any]) -> float:
-    """
-    The area under a run's learning curve, per env step: the trapezoid integral of the evaluation returns from
-    the first evaluation to the last, divided by the steps between them (the mean return over training, which a
-    slow start lowers even when the final return catches up). A run evaluated once has its one return.
-    """
-    steps = np.array([point["timesteps"] for point in result["curve"]], dtype=float)
-    means = np.array([point["mean"] for point in result["curve"]], dtype=float)
-    if len(steps) < 2 or steps[-1] == steps[0]:
-        return float(means[-1])
-    return float(np.sum((means[1:] + means[:-1]) / 2 * np.diff(steps)) / (steps[-1] - steps[0]))
-
-
-def interquartile_mean(values: np.ndarray) -> float:
-    """
-    Mean of the middle half: ``floor(n / 4)`` values cut from each end (``scipy.stats.trim_mean(values, 0.25)``).
-
-    With fewer than 4 values nothing is cut: it is the mean.
-    """
-    values = np.sort(np.asarray(values, dtype=float))
-    cut = len(values) // 4
-    return float(values[cut:len(values) - cut].mean())
-
-
-def bootstrap_ci(
-    a: np.ndarray, b: np.ndarray, statistic: str, n_samples: int = BOOTSTRAP_SAMPLES, seed: int = 0
-) -> tuple[float, float, float]:
-    """
-    ``mean(a) / mean(b)`` or ``mean(a) - mean(b)`` with a 95% percentile bootstrap interval.
-
-    The seeds of ``a`` and of ``b`` are resampled with replacement, independently.
-
-    :param a: final returns of integer SAC, one per seed
-    :param b: final returns of the baseline, one per seed
-    :param statistic: ``"ratio"`` or ``"difference"``
-    :param n_samples: bootstrap resamples
-    :param seed: seed of the resampling (the report is reproducible)
-    :return: ``(estimate, low, high)``
-    """
-    rng = np.random.default_rng(seed)
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    a_means = rng.choice(a, size=(n_samples, len(a))).mean(axis=1)
-    b_means = rng.choice(b, size=(n_samples, len(b))).mean(axis=1)
-    if statistic == "ratio":
-        estimate, samples = a.mean() / b.mean(), a_means / b_means
-    elif statistic == "difference":
-        estimate, samples = a.mean() - b.mean(), a_means - b_means
-    else:
-        raise ValueError(f"statistic must be 'ratio' or 'difference', got {statistic!r}")
-    low, high = np.percentile(samples, [2.5, 97.5])
-    return float(estimate), float(low), float(high)
 
 
 def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str, str] | None:
@@ -214,54 +110,6 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
 # Grouping
 
 
-def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, list[dict[str, Any]]]]]:
-    """``{preset: {env: {algo: [results sorted by seed]}}}``; envs in the preset's order, algorithms in :data:`STYLE`'s."""
-    grouped: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
-    for result in sorted(results, key=lambda r: r["run"]["seed"]):
-        run = result["run"]
-        grouped[result.get("preset", "results")][run["env"]][run["algo"]].append(result)
-    order = list(STYLE)
-
-    def algo_key(item: tuple[str, Any]) -> tuple[int, str]:  # a Gumbel-Rao variant right after its twin
-        twin = (gumbel_rao_twin(item[0]) or (item[0],))[0]
-        return (order.index(twin) if twin in order else len(order), item[0])
-
-    def env_key(preset: str) -> Callable[[tuple[str, Any]], tuple[int, str]]:
-        known = [env for group in PRESETS[preset].groups for env in group.envs] if preset in PRESETS else []
-        return lambda item: (known.index(item[0]) if item[0] in known else len(known), item[0])
-
-    return {preset: {env: dict(sorted(algos.items(), key=algo_key))
-                     for env, algos in sorted(envs.items(), key=env_key(preset))}
-            for preset, envs in grouped.items()}
-
-
-def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """
-    Mean over seeds of the evaluation return, and the half-width of its 95% confidence interval.
-
-    Runs evaluated at the same steps are averaged point by point; otherwise each curve is interpolated onto the
-    steps of the first run, up to the shortest run's last step. The interval is Student's t over seeds,
-    ``t(0.975, n - 1) * std(ddof=1) / sqrt(n)`` (wider than a bootstrap's over a few seeds, as it should be); one
-    seed has none (0).
-
-    :return: ``(timesteps, mean, half-width)``
-    """
-    curves = [(np.array([p["timesteps"] for p in r["curve"]], float), np.array([p["mean"] for p in r["curve"]]))
-              for r in group]
-    steps = curves[0][0]
-    if not all(len(x) == len(steps) and np.array_equal(x, steps) for x, _ in curves):
-        steps = steps[steps <= min(x[-1] for x, _ in curves)]
-        values = np.array([np.interp(steps, x, y) for x, y in curves])
-    else:
-        values = np.array([y for _, y in curves])
-    if len(values) < 2:
-        return steps, values.mean(axis=0), np.zeros(len(steps))
-    from scipy import stats
-
-    half_width = stats.t.ppf(0.975, len(values) - 1) * values.std(axis=0, ddof=1) / np.sqrt(len(values))
-    return steps, values.mean(axis=0), half_width
-
-
 # ---------------------------------------------------------------------------------------------------------------
 # Outputs
 
@@ -277,10 +125,10 @@ def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: st
         ``dss``, lower is better), on an axis zoomed to the learners and the references near 1 (those beyond it named
         in the legend with their value); only the envs with ``dss`` results
     """
-    import matplotlib
+    import matplotlib  # lazy: matplotlib comes with the extra extra
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib comes with the extra extra
 
     if relative:
         envs = {env: algos for env, algos in envs.items() if "dss" in algos}
@@ -401,25 +249,6 @@ def _median_or_never(values: list[float | None]) -> float | None:
     return None if None in middle else (middle[0] + middle[1]) / 2  # type: ignore[operator]
 
 
-def normalized_ci(values: np.ndarray, floor: np.ndarray, ceiling: np.ndarray, n_samples: int = BOOTSTRAP_SAMPLES,
-                  seed: int = 0) -> tuple[float, float, float]:
-    """
-    The normalized score ``(mean(values) - mean(floor)) / (mean(ceiling) - mean(floor))`` with a 95% percentile
-    bootstrap interval, the three groups' seeds resampled independently.
-
-    :param values: final returns of the algorithm, one per seed
-    :param floor: final returns of the score-0 reference (uniform random), one per seed
-    :param ceiling: final returns of the score-1 reference (the oracle), one per seed
-    :return: ``(estimate, low, high)``
-    """
-    rng = np.random.default_rng(seed)
-    groups = [np.asarray(group, dtype=float) for group in (values, floor, ceiling)]
-    means = [rng.choice(group, size=(n_samples, len(group))).mean(axis=1) for group in groups]
-    estimate = (groups[0].mean() - groups[1].mean()) / (groups[2].mean() - groups[1].mean())
-    low, high = np.percentile((means[0] - means[1]) / (means[2] - means[1]), [2.5, 97.5])
-    return float(estimate), float(low), float(high)
-
-
 def normalized_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
     """The rows of the normalized-score table (:data:`NORMALIZED_COLUMNS`): for an env with ``random`` and
     ``oracle`` results, every other algorithm's final return on the scale 0 = random, 1 = oracle."""
@@ -533,31 +362,6 @@ def write_csv(results: list[dict[str, Any]], path: Path) -> None:
             for point in result["curve"]:
                 writer.writerow([result.get("preset", ""), run["env"], run["algo"], run["seed"], point["timesteps"],
                                  repr(point["mean"]), repr(point["std"]), f"{point['wall']:.2f}"])
-
-
-def read_folders(results_dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], list[str]]:
-    """
-    The valid result files of several results folders, read as one.
-
-    :param results_dirs: folders ``benchmarks.compare`` wrote
-    :return: the results and one message per invalid file (:func:`benchmarks._results.read_results`)
-    :raise ValueError: when two folders hold the same run (env, algorithm, seed), naming both files
-    """
-    results, problems = [], []
-    where: dict[tuple[str, str, int], Path] = {}
-    for results_dir in results_dirs:
-        found, invalid = read_results(results_dir)
-        problems += invalid
-        for result in found:
-            run = result["run"]
-            key = (run["env"], run["algo"], run["seed"])
-            path = result_path(results_dir, *key)
-            if key in where:
-                raise ValueError(f"{where[key]} and {path} are the same run ({key[0]} {key[1]} seed {key[2]}): "
-                                 "report the folders apart, or move one of the two out")
-            where[key] = path
-            results.append(result)
-    return results, problems
 
 
 def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) -> str:

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks import report
-from benchmarks._results import write_text_atomic
+from benchmarks.runner import statistics, tables
+from benchmarks.runner.results import write_text_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = Path("docs") / "benchmarks"  # the committed results folders, relative to the project's root
@@ -64,15 +65,15 @@ CLAIMS = [
       for name in ("Reacher", "Hopper", "HalfCheetah", "Walker2D") for grid in ("d17", "d9")),
     Claim("PowerGym 13Bus, finite-horizon entries", "PowerGym-13Bus-v0", "intsac", "ppo",
           ("powergym-13bus-rescore/test-intsac-finite", "powergym-13bus-finite-1e5"),
-          "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps", ("powergym-tuned-1e5",)),
+          "powergym.md#13bus", ("powergym-tuned-1e5",)),
     Claim("PowerGym 34Bus, first-study entries", "PowerGym-34Bus-v0", "intsac", "ppo", ("powergym-tuned-1e5",),
-          "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps"),
+          "powergym.md#34bus"),
     Claim("PowerGym 123Bus, finite-horizon entries", "PowerGym-123Bus-v0", "intsac", "ppo", ("powergym-tuned-1e5",),
-          "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps"),
+          "powergym.md#123bus"),
     Claim("PowerGym 8500Node, untuned entries", "PowerGym-8500Node-v0", "intsac", "ppo", ("powergym-8500-2e4",),
-          "../benchmarks.md#powergym-at-the-reference-budget-fair-tuning-then-1e5-steps"),
+          "powergym.md#8500node-at-2e4-steps"),
     Claim("Pendulum, d17", "Pendulum-v1", "intsac-d17", "sac", ("family",),
-          "../benchmarks.md#the-sac-family-integer-sac-tqc-and-crossq-pendulum-d17-and-powergym-13bus-5-seeds"),
+          "sac-family.md"),
 ]
 COLUMNS = ("task", "budget", "seeds", "integer", "baseline", "integer's final return", "baseline's",
            "integer vs baseline [95% CI]", "verdict", "normalized: 0 random, 1 oracle [95% CI]")
@@ -99,7 +100,7 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
         folder = root / RESULTS / name
         wanted = (*REFERENCES, *((claim.algo, claim.baseline) if name in claim.folders else ()))
         found: dict[str, list[dict]] = {}
-        for result in report.read_folders([folder])[0] if folder.is_dir() else []:
+        for result in tables.read_folders([folder])[0] if folder.is_dir() else []:
             if result["run"]["env"] == claim.env and result["run"]["algo"] in wanted:
                 found.setdefault(result["run"]["algo"], []).append(result)
         groups = {**found, **groups}
@@ -110,9 +111,9 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
         seeds = f"{len(mine)} / {len(theirs)}"
         return dict(zip(COLUMNS, (task, "", seeds, f"`{claim.algo}`", f"`{claim.baseline}`", "", "", "",
                                   "not measured yet (fewer than 2 seeds)", "")))
-    a, b = report.final_returns(mine), report.final_returns(theirs)
+    a, b = statistics.final_returns(mine), statistics.final_returns(theirs)
     statistic = "ratio" if b.mean() > 0 else "difference"
-    estimate, low, high = report.bootstrap_ci(a, b, statistic)
+    estimate, low, high = statistics.bootstrap_ci(a, b, statistic)
     neutral = 1.0 if statistic == "ratio" else 0.0
     verdict = "**ahead**" if low > neutral else "**behind**" if high < neutral else "tied"
     if statistic == "ratio":
@@ -121,20 +122,20 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
         versus = f"{estimate:+.3g} [{low:+.3g}, {high:+.3g}]"
     return dict(zip(COLUMNS, (
         task, _steps(mine), f"{len(mine)} / {len(theirs)}", f"`{claim.algo}`", f"`{claim.baseline}`",
-        f"{a.mean():.4g} ± {report.seed_std(a):.3g}", f"{b.mean():.4g} ± {report.seed_std(b):.3g}", versus, verdict,
+        f"{a.mean():.4g} ± {statistics.seed_std(a):.3g}", f"{b.mean():.4g} ± {statistics.seed_std(b):.3g}", versus, verdict,
         normalized(groups, claim))))
 
 
 def normalized(groups: dict[str, list[dict]], claim: Claim) -> str:
     """The normalized scores of the integer algorithm, its baseline and ``dss`` (0 = uniform random, 1 = the oracle,
-    :func:`benchmarks.report.normalized_ci`), or ``""`` without both references."""
+    :func:`benchmarks.statistics.normalized_ci`), or ``""`` without both references."""
     if not groups.get("random") or not groups.get("oracle"):
         return ""
-    floor, ceiling = report.final_returns(groups["random"]), report.final_returns(groups["oracle"])
+    floor, ceiling = statistics.final_returns(groups["random"]), statistics.final_returns(groups["oracle"])
     cells = []
     for algo in (claim.algo, claim.baseline, "dss"):
         if groups.get(algo):
-            estimate, low, high = report.normalized_ci(report.final_returns(groups[algo]), floor, ceiling)
+            estimate, low, high = statistics.normalized_ci(statistics.final_returns(groups[algo]), floor, ceiling)
             cells.append(f"{algo} {estimate:.2f} [{low:.2f}, {high:.2f}]")
     return "; ".join(cells)
 

@@ -20,7 +20,7 @@ writes them from the studies' journals without running a trial.
 ``--discount-range LOW HIGH`` searches the discount over ``[LOW, HIGH]`` in every study (the launcher's option of
 the same name) instead of rl_zoo3's 0.97..0.9999, which is made for long episodes: with 24-step PowerGym days a
 discount near 1 makes the critic's target mostly the value of later days, which no action changes
-(docs/benchmarks.md, "Why integer SAC loses on 123Bus"). Give such a study its own ``--storage-dir``.
+(docs/benchmarks/powergym-notes.md, "Why integer SAC loses on 123Bus"). Give such a study its own ``--storage-dir``.
 
 ``--params KEY=VALUE ...`` fixes keys in every trial of every study (the launcher's ``-params``, as
 ``benchmarks.compare --params``), for every algorithm alike, and the written entries carry them: ``--params
@@ -44,10 +44,18 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from benchmarks._algos import env_settings, is_powergym
-from benchmarks._lifetime import preexec_exit_with_parent
-from benchmarks._results import atomic_path, write_text_atomic
-from benchmarks.compare import env_kwarg
+import optuna
+import pandas as pd
+import yaml
+from optuna.trial import TrialState
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
+
+from benchmarks.runner.algos import env_settings, is_powergym
+from benchmarks.runner.lifetime import preexec_exit_with_parent
+from benchmarks.runner.results import atomic_path, write_text_atomic
+from benchmarks.runner.spec import env_kwarg
+from sb3_intsac.family import HYPERPARAMS_DIR
+from sb3_intsac.zoo import HyperparameterError, register_algorithm, select_entry
 
 DEFAULT_STORAGE_DIR = Path("logs") / "tuning"
 
@@ -60,7 +68,7 @@ def study_name(env_id: str, algo: str) -> str:
 def env_kwargs_arguments(env_id: str) -> list[str]:
     """
     The launcher's env arguments of a trial: those of a ``benchmarks.compare --eval-days validation`` run
-    (:func:`benchmarks._algos.env_settings`), so PowerGym trains on the fit days and is scored on validation days.
+    (:func:`benchmarks.runner.algos.env_settings`), so PowerGym trains on the fit days and is scored on validation days.
     """
     if not is_powergym(env_id):
         return []
@@ -105,8 +113,6 @@ def check_study_params(study: Any, name: str, params: list[tuple[str, Any]]) -> 
 
 
 def _open_study(storage_path: Path, name: str):
-    import optuna
-
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(storage_path)))
     return optuna.load_study(study_name=name, storage=storage), storage
 
@@ -120,8 +126,6 @@ def fail_stale_trials(storage_path: Path, name: str) -> int:
 
     :return: how many were marked
     """
-    from optuna.trial import TrialState
-
     if not storage_path.exists():
         return 0
     try:
@@ -136,8 +140,6 @@ def fail_stale_trials(storage_path: Path, name: str) -> int:
 
 def trials_table(storage_path: Path, name: str) -> list[dict[str, Any]]:
     """Every finished trial of a study: number, state, value (the last evaluation's mean return), params, minutes."""
-    from optuna.trial import TrialState
-
     study, _ = _open_study(storage_path, name)
     rows = []
     for trial in study.get_trials(states=(TrialState.COMPLETE, TrialState.PRUNED)):
@@ -193,13 +195,9 @@ def launcher_budget(env_id: str, algo: str) -> float:
 
     :raises ValueError: the file has no entry for the env, or the entry no ``n_timesteps``
     """
-    import yaml
-
-    from sb3_intsac.zoo import HYPERPARAMS_DIR, HyperparameterError, _select_entry
-
     path = HYPERPARAMS_DIR / f"{algo}.yml"
     try:
-        _, entry = _select_entry(yaml.safe_load(path.read_text()), env_id, is_atari=False)
+        _, entry = select_entry(yaml.safe_load(path.read_text()), env_id, is_atari=False)
         return float(entry["n_timesteps"])
     except (HyperparameterError, KeyError) as error:
         raise ValueError(f"{path}: no n_timesteps for {env_id} ({error})") from error
@@ -218,10 +216,6 @@ def tuned_entry(storage_path: Path, name: str, env_id: str, algo: str, params: l
     :param trial: the trial's number, or None for the best
     :raises ValueError: when the study has no such complete trial, or ran with other ``--params``
     """
-    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
-
-    from sb3_intsac.zoo import register_algorithm
-
     register_algorithm()
     study, _ = _open_study(storage_path, name)
     chosen = _complete_trial(study, storage_path, name, trial)
@@ -249,8 +243,6 @@ def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str
 
     :param trial: the trial's number, or None for the best
     """
-    import yaml
-
     study, _ = _open_study(storage_path, name)
     chosen = _complete_trial(study, storage_path, name, trial)
     ranked = ranked_trials(study)
@@ -271,8 +263,6 @@ def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     Write ``<out>/<name>.csv`` and the entries of the ``top`` best complete trials (:func:`write_entry`);
     return the study's summary.
     """
-    import pandas as pd
-
     rows = trials_table(storage_path, name)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / f"{name}.csv") as temporary:

@@ -27,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._results import atomic_path, read_results, write_text_atomic
-from benchmarks.report import BOOTSTRAP_SAMPLES, bootstrap_ci, curve_area, final_returns, markdown_table, seed_std
+from benchmarks.report import markdown_table
+from benchmarks.runner.results import atomic_path, read_results, write_text_atomic
+from benchmarks.runner.statistics import BOOTSTRAP_SAMPLES, bootstrap_ci, curve_area, final_returns, seed_std
 
 # Groups of results: {env: {algo: {variant label: [results by seed]}}}
 Grouped = dict[str, dict[str, dict[str, list[dict[str, Any]]]]]

@@ -51,10 +51,10 @@ from sb3_intsac.wrappers import (
 SelfIntegerAlgorithm = TypeVar("SelfIntegerAlgorithm", bound="IntegerActionsMixin")
 
 # Fraction of the maximum entropy sum_k log(n_k) used as SAC's target entropy with ent_coef="auto".
-# Chosen by the sweep in docs/method.md (benchmarks/entropy_sweep.py).
+# Chosen by the sweep in docs/method.md (benchmarks/probes/entropy_sweep.py).
 DEFAULT_TARGET_ENTROPY_FRACTION = 0.1
 # Initial value of the temperature with ent_coef="auto" (SB3's is 1.0): a categorical policy whose rewards are of
-# order 1 stays near uniform for thousands of steps from 1.0. Chosen by benchmarks/identity.py (docs/method.md,
+# order 1 stays near uniform for thousands of steps from 1.0. Chosen by benchmarks/probes/identity.py (docs/method.md,
 # "the temperature's start"); "auto_1.0" gives SB3's start.
 DEFAULT_INITIAL_ENT_COEF = 0.1
 

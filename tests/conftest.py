@@ -85,7 +85,7 @@ def assert_only_the_box_range_warning(check) -> None:
 
 def fake_result(out: Path, env: str, algo: str, seed: int, final: float, timesteps: int = 10) -> None:
     """A finished result file of ``benchmarks.compare`` with one evaluation, of return ``final``."""
-    from benchmarks._results import FORMAT, result_path, write_atomic
+    from benchmarks.runner.results import FORMAT, result_path, write_atomic
 
     run = dict(env=env, algo=algo, seed=seed, timesteps=timesteps, eval_freq=timesteps, eval_episodes=1)
     write_atomic(result_path(out, env, algo, seed), dict(

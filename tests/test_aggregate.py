@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("rliable")
 
 from benchmarks import aggregate  # noqa: E402
-from benchmarks._results import FORMAT, result_path, write_atomic  # noqa: E402
+from benchmarks.runner.results import FORMAT, result_path, write_atomic  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 REPS = 200  # bootstrap resamples: enough for the checks, far fewer than the command's default
@@ -50,7 +50,7 @@ def write_campaign(out: Path) -> None:
 
 def test_aggregate_numbers(tmp_path):
     write_campaign(tmp_path)
-    from benchmarks.report import group_results, read_folders
+    from benchmarks.runner.tables import group_results, read_folders
 
     envs = group_results(read_folders([tmp_path])[0])["bullet"]
     numbers = aggregate.aggregate(envs, REFERENCES, reps=REPS)

@@ -26,9 +26,14 @@ import yaml
 from conftest import fake_result
 
 from benchmarks import compare, report
-from benchmarks._results import FORMAT, InvalidResult, read_result, result_path, write_atomic
-from benchmarks._zoo import BenchmarkExperimentManager, scaled_update_schedule
-from sb3_intsac import zoo
+from benchmarks.runner import statistics, tables
+from benchmarks.runner.algos import parse_algo
+from benchmarks.runner.bookkeeping import finish, steps_trained_here
+from benchmarks.runner.results import FORMAT, InvalidResult, read_result, result_path, write_atomic
+from benchmarks.runner.spec import checkpoint_spec, entry_hyperparams, spec_key
+from benchmarks.runner.train import run_one
+from benchmarks.runner.zoo import BenchmarkExperimentManager, experiment_manager, scaled_update_schedule
+from sb3_intsac import samplers, zoo
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = ["--timesteps", "200", "--eval-freq", "100", "--eval-episodes", "2"]
@@ -263,7 +268,7 @@ def test_a_stopped_sweep_saves_each_runs_checkpoint_and_starts_no_other(tmp_path
     """timeout, Slurm, docker stop send SIGTERM to the runner; a terminal's Ctrl-C sends SIGINT to its group."""
     import threading
 
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
 
     out = tmp_path / "stopped"
     args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "2", "--workers", "1", "--timesteps",
@@ -293,8 +298,8 @@ def test_a_stopped_sweep_saves_each_runs_checkpoint_and_starts_no_other(tmp_path
     assert "seed 0: stopped by SIGTERM at" in text and "its checkpoint continues it" in text
     assert "seed 1: not started: the sweep was stopped" in text
     assert "re-run the same command" in text and "no report" in text and "error:" not in text
-    spec = compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0])
-    saved = _checkpoint.checkpoints(_checkpoint.run_checkpoint_dir(tmp_path / "stopped-checkpoints", spec))
+    spec = checkpoint_spec(compare.make_runs(compare.parse_args(args))[0])
+    saved = ckpt.checkpoints(ckpt.run_checkpoint_dir(tmp_path / "stopped-checkpoints", spec))
     assert len(saved) == 1 and 200 <= int(saved[0].name.removeprefix("step_")) < 100000
     assert not result_path(out, "Pendulum-v1", "intsac-d9", 0).exists()
     assert not result_path(out, "Pendulum-v1", "intsac-d9", 1).exists()
@@ -303,25 +308,25 @@ def test_a_stopped_sweep_saves_each_runs_checkpoint_and_starts_no_other(tmp_path
 def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path, data_dir):
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
 
     out = tmp_path / "killed"
     args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", "--timesteps", "400",
             "--eval-freq", "200", "--eval-episodes", "2", "--checkpoint-every", "200"]
-    spec = compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0])
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "killed-checkpoints", spec)
+    spec = checkpoint_spec(compare.make_runs(compare.parse_args(args))[0])
+    run_dir = ckpt.run_checkpoint_dir(tmp_path / "killed-checkpoints", spec)
     runner = subprocess.Popen(compare_command(out, *args), cwd=REPO, env=environment(data_dir),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + TIMEOUT
     try:
-        while not _checkpoint.checkpoints(run_dir) and time.time() < deadline and runner.poll() is None:
+        while not ckpt.checkpoints(run_dir) and time.time() < deadline and runner.poll() is None:
             time.sleep(0.05)
     finally:
         os.killpg(runner.pid, signal.SIGKILL)  # the runner and its worker, mid-run
         runner.wait()
     result_file = result_path(out, "Pendulum-v1", "intsac-d9", 0)
-    assert _checkpoint.checkpoints(run_dir) and not result_file.exists(), "killed after a checkpoint, before the end"
-    saved = int(_checkpoint.checkpoints(run_dir)[0].name.removeprefix("step_"))
+    assert ckpt.checkpoints(run_dir) and not result_file.exists(), "killed after a checkpoint, before the end"
+    saved = int(ckpt.checkpoints(run_dir)[0].name.removeprefix("step_"))
 
     result = run_compare(out, data_dir, *args)
     assert_ok(result)
@@ -329,7 +334,7 @@ def test_a_killed_run_continues_from_its_checkpoint_and_can_be_extended(tmp_path
     data = read_result(result_file)
     assert data["resumed_from"] == [saved] and data["extension"] is None  # resumed within its budget
     assert [point["timesteps"] for point in data["curve"]] == [200, 400]  # no evaluation lost or repeated
-    final = _checkpoint.checkpoints(run_dir)[0]
+    final = ckpt.checkpoints(run_dir)[0]
     assert final.name == "step_400"
     model_data, params, _ = load_from_zip_file(final / "model.zip")
     assert model_data["num_timesteps"] == 400
@@ -357,7 +362,7 @@ def test_an_extended_run_with_a_schedule_says_it_is_not_one_run_of_its_budget(tm
     to ``1 - steps / new budget`` of its start, so the run is marked as an extension, in its file and the table."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
 
     out = tmp_path / "scheduled"
     args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", "--timesteps", "300",
@@ -375,9 +380,9 @@ def test_an_extended_run_with_a_schedule_says_it_is_not_one_run_of_its_budget(tm
     assert "(extended)" in (out / "table.md").read_text()
     # what the note says: at step 400 the rate is that of 1 - 400/600 of the start (the last leg's schedule), where
     # the first leg ended near 0 (1 - 300/300)
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "scheduled-checkpoints",
-                                             compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0]))
-    (checkpoint,) = [c for c in _checkpoint.checkpoints(run_dir) if c.name == "step_500"] or [None]
+    run_dir = ckpt.run_checkpoint_dir(tmp_path / "scheduled-checkpoints",
+                                             checkpoint_spec(compare.make_runs(compare.parse_args(args))[0]))
+    (checkpoint,) = [c for c in ckpt.checkpoints(run_dir) if c.name == "step_500"] or [None]
     assert checkpoint is not None
     model_data, params, _ = load_from_zip_file(checkpoint / "model.zip")
     rate = params["actor.optimizer"]["param_groups"][0]["lr"]
@@ -386,17 +391,17 @@ def test_an_extended_run_with_a_schedule_says_it_is_not_one_run_of_its_budget(tm
 
 def test_a_normalizing_run_of_integer_actions_resumes_with_its_statistics(tmp_path, powergym_data_env):
     """The run's VecNormalize sits under the integer-action wrapper; a resumed run goes on with its statistics."""
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
 
     out = tmp_path / "normalized"
     args = ["--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac", "--seeds", "1",
             "--workers", "1", *TINY, "--checkpoint-every", "100", "--params", "normalize=True"]
     assert_ok(run_compare(out, powergym_data_env, *args))
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "normalized-checkpoints",
-                                             compare.checkpoint_spec(compare.make_runs(compare.parse_args(args))[0]))
+    run_dir = ckpt.run_checkpoint_dir(tmp_path / "normalized-checkpoints",
+                                             checkpoint_spec(compare.make_runs(compare.parse_args(args))[0]))
 
     def observations_counted() -> float:
-        with open(_checkpoint.checkpoints(run_dir)[0] / "vecnormalize.pkl", "rb") as file:
+        with open(ckpt.checkpoints(run_dir)[0] / "vecnormalize.pkl", "rb") as file:
             return pickle.load(file).obs_rms.count
 
     assert 200 <= observations_counted() < 215  # one per step, and one per reset (24-step episodes)
@@ -409,7 +414,7 @@ def test_a_normalizing_run_of_integer_actions_resumes_with_its_statistics(tmp_pa
 
 def test_a_result_or_checkpoint_of_another_yaml_entry_is_not_taken_for_this_run(tmp_path, data_dir):
     """After an edit to hyperparams/*.yml a finished run is not counted as done, nor its checkpoint resumed."""
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
 
     out = tmp_path / "entry"
     args = ["--envs", "Pendulum-v1", "--algos", "intsac-d9", "--seeds", "1", "--workers", "1", *TINY,
@@ -418,7 +423,7 @@ def test_a_result_or_checkpoint_of_another_yaml_entry_is_not_taken_for_this_run(
     run = compare.make_runs(compare.parse_args(args))[0]
     result_file = result_path(out, "Pendulum-v1", "intsac-d9", 0)
     data = read_result(result_file)
-    entry = compare.entry_hyperparams(run)
+    entry = entry_hyperparams(run)
     assert data["hyperparams"] == entry and entry["learning_rate"] == 0.001  # what the run recorded, read again
     # The run as if it had been made when the entry said another learning rate
     write_atomic(result_file, {**data, "hyperparams": {**entry, "learning_rate": 0.5}})
@@ -427,8 +432,8 @@ def test_a_result_or_checkpoint_of_another_yaml_entry_is_not_taken_for_this_run(
     assert "learning_rate 0.5 (now 0.001)" in result.stderr
     # Its checkpoint: not resumed, the run fails and says why (the checkpoints are kept)
     result_file.unlink()
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "entry-checkpoints", compare.checkpoint_spec(run))
-    state_file = _checkpoint.checkpoints(run_dir)[0] / _checkpoint.STATE_FILE
+    run_dir = ckpt.run_checkpoint_dir(tmp_path / "entry-checkpoints", checkpoint_spec(run))
+    state_file = ckpt.checkpoints(run_dir)[0] / ckpt.STATE_FILE
     state = json.loads(state_file.read_text())
     assert state["hyperparams"] == entry
     state_file.write_text(json.dumps({**state, "hyperparams": {**entry, "learning_rate": 0.5}}))
@@ -446,14 +451,14 @@ def test_a_result_or_checkpoint_of_another_yaml_entry_is_not_taken_for_this_run(
 def test_progress_counts_the_steps_a_run_trains_in_this_process(algo, resumed_from, trained):
     args = ["--envs", "Pendulum-v1", "--algos", algo, "--seeds", "1", "--timesteps", "600"]
     run = compare.make_runs(compare.parse_args(args))[0]
-    assert compare.steps_trained_here(run, dict(resumed_from=resumed_from)) == trained
-    assert compare.steps_trained_here(run) == (0 if algo == "random" else 600)  # still to do: all of its budget
+    assert steps_trained_here(run, dict(resumed_from=resumed_from)) == trained
+    assert steps_trained_here(run) == (0 if algo == "random" else 600)  # still to do: all of its budget
 
 
 HOLD = """
 import sys
 from pathlib import Path
-from benchmarks._checkpoint import claim
+from benchmarks.runner.checkpoint import claim
 with claim(Path(sys.argv[1])):
     print("held", flush=True)
     sys.stdin.read()
@@ -462,25 +467,25 @@ with claim(Path(sys.argv[1])):
 
 def test_a_run_being_trained_is_left_to_its_process(tmp_path, data_dir):
     """Two runners on one checkpoint folder never train the same run side by side; a killed holder frees it."""
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
 
     out = tmp_path / "busy"
     args = ["--envs", "Pendulum-v1", "--algos", "random", "intsac-d9", "--seeds", "1", "--workers", "1", *TINY]
     [run] = [run for run in compare.make_runs(compare.parse_args(args)) if run.algo == "intsac-d9"]
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "busy-checkpoints", compare.checkpoint_spec(run))
+    run_dir = ckpt.run_checkpoint_dir(tmp_path / "busy-checkpoints", checkpoint_spec(run))
     holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run_dir)], cwd=REPO, stdin=subprocess.PIPE,
                               stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
-        with pytest.raises(_checkpoint.RunInProgress, match=f"pid {holder.pid}"):
-            with _checkpoint.claim(run_dir):
+        with pytest.raises(ckpt.RunInProgress, match=f"pid {holder.pid}"):
+            with ckpt.claim(run_dir):
                 pass
         result = run_compare(out, data_dir, *args)
         assert_ok(result)  # neither done nor failed: left to the holder
         assert f"skipped: another process (pid {holder.pid}) is training this run" in result.stdout
         assert "1 runs left to the other processes" in result.stdout
         assert not result_path(out, "Pendulum-v1", "intsac-d9", 0).exists()
-        assert not _checkpoint.checkpoints(run_dir)
+        assert not ckpt.checkpoints(run_dir)
     finally:
         holder.kill()  # a SIGKILL: the kernel releases its lock
         holder.wait()
@@ -497,9 +502,9 @@ def test_a_run_finished_meanwhile_by_another_runner_keeps_its_result(tmp_path, m
 
     def other_runner_first(todo, workers):
         for run in todo:
-            output = compare.run_one(run)
+            output = run_one(run)
             if run.seed == 1:  # the other runner writes this run's result while this one evaluates it too
-                compare.finish(run, output, out, ["the other runner"])
+                finish(run, output, out, ["the other runner"])
             yield run, output, None
 
     monkeypatch.setattr(compare, "execute_local", other_runner_first)
@@ -512,7 +517,7 @@ def test_a_run_finished_meanwhile_by_another_runner_keeps_its_result(tmp_path, m
 def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     from stable_baselines3.common.env_util import make_vec_env
 
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
     from sb3_intsac import Discretize, IntegerSAC
 
     env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
@@ -522,42 +527,42 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path):
     run_dir = tmp_path / "run"
     for steps in (20, 40, 60):
         model.learn(20, reset_num_timesteps=False)
-        _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0, {}, [100])
-    assert [p.name for p in _checkpoint.checkpoints(run_dir)] == ["step_60", "step_40"]  # the two newest are kept
+        ckpt.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [dict(timesteps=steps)], [], 1.0, {}, [100])
+    assert [p.name for p in ckpt.checkpoints(run_dir)] == ["step_60", "step_40"]  # the two newest are kept
     (run_dir / ".step_80.half-written").mkdir()  # a checkpoint whose writer was killed is never read
     messages: list[str] = []
-    found = _checkpoint.latest(run_dir, run, 100, log=messages.append)
+    found = ckpt.latest(run_dir, run, 100, log=messages.append)
     assert found is not None and found.num_timesteps == 60 and not messages
 
     model_file = run_dir / "step_60" / "model.zip"
     model_file.write_bytes(model_file.read_bytes()[:100])
-    found = _checkpoint.latest(run_dir, run, 100, log=messages.append)
+    found = ckpt.latest(run_dir, run, 100, log=messages.append)
     assert found is not None and found.num_timesteps == 40
     assert "model.zip is corrupt" in messages[0]
-    (run_dir / "step_40" / _checkpoint.STATE_FILE).write_text('{"files": ')
+    (run_dir / "step_40" / ckpt.STATE_FILE).write_text('{"files": ')
     messages.clear()
-    assert _checkpoint.latest(run_dir, run, 100, log=messages.append) is None
+    assert ckpt.latest(run_dir, run, 100, log=messages.append) is None
     assert "no readable state.json" in messages[1] and "starts from step 0" in messages[-1]
     # Another run's checkpoint, or one past the budget, is not used either
-    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0, {}, [100])
+    ckpt.save(run_dir, model, eval_env, {**run, "timesteps": 100}, [], [], 1.0, {}, [100])
     messages.clear()
-    assert _checkpoint.latest(run_dir, {**run, "seed": 1}, 100, log=messages.append) is None
+    assert ckpt.latest(run_dir, {**run, "seed": 1}, 100, log=messages.append) is None
     assert "made for another run" in messages[0]
     messages.clear()
-    assert _checkpoint.latest(run_dir, run, 50, log=messages.append) is None
+    assert ckpt.latest(run_dir, run, 50, log=messages.append) is None
     assert "past this run's budget of 50 steps" in messages[0]
     # but the final checkpoint of a run of that budget is used even past it (train_freq 9 ends 10000 at 10008)
     model.learn(5, reset_num_timesteps=False)
-    _checkpoint.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0, {},
+    ckpt.save(run_dir, model, eval_env, {**run, "timesteps": model.num_timesteps - 3}, [], [], 1.0, {},
                      [model.num_timesteps - 3])
-    found = _checkpoint.latest(run_dir, run, model.num_timesteps - 3, log=messages.append)
+    found = ckpt.latest(run_dir, run, model.num_timesteps - 3, log=messages.append)
     assert found is not None and found.num_timesteps == model.num_timesteps
 
 
 def test_a_smaller_budget_beside_an_extended_run_keeps_its_own_checkpoints_and_clears_a_killed_write(tmp_path):
     from stable_baselines3.common.env_util import make_vec_env
 
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
     from sb3_intsac import Discretize, IntegerSAC
 
     env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
@@ -569,11 +574,11 @@ def test_a_smaller_budget_beside_an_extended_run_keeps_its_own_checkpoints_and_c
     (run_dir / ".step_30.killed").mkdir()  # a writer killed mid-write
     for steps in (20, 40, 60):
         model.learn(20, reset_num_timesteps=False)
-        _checkpoint.save(run_dir, model, env, run, [dict(timesteps=steps)], [], 1.0, {}, [100])
+        ckpt.save(run_dir, model, env, run, [dict(timesteps=steps)], [], 1.0, {}, [100])
         assert not (run_dir / ".step_30.killed").exists()
-    assert [p.name for p in _checkpoint.checkpoints(run_dir)] == ["step_500", "step_400", "step_60", "step_40"]
+    assert [p.name for p in ckpt.checkpoints(run_dir)] == ["step_500", "step_400", "step_60", "step_40"]
     assert not [p.name for p in run_dir.iterdir() if p.name.startswith(".")]
-    found = _checkpoint.latest(run_dir, {k: v for k, v in run.items() if k != "timesteps"}, 100, log=print)
+    found = ckpt.latest(run_dir, {k: v for k, v in run.items() if k != "timesteps"}, 100, log=print)
     assert found is not None and found.num_timesteps == 60
 
 
@@ -581,44 +586,44 @@ def test_a_smaller_budget_beside_an_extended_run_keeps_its_own_checkpoints_and_c
 def test_a_checkpoint_others_could_have_written_is_not_read(tmp_path):
     from stable_baselines3.common.env_util import make_vec_env
 
-    from benchmarks import _checkpoint
+    from benchmarks.runner import checkpoint as ckpt
     from sb3_intsac import Discretize, IntegerSAC
 
     env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
     model = IntegerSAC("MlpPolicy", env, learning_starts=10, policy_kwargs=dict(net_arch=[16]), seed=0)
     spec = dict(env="Pendulum-v1", algo="intsac-d5", seed=0, eval_freq=10, eval_episodes=1)
-    run_dir = _checkpoint.run_checkpoint_dir(tmp_path / "shared", spec)
+    run_dir = ckpt.run_checkpoint_dir(tmp_path / "shared", spec)
     model.learn(20)
-    folder = _checkpoint.save(run_dir, model, env, {**spec, "timesteps": 100}, [], [], 1.0, {}, [100])
+    folder = ckpt.save(run_dir, model, env, {**spec, "timesteps": 100}, [], [], 1.0, {}, [100])
     # created private: the run's folders 0700, its files 0600
     for path in (run_dir.parent.parent, run_dir.parent, run_dir, folder):
         assert path.stat().st_mode & 0o777 == 0o700, path
     assert {path.stat().st_mode & 0o777 for path in folder.iterdir()} == {0o600}
-    assert _checkpoint.latest(run_dir, spec, 100, log=print) is not None
+    assert ckpt.latest(run_dir, spec, 100, log=print) is not None
 
     messages: list[str] = []
     for path, mode in ((run_dir.parent, 0o777), (folder / "rng.pkl", 0o666)):
         os.chmod(path, mode)
         messages.clear()
-        assert _checkpoint.latest(run_dir, spec, 100, log=messages.append) is None
+        assert ckpt.latest(run_dir, spec, 100, log=messages.append) is None
         assert f"{path} belongs to user id {os.getuid()} with mode {oct(mode)}" in messages[0]
         assert "it is not read" in messages[0] and "starts from step 0" in messages[-1]
         os.chmod(path, 0o700 if path.is_dir() else 0o600)
     if os.getuid() == 0:  # as root a file can be given to another user
         os.chown(folder / "replay_buffer.pkl", 12345, -1)
         messages.clear()
-        assert _checkpoint.latest(run_dir, spec, 100, log=messages.append) is None
+        assert ckpt.latest(run_dir, spec, 100, log=messages.append) is None
         assert "belongs to user id 12345" in messages[0]
 
 
 def critic_probe(tmp_path: Path, data_dir: Path, env_id: str, algo: str,
                  *compare_args: str) -> tuple[dict, subprocess.CompletedProcess]:
-    """A tiny ``benchmarks.compare`` run of ``algo`` (seed 0), then ``benchmarks.critic_probe`` on it: its numbers."""
+    """A tiny ``benchmarks.compare`` run of ``algo`` (seed 0), then ``benchmarks.probes.critic_probe`` on it: its numbers."""
     out = tmp_path / "runs"
     assert_ok(run_compare(out, data_dir, "--envs", env_id, "--algos", algo, "--seeds", "1", "--workers", "1",
                           *compare_args, *TINY))
     numbers = tmp_path / "probe.json"
-    command = [sys.executable, "-m", "benchmarks.critic_probe", "--results", str(out), "--env", env_id, "--algo", algo,
+    command = [sys.executable, "-m", "benchmarks.probes.critic_probe", "--results", str(out), "--env", env_id, "--algo", algo,
                "--seed", "0", "--checkpoint-dir", str(tmp_path / "runs-checkpoints"), "--out", str(numbers)]
     result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
                             timeout=TIMEOUT)
@@ -645,7 +650,7 @@ def test_critic_probe_compares_the_critic_with_the_true_returns(tmp_path, data_d
 
 
 def test_critic_probe_discounts_up_to_a_terminal_state_and_through_a_time_limit():
-    from benchmarks.critic_probe import discounted_returns
+    from benchmarks.probes.critic_probe import discounted_returns
 
     rewards = np.array([1.0, 2.0, 4.0, 8.0])
     assert discounted_returns(rewards, 0.5) == pytest.approx([1 + 1 + 1 + 1, 2 + 2 + 2, 4 + 4, 8])
@@ -668,8 +673,8 @@ def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
     assert row["steps"] == [0, 10_000] and row["episodes"] == 1 and row["mean_length"] == 200
     assert row["time_limits"] == 1 and row["mean_return"] == row["best_return"] < 0
     assert "| env steps | episodes ended |" in result.stdout
-    # a run that acts on a grid already has nothing to snap: benchmarks.quantized_policy refuses it by name
-    command = [sys.executable, "-m", "benchmarks.quantized_policy", "--results", str(tmp_path / "runs"), "--env",
+    # a run that acts on a grid already has nothing to snap: benchmarks.probes.quantized_policy refuses it by name
+    command = [sys.executable, "-m", "benchmarks.probes.quantized_policy", "--results", str(tmp_path / "runs"), "--env",
                "Pendulum-v1", "--algo", "intsac-d9", "--seed", "0", "--checkpoint-dir", str(tmp_path / "runs-checkpoints")]
     refused = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
                              timeout=TIMEOUT)
@@ -679,7 +684,7 @@ def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
 def test_critic_probe_sweeps_each_dimensions_integers_against_the_slope():
     import torch as th
 
-    from benchmarks.critic_probe import integer_sweep
+    from benchmarks.probes.critic_probe import integer_sweep
 
     # Q = -(x_0 - 0.5)^2 - x_1 on the grids of n = 5 (-1, -0.5, 0, 0.5, 1) and n = 3 (-1, 0, 1): best integers 3 and 0
     def q(observations, actions):
@@ -703,7 +708,7 @@ def test_critic_probe_sweeps_each_dimensions_integers_against_the_slope():
 
 
 def test_snap_to_grid_takes_the_nearest_point_of_the_bounds_grid():
-    from benchmarks.quantized_policy import snap_to_grid
+    from benchmarks.probes.quantized_policy import snap_to_grid
 
     low, high = np.array([-1.0, 0.0]), np.array([1.0, 4.0])  # 5 points: -1, -0.5, 0, 0.5, 1 and 0, 1, 2, 3, 4
     actions = np.array([[0.3, 2.9], [-2.0, 5.0], [1.0, 0.4]], dtype=np.float32)
@@ -722,8 +727,8 @@ def test_quantized_policy_replays_a_continuous_run_on_its_grids(tmp_path, data_d
     numbers = tmp_path / "quantized.json"
     chosen = ["--results", str(out), "--env", "Pendulum-v1", "--seed", "0", "--checkpoint-dir",
               str(tmp_path / "runs-checkpoints")]
-    command = [sys.executable, "-m", "benchmarks.quantized_policy", *chosen, "--n-bins", "2", "100001", "--episodes", "3",
-               "--out", str(numbers)]
+    command = [sys.executable, "-m", "benchmarks.probes.quantized_policy", *chosen, "--n-bins", "2", "100001",
+               "--episodes", "3", "--out", str(numbers)]
     result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
                             timeout=TIMEOUT)
     assert_ok(result)
@@ -741,13 +746,13 @@ def test_quantized_policy_replays_a_continuous_run_on_its_grids(tmp_path, data_d
         assert replayed["return"] == pytest.approx(played["return"], abs=0.5)
     assert "| snapped to 2 points |" in result.stdout
     # the critic probe reads an integer policy's grid: it refuses a continuous run by name
-    probe = subprocess.run([sys.executable, "-m", "benchmarks.critic_probe", *chosen, "--algo", "sac"], cwd=REPO,
+    probe = subprocess.run([sys.executable, "-m", "benchmarks.probes.critic_probe", *chosen, "--algo", "sac"], cwd=REPO,
                            env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT)
     assert probe.returncode == 2 and "sac is a continuous learner" in probe.stderr
 
 
 def test_critic_probe_groups_the_buffers_episodes_by_where_they_ended():
-    from benchmarks.critic_probe import training_episodes
+    from benchmarks.probes.critic_probe import training_episodes
 
     # episodes of steps 0-1 (a fall), 2-4 (a time limit) and 5-6 (a fall); the buffer begins at env step 8
     rewards = np.array([1.0, 1.0, 2.0, 2.0, 2.0, 5.0, 5.0, 9.0])
@@ -769,7 +774,7 @@ def test_critic_probe_groups_the_buffers_episodes_by_where_they_ended():
     ({"max_tap_change": 2}, {}, 0, True),  # masks even where the config.yml does not list their wrapper
 ])
 def test_the_figures_run_a_day_in_the_runs_own_env(powergym_data_env, env_kwargs, hyperparams, extra, masked):
-    from benchmarks.policy_day import evaluation_env
+    from benchmarks.runner.trained import evaluation_env
     from sb3_intsac import zoo
     from sb3_intsac.masks import is_masked_space
 
@@ -790,7 +795,7 @@ def test_policy_day_figure_of_a_trained_powergym_run(tmp_path, data_dir):
     assert_ok(run_compare(out, data_dir, "--preset", "powergym", "--envs", "PowerGym-13Bus-v0", "--algos", "intsac",
                           "--seeds", "1", "--workers", "1", "--env-kwargs", "max_tap_change=2", *TINY))
     figure = tmp_path / "day.png"
-    command = [sys.executable, "-m", "benchmarks.policy_day", "--results", str(out), "--env", "PowerGym-13Bus-v0",
+    command = [sys.executable, "-m", "benchmarks.probes.policy_day", "--results", str(out), "--env", "PowerGym-13Bus-v0",
                "--checkpoint-dir", str(tmp_path / "pg-checkpoints"), "--out", str(figure)]
     result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True,
                             timeout=TIMEOUT)
@@ -880,7 +885,7 @@ def test_params_override_the_entry_and_keep_variants_apart(tmp_path, data_dir):
     assert result.returncode == 2 and "finished runs were made with other settings" in result.stderr
     assert "params {'ent_coef': 'auto_0.01', 'batch_size': 32} (asked None)" in result.stderr
     # a result without overrides (or one written before --params existed) has the specification it had
-    assert "params" not in compare.spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
+    assert "params" not in spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
 
 
 def test_an_entry_file_replaces_the_yaml_entry_and_is_part_of_the_run(tmp_path, data_dir):
@@ -895,7 +900,7 @@ def test_an_entry_file_replaces_the_yaml_entry_and_is_part_of_the_run(tmp_path, 
     assert data["run"]["entry"] == {"n_timesteps": 20000, "policy": "MlpPolicy", "batch_size": 32}
     assert data["hyperparams"]["batch_size"] == 32 and data["hyperparams"]["gamma"] == 0.9  # --params on top
     assert "learning_rate" not in data["hyperparams"]
-    assert "entry" not in compare.spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
+    assert "entry" not in spec_key(read_result(result_path(out, "Pendulum-v1", "random", 0))["run"])
     # the same folder with the YAML entry: another specification, refused
     result = run_compare(out, data_dir, *args, "--params", "gamma=0.9")
     assert result.returncode == 2 and "finished runs were made with other settings" in result.stderr
@@ -935,7 +940,7 @@ def test_unknown_algorithms_are_refused(algo, capsys):
      ("intsac-cat", ("intsac", None, None, True)), ("inttqc-d9-gr2-ord", ("inttqc", 9, 2, False))],
 )
 def test_algorithm_names(name, expected):
-    assert tuple(compare.parse_algo(name)) == expected
+    assert tuple(parse_algo(name)) == expected
 
 
 @pytest.mark.parametrize("env_id, gumbel_rao_samples, n_bins", [
@@ -989,19 +994,19 @@ def test_gumbel_rao_rows_compare_with_their_stgs_twin(tmp_path):
     by_name = {row["algorithm"]: row["ratio or difference [95% CI]"] for row in rows}
     assert by_name["intsac-d17-gr8"].startswith("ratio 2.500") and by_name["intsac-d17"].startswith("ratio 0.333")
     assert by_name["intsac-gr8"].startswith("difference +4")  # a negative baseline: the difference
-    assert report.label("intsac-d17-gr8") == "integer SAC d17, Gumbel-Rao R=8"
-    assert report.style("intsac-gr8") == (report.STYLE["intsac"][0], "-.")
+    assert tables.label("intsac-d17-gr8") == "integer SAC d17, Gumbel-Rao R=8"
+    assert tables.style("intsac-gr8") == (tables.STYLE["intsac"][0], "-.")
 
 
 def test_the_curve_band_is_a_95_percent_interval_of_the_mean():
     from scipy import stats
 
     group = [{"curve": [dict(timesteps=10, mean=value)]} for value in (1.0, 2.0, 6.0)]
-    steps, mean, half_width = report.mean_curve(group)
+    steps, mean, half_width = statistics.mean_curve(group)
     assert steps.tolist() == [10] and mean[0] == pytest.approx(3.0)
     interval = stats.t.interval(0.95, 2, loc=3.0, scale=stats.sem([1.0, 2.0, 6.0]))
     assert half_width[0] == pytest.approx(interval[1] - 3.0)
-    assert report.mean_curve(group[:1])[2].tolist() == [0.0]  # one seed: no interval
+    assert statistics.mean_curve(group[:1])[2].tolist() == [0.0]  # one seed: no interval
 
 
 def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
@@ -1016,8 +1021,8 @@ def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
         "intsac-cat": "intsac-ord", "intsac-ord": "ppo", "intsac-gr8-cat": "intsac-cat", "ppo": "", "dqn": ""}
     assert rows["intsac-cat"]["ratio or difference [95% CI]"].startswith("ratio 2.500")
     assert rows["intsac-ord"]["ratio or difference [95% CI]"].startswith("difference +0")
-    assert report.label("intsac-cat") == "integer SAC, categorical"
-    assert report.label("intsac-d9-ord") == "integer SAC d9, ordinal" and report.label("dqn") == "DQN"
+    assert tables.label("intsac-cat") == "integer SAC, categorical"
+    assert tables.label("intsac-d9-ord") == "integer SAC d9, ordinal" and tables.label("dqn") == "DQN"
 
 
 @pytest.mark.parametrize("algo, categorical", [("intsac-cat", True), ("intsac-ord", False), ("intsac", None)])
@@ -1025,7 +1030,7 @@ def test_critic_input_suffix_reaches_the_model(tmp_path, algo, categorical):
     """``-cat`` / ``-ord`` are the launcher's --categorical all / none; without it, Discrete's default
     (categorical)."""
     zoo.register_algorithm()
-    parsed = compare.parse_algo(algo)
+    parsed = parse_algo(algo)
     args = argparse.Namespace(algo="intsac", env="CartPole-v1", seed=0, n_bins=None, categorical=parsed.categorical)
     manager = BenchmarkExperimentManager(args, "intsac", "CartPole-v1", str(tmp_path), n_timesteps=10, seed=0,
                                          hyperparams={"policy_kwargs": "dict(net_arch=[8])"}, verbose=0)
@@ -1157,11 +1162,11 @@ def test_eval_days_validation_trains_on_fit_days_and_evaluates_on_validation_day
     assert test_run.env_kwargs == substitute and test_run.eval_env_kwargs == {**substitute, "load_profiles": "test"}
     assert run.env_kwargs == {**substitute, "load_profiles": "fit"}
     assert run.eval_env_kwargs == {**substitute, "load_profiles": "validation"}
-    assert compare.checkpoint_spec(run) != compare.checkpoint_spec(test_run)  # never resumed or taken for the other
+    assert checkpoint_spec(run) != checkpoint_spec(test_run)  # never resumed or taken for the other
     if env_id != "PowerGym-13Bus-v0":
         return
     # the envs the run trains and evaluates on (rl_zoo3's, built from the run) draw from those days
-    manager = compare._experiment_manager(run, str(tmp_path / "logs"))
+    manager = experiment_manager(run, str(tmp_path / "logs"))
     manager.setup_experiment()
     env, eval_env = manager.create_envs(1, no_log=True), manager.create_envs(1, eval_env=True)
     n = env.get_attr("num_profiles")[0]
@@ -1217,11 +1222,11 @@ def test_update_to_data_needs_steps():
 
 
 def test_statistics():
-    assert report.interquartile_mean(np.array([100.0, 1.0, 2.0, 3.0, 4.0, -100.0, 5.0, 6.0])) == pytest.approx(3.5)
-    assert report.interquartile_mean(np.array([1.0, 2.0, 9.0])) == pytest.approx(4.0)
-    estimate, low, high = report.bootstrap_ci(np.array([2.0, 2.2, 1.8]), np.array([1.0, 1.1, 0.9]), "ratio")
+    assert statistics.interquartile_mean(np.array([100.0, 1.0, 2.0, 3.0, 4.0, -100.0, 5.0, 6.0])) == pytest.approx(3.5)
+    assert statistics.interquartile_mean(np.array([1.0, 2.0, 9.0])) == pytest.approx(4.0)
+    estimate, low, high = statistics.bootstrap_ci(np.array([2.0, 2.2, 1.8]), np.array([1.0, 1.1, 0.9]), "ratio")
     assert estimate == pytest.approx(2.0) and low < 2.0 < high and 1.5 < low and high < 2.6
-    estimate, low, high = report.bootstrap_ci(np.array([5.0, 5.0]), np.array([1.0, 3.0]), "difference")
+    estimate, low, high = statistics.bootstrap_ci(np.array([5.0, 5.0]), np.array([1.0, 3.0]), "difference")
     assert (estimate, low, high) == pytest.approx((3.0, 2.0, 4.0))
 
 
@@ -1253,7 +1258,7 @@ def test_report_command_on_an_empty_folder(tmp_path):
 
 
 def test_settings_sweep_reaches_the_model_and_counts_fallbacks(tmp_path):
-    from benchmarks import entropy_sweep
+    from benchmarks.probes import entropy_sweep
 
     result = entropy_sweep.run_one("gumbel 0.5", 5, 0, timesteps=200, eval_freq=100, eval_episodes=1, net_arch=[8])
     assert result["gumbel_temperature"] == 0.5 and result["learning_rate"] == 1e-3
@@ -1270,7 +1275,7 @@ def test_settings_sweep_reaches_the_model_and_counts_fallbacks(tmp_path):
         entropy_sweep.write_atomic(tmp_path / f"sac_s{seed}.json",
                                    {**result, "setting": "sac", "n_bins": None, "seed": seed, "curve": curve})
     row = next(line for line in entropy_sweep.table(tmp_path).splitlines() if line.startswith("| gumbel 0.5 |"))
-    difference, low, high = report.bootstrap_ci(np.array([-150.0, -700.0, -900.0]), np.array([-200.0, -400.0]),
+    difference, low, high = statistics.bootstrap_ci(np.array([-150.0, -700.0, -900.0]), np.array([-200.0, -400.0]),
                                                 "difference")
     assert round(difference) == -283 and row.endswith(f"| {difference:+.0f} [{low:+.0f}, {high:+.0f}] |")
 
@@ -1303,8 +1308,8 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
     sampled = []
     for value in (-9.0, -6.0, None):  # the last one is left running
         trial = study.ask()
-        sampled.append(zoo.sample_intsac_params(trial, 1, 1, {}))  # the launcher's own search space
-        trial.suggest_categorical("normalize", zoo.NORMALIZE_CHOICES)
+        sampled.append(samplers.sample_intsac_params(trial, 1, 1, {}))  # the launcher's own search space
+        trial.suggest_categorical("normalize", samplers.NORMALIZE_CHOICES)
         if value is not None:
             study.tell(trial, value)
     assert tune.fail_stale_trials(path, "intsac-PowerGym-13Bus-v0") == 1
@@ -1381,7 +1386,7 @@ def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_e
 
 
 def test_threads_table_gives_the_ratio_per_condition():
-    from benchmarks import threads
+    from benchmarks.probes import threads
 
     rows = [dict(condition="alone", threads="1 thread", seconds=100.0), dict(condition="alone", threads="default",
             seconds=150.0), dict(condition="beside a busy process", threads="1 thread", seconds=120.0),
@@ -1397,8 +1402,8 @@ def test_a_full_disk_names_the_file_and_the_space_and_keeps_the_previous_checkpo
 
     from stable_baselines3.common.env_util import make_vec_env
 
-    from benchmarks import _checkpoint
-    from benchmarks._results import write_atomic
+    from benchmarks.runner import checkpoint as ckpt
+    from benchmarks.runner.results import write_atomic
     from sb3_intsac import Discretize, IntegerSAC
 
     env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, wrapper_class=Discretize, wrapper_kwargs=dict(n_bins=5))
@@ -1406,7 +1411,7 @@ def test_a_full_disk_names_the_file_and_the_space_and_keeps_the_previous_checkpo
     run = dict(env="Pendulum-v1", algo="intsac-d5", seed=0, eval_freq=10, eval_episodes=1, timesteps=100)
     run_dir = tmp_path / "run"
     model.learn(20)
-    first = _checkpoint.save(run_dir, model, env, run, [], [], 1.0, {}, [100])
+    first = ckpt.save(run_dir, model, env, run, [], [], 1.0, {}, [100])
     model.learn(20, reset_num_timesteps=False)
 
     def full(*args, **kwargs):
@@ -1414,7 +1419,7 @@ def test_a_full_disk_names_the_file_and_the_space_and_keeps_the_previous_checkpo
 
     monkeypatch.setattr(model, "save_replay_buffer", full)  # after model.zip was written
     with pytest.raises(OSError, match="no space left on the device to write") as raised:
-        _checkpoint.save(run_dir, model, env, run, [], [], 1.0, {}, [100])
+        ckpt.save(run_dir, model, env, run, [], [], 1.0, {}, [100])
     message = str(raised.value)
     assert raised.value.errno == errno.ENOSPC and str(run_dir / "step_40") in message
     assert "MiB are free" in message and f"the previous checkpoint {first} is kept" in message
@@ -1431,7 +1436,7 @@ def test_a_full_disk_names_the_file_and_the_space_and_keeps_the_previous_checkpo
 @pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX modes")
 @pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
 def test_results_reports_and_figures_get_the_mode_the_umask_gives(tmp_path, umask, mode):
-    from benchmarks._results import write_text_atomic
+    from benchmarks.runner.results import write_text_atomic
 
     old = os.umask(umask)
     try:

@@ -1,7 +1,7 @@
 """SB3's identity tasks at SB3's test budgets reach the bar of SB3's tests/test_identity.py.
 
 SB3's bar is a mean reward of 90% of the maximum over 20 deterministic episodes. The tasks, budgets and scoring
-are those of ``benchmarks/identity.py`` (which runs them over seeds and settings); here one seed each, with the
+are those of ``benchmarks/probes/identity.py`` (which runs them over seeds and settings); here one seed each, with the
 defaults a user gets, and ``categorical=True`` for the MultiDiscrete ones (unordered choices, where MultiDiscrete's
 default is the paper's ordinal critic input). The masked tasks (sb3-contrib's envs, which do not check their
 masks) count the invalid integers they receive in training and evaluation: none may come.
@@ -9,7 +9,7 @@ masks) count the invalid integers they receive in training and evaluation: none 
 
 import pytest
 
-from benchmarks.identity import BAR, run_one
+from benchmarks.probes.identity import BAR, run_one
 
 
 # MultiDiscrete keeps the paper's ordinal default (its integers are often ordered: taps, grid points); SB3's
@@ -33,7 +33,7 @@ def test_identity_tasks_reach_sb3s_bar(task, setting):
 
 
 def test_the_benchmark_writes_its_runs_and_table_and_skips_finished_runs(tmp_path, capsys):
-    from benchmarks import identity
+    from benchmarks.probes import identity
 
     argv = ["--tasks", "box-d9", "--settings", "start 0.1, ordinal", "--seeds", "1", "--workers", "1",
             "--out", str(tmp_path)]

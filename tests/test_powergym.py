@@ -486,20 +486,22 @@ def test_the_devices_observation_is_the_device_buses_voltages_and_four_statistic
     rng = np.random.default_rng(0)
     full_obs, _ = full.reset(options={"load_profile": 1})
     small_obs, _ = small.reset(options={"load_profile": 1})
-    for step in range(6):
+    vol_reward = None  # the step's voltage term (none before the first step)
+    for _ in range(6):
         voltages = full_obs[: c.num_nodes].astype(np.float64)
         assert small_obs in small.observation_space
         np.testing.assert_array_equal(small_obs[: len(nodes)], full_obs[nodes])
         np.testing.assert_array_equal(small_obs[len(nodes) + 4 :], full_obs[c.num_nodes :])
         lowest, highest, under, over = small_obs[len(nodes) : len(nodes) + 4]
         assert lowest == pytest.approx(voltages.min()) and highest == pytest.approx(voltages.max())
-        if step:  # the reward's voltage term is the two mean violations times the number of buses
-            assert -(under + over) * len(c.bus_names) == pytest.approx(info["vol_reward"], rel=1e-5, abs=1e-6)
+        if vol_reward is not None:  # the reward's voltage term is the two mean violations times the number of buses
+            assert -(under + over) * len(c.bus_names) == pytest.approx(vol_reward, rel=1e-5, abs=1e-6)
         assert under >= 0 and over >= 0
         action = rng.integers(0, full.nvec)
         full_obs, reward, _, _, info = full.step(action)
         small_obs, small_reward, _, _, small_info = small.step(action)
         assert small_reward == reward and small_info == info  # the same env; only what it shows differs
+        vol_reward = info["vol_reward"]
     with pytest.raises(ValueError, match="observation must be one of .*'nodes'.*'devices'.*not 'buses'"):
         PowerGymEnv(system, data_dir=data_dir, observation="buses")
 

@@ -1,5 +1,5 @@
-"""The PowerGym probes behind the docs' numbers (``benchmarks.feeder_cost``, ``benchmarks.oracle_search``), at tiny
-budgets: they run, and what they write is what they measured."""
+"""The PowerGym probes behind the docs' numbers (``benchmarks.probes.feeder_cost``, ``benchmarks.probes.oracle_search``),
+at tiny budgets: they run, and what they write is what they measured."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ pytest.importorskip("dss", reason="the PowerGym envs need the powergym extra (ds
 
 
 def test_feeder_cost_times_each_feeder(tmp_path, data_dir, monkeypatch):
-    from benchmarks import feeder_cost
+    from benchmarks.probes import feeder_cost
 
     monkeypatch.setenv("SB3_INTSAC_POWERGYM_DATA", str(data_dir))
     out = tmp_path / "cost.json"
@@ -29,7 +29,7 @@ def test_feeder_cost_times_each_feeder(tmp_path, data_dir, monkeypatch):
 
 
 def test_oracle_search_table_has_one_row_per_controller():
-    from benchmarks import oracle_search
+    from benchmarks.probes import oracle_search
 
     rows = [dict(day=d, controller=c, seconds=1.0, **{"return": r})
             for d, c, r in ((1, "dss", -5.0), (3, "dss", -6.0), (1, "oracle", -4.0), (3, "oracle", -5.0))]

@@ -7,7 +7,7 @@ import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_intsac import Discretize, IntegerSAC
-from sb3_intsac.stopping import StopTrainingOnRequest, stop_on_signals
+from sb3_intsac.stopping import StopTrainingOnRequest, TrainingStopped, stop_on_signals
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGTERM") or os.name == "nt", reason="POSIX signals")
 
@@ -44,3 +44,27 @@ def test_a_second_signal_while_stopping_interrupts_at_once():
         assert request.signal == "SIGTERM"
         with pytest.raises(KeyboardInterrupt, match="SIGTERM again"):
             os.kill(os.getpid(), signal.SIGTERM)
+
+
+def test_sigterm_ends_a_baselines_evaluation_after_the_step_in_progress(monkeypatch):
+    """A baseline that does not learn (the oracle searches for minutes a day) stops between env steps too."""
+    from benchmarks import compare
+    from benchmarks.runner import train
+
+    calls = []
+
+    class SignalOnTenthAction(train.RandomPolicy):
+        def predict(self, observation, state=None, episode_start=None, deterministic=False):
+            calls.append(1)
+            if len(calls) == 10:
+                os.kill(os.getpid(), signal.SIGTERM)
+            return super().predict(observation, state, episode_start, deterministic)
+
+    monkeypatch.setattr(train, "RandomPolicy", SignalOnTenthAction)
+    (run,) = compare.make_runs(compare.parse_args(["--envs", "Pendulum-v1", "--algos", "random", "--seeds", "1",
+                                                   "--eval-episodes", "1000"]))
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(TrainingStopped, match="stopped by SIGTERM during its evaluation; it is evaluated again"):
+        train.run_one(run)
+    assert len(calls) == 10  # the step the signal came in is the last one, of 1000 episodes' 200000
+    assert signal.getsignal(signal.SIGTERM) is before

@@ -22,8 +22,9 @@ import yaml
 from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 
-from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerTQC, zoo
+from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerTQC, samplers, zoo
 from sb3_intsac.common import DEFAULT_INITIAL_ENT_COEF
+from sb3_intsac.family import ALGORITHMS
 
 REPO = Path(__file__).resolve().parent.parent
 ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO, "inttqc": IntegerTQC, "intcrossq": IntegerCrossQ}
@@ -236,7 +237,7 @@ def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples,
     values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
                   learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode=ent_coef_mode, gumbel_temperature=0.5,
                   gumbel_rao_samples=gumbel_rao_samples, n_steps=n_steps, ent_coef=0.02, target_entropy_fraction=0.2)
-    kwargs = zoo.sample_intsac_params(optuna.trial.FixedTrial(values), 1, 1, {})
+    kwargs = samplers.sample_intsac_params(optuna.trial.FixedTrial(values), 1, 1, {})
     assert kwargs["policy_kwargs"] == dict(net_arch=[64, 64], gumbel_temperature=0.5,
                                            gumbel_rao_samples=gumbel_rao_samples)
     assert kwargs["ent_coef"] == (0.02 if ent_coef_mode == "fixed" else "auto")
@@ -275,7 +276,7 @@ def test_the_families_search_spaces_reach_the_constructor(algo: str):
                   learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode="auto", gumbel_temperature=0.5,
                   gumbel_rao_samples=1, target_entropy_fraction=0.2, n_quantiles=10,
                   top_quantiles_to_drop_per_net=3, policy_delay=1, n_steps=2)
-    kwargs = zoo.SAMPLERS[algo](optuna.trial.FixedTrial(values), 1, 1, {})
+    kwargs = ALGORITHMS[algo].sampler(optuna.trial.FixedTrial(values), 1, 1, {})
     kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
     model = ALGO_CLASSES[algo]("MlpPolicy", "Pendulum-v1", **kwargs)
     assert model.batch_size == 64 and model.learning_starts == 500 and model.gradient_steps == 4
@@ -288,7 +289,7 @@ def test_the_families_search_spaces_reach_the_constructor(algo: str):
 
 
 @pytest.mark.parametrize("algo", ["intsac", "ppo"])
-@pytest.mark.parametrize("normalize", zoo.NORMALIZE_CHOICES)
+@pytest.mark.parametrize("normalize", samplers.NORMALIZE_CHOICES)
 def test_search_chooses_the_observation_normalization(tmp_path: Path, algo, normalize):
     """Every algorithm's trial draws `normalize`; the envs of that trial are built with it."""
     from stable_baselines3.common.vec_env import VecNormalize

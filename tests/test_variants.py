@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from benchmarks import compare, report, variants
-from benchmarks._results import FORMAT, read_result, result_path, write_atomic
-from benchmarks._zoo import EpisodeTerms
+from benchmarks.runner import statistics
+from benchmarks.runner.results import FORMAT, read_result, result_path, write_atomic
+from benchmarks.runner.spec import env_kwarg
+from benchmarks.runner.zoo import EpisodeTerms
 from sb3_intsac.envs.powergym.env import reward_weights
 from sb3_intsac.zoo import MASK_WRAPPER
 
@@ -28,7 +30,7 @@ from test_benchmarks import TIMEOUT, assert_ok, compare_command, environment  # 
      ("x=None", ("x", None))],
 )
 def test_env_kwargs_are_python_literals(text, expected):
-    assert compare.env_kwarg(text) == expected
+    assert env_kwarg(text) == expected
 
 
 @pytest.mark.parametrize("argv", [["--env-kwargs", "max_tap_change"], ["--env-kwargs", "2=3"],
@@ -108,7 +110,7 @@ def test_variants_table_compares_with_the_reference(tmp_path, capsys):
                "mean return over training", "ctrl_reward", "vol_reward")
     rows = report.parse_table(text, columns)
     assert [(row["algorithm"], row["variant"]) for row in rows] == [("intsac", "no limit"), ("intsac", "limit")]
-    estimate, low, high = report.bootstrap_ci(np.array([-5.0, -5.5, -4.5]), np.array([-6.0, -8.0, -7.0]),
+    estimate, low, high = statistics.bootstrap_ci(np.array([-5.0, -5.5, -4.5]), np.array([-6.0, -8.0, -7.0]),
                                               "difference")
     assert rows[1]["difference [95% CI]"] == f"{estimate:+.3f} [{low:+.3f}, {high:+.3f}]"
     assert rows[0]["final return"] == f"{-7.0:.3f} ± {np.std([-6.0, -8.0, -7.0], ddof=1):.3f}"

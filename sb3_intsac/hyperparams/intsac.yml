@@ -91,7 +91,7 @@ LunarLander-v3:
 #       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
 # The two best trials of each (written by --report-only --top 2) were scored again at 1e5 steps on the
 # validation days, one seed each, for both learners alike (docs/benchmarks/powergym-13bus-rescore; the
-# commands in docs/benchmarks.md, "Entries chosen at the budget they are run at"). This is the best of them:
+# commands in docs/benchmarks/powergym-notes.md, "Entries chosen at the budget they are run at"). This is the best of them:
 # trial 15 of the finite-horizon study, -5.27 at 1e5 steps (-5.760 in its study), where the first study's
 # best (trial 6, -5.015 in its study, 34Bus's entry below) ends at -5.53. The file it came from is
 # docs/benchmarks/tuning-finite/intsac-PowerGym-13Bus-v0.yml.

@@ -1,7 +1,7 @@
 """
 13Bus at 1e5 steps on the test days: integer SAC's rescored entry (finite-horizon trial 15) against PPO's
 finite-horizon entry, integer SAC's first-study entry and PPO's untuned entry (the bootstrap intervals of
-docs/benchmarks.md, "Entries chosen at the budget they are run at"). Run from the repository root:
+docs/benchmarks/powergym.md, "13Bus"). Run from the repository root:
 
     PYTHONPATH=. python docs/benchmarks/powergym-13bus-rescore/compare_13bus.py
 """

@@ -17,7 +17,7 @@ The search, per hour (coordinate descent on the reward of a short lookahead, con
 ``r`` is the env's own ``step`` reward, tried from a :meth:`~PowerGymEnv.snapshot` that is restored after every try,
 so the search scores what the env pays. The integers a device may take are its whole range, or, with
 ``max_tap_change`` or ``tap_moves``, a regulator's integers the env's ``action_masks()`` allow. Why the lookahead
-and the common shift (``python -m benchmarks.oracle_search --system 13Bus --days 3``,
+and the common shift (``python -m benchmarks.probes.oracle_search --system 13Bus --days 3``,
 docs/benchmarks/oracle/search-13bus.md): the day starts with every tap at 32, too high; moving the taps to where the
 voltages want them costs about 1.0 of control cost once and saves a few hundredths an hour afterwards, so a one-step
 search never pays it (worse than OpenDSS's controllers by 5 a day), and moving one regulator at a time leaves a

@@ -51,7 +51,7 @@ class Preset:
 class Run:
     """
     One run of a sweep: what ``benchmarks.compare`` plans and runs. :meth:`as_dict` is the ``run`` entry of its
-    result file (``benchmarks/_results.py``) and what its checkpoints are keyed by.
+    result file (``benchmarks/runner/results.py``) and what its checkpoints are keyed by.
     """
 
     preset: str | None  # the preset it belongs to (not part of what a finished result must match)

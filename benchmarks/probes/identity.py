@@ -8,8 +8,8 @@ keyword arguments (``"defaults"``: none, what a user gets). The question is whic
 atomically; finished runs are skipped on a re-run), then ``table.md`` there: per task and setting, the mean final
 reward over seeds, its range, and how many seeds reach 90::
 
-    python -m benchmarks.identity --out docs/benchmarks/identity
-    python -m benchmarks.identity --tasks discrete multidiscrete --settings defaults "start 1, ordinal" \\
+    python -m benchmarks.probes.identity --out docs/benchmarks/identity
+    python -m benchmarks.probes.identity --tasks discrete multidiscrete --settings defaults "start 1, ordinal" \\
         --seeds 3 --out /tmp/identity
 """
 
@@ -24,8 +24,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from benchmarks._lifetime import exit_with_parent
-from benchmarks._results import write_atomic, write_text_atomic
+from benchmarks.runner.lifetime import exit_with_parent
+from benchmarks.runner.results import write_atomic, write_text_atomic
 from sb3_intsac.spaces import mask_bounds
 
 BAR = 90.0  # SB3's reward_threshold for the identity tasks (of 100: 100 steps of reward 1)

@@ -3,7 +3,7 @@ Wall-clock time of the README's main job with one PyTorch thread and with PyTorc
 on a quiet machine and beside one busy process (a CPU-bound loop this script starts, standing in for any other
 job that shares the machine).
 
-    python -m benchmarks.threads --out docs/benchmarks/threads.json
+    python -m benchmarks.probes.threads --out docs/benchmarks/threads.json
 
 Each setting runs the same command in a fresh process, one after the other (never two at a time); the table
 gives each wall-clock time and, per condition, the ratio default / one thread (above 1: one thread is faster).
@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks._results import write_text_atomic
+from benchmarks.runner.results import write_text_atomic
 
 MAIN_JOB = ["--algo", "intsac", "--env", "Pendulum-v1", "--n-bins", "9", "-n", "6000", "--eval-freq", "2000",
             "--eval-episodes", "10"]
@@ -65,8 +65,8 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of ``python -m benchmarks.threads``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.threads", description=__doc__,
+    """Entry point of ``python -m benchmarks.probes.threads``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.threads", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, help="a JSON file for the measurements (and the table beside it, .md)")
     parser.add_argument("--timesteps", type=int, default=6000, help="-n of the job (default: the README's 6000)")
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> None:
     text = table(rows)
     print(text)
     if args.out is not None:
-        command = ["python", "-m", "benchmarks.threads", *(sys.argv[1:] if argv is None else argv)]
+        command = ["python", "-m", "benchmarks.probes.threads", *(sys.argv[1:] if argv is None else argv)]
         write_text_atomic(args.out, json.dumps(dict(command=command, job=job, cpu_count=os.cpu_count(), rows=rows),
                                                indent=1) + "\n")
         write_text_atomic(args.out.with_suffix(".md"), f"```bash\n{' '.join(command)}\n```\n\n{text}\n")

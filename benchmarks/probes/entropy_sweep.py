@@ -10,10 +10,10 @@ seeds that end below ``--fallback`` (a run that "falls back"), and the critic's 
 smaller of the two Q estimates of each deterministic episode's first state and action minus the discounted return
 (gamma 0.99) that the episode then collected, averaged over episodes (positive: the critic overestimates).
 
-    python -m benchmarks.entropy_sweep --out docs/benchmarks/entropy_sweep
-    python -m benchmarks.entropy_sweep --settings sac "auto 0.1" "auto 0.05" "auto 0.25" "auto 0.5" "gumbel 0.5" \
+    python -m benchmarks.probes.entropy_sweep --out docs/benchmarks/entropy_sweep
+    python -m benchmarks.probes.entropy_sweep --settings sac "auto 0.1" "auto 0.05" "auto 0.25" "auto 0.5" "gumbel 0.5" \
         "gumbel 2" "lr 3e-4" --n-bins 9 17 --seeds 10 --timesteps 5000 --eval-freq 1000 --net-arch 256 256 \
-        --out docs/benchmarks/d17_study  # the d17 stability study (docs/benchmarks.md)
+        --out docs/benchmarks/d17_study  # the d17 stability study (docs/benchmarks/d17.md)
 """
 
 import argparse
@@ -24,10 +24,16 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
+import torch
+from stable_baselines3 import SAC
+from stable_baselines3.common.evaluation import evaluate_policy
 
-from benchmarks._lifetime import exit_with_parent
-from benchmarks._results import write_text_atomic
+from benchmarks.runner.lifetime import exit_with_parent
+from benchmarks.runner.results import write_text_atomic
+from benchmarks.runner.statistics import bootstrap_ci
+from sb3_intsac import IntegerSAC
 
 # "auto" settings start the temperature at SB3's 1.0, as when they were run (IntegerSAC's "auto" now starts lower)
 SETTINGS = {
@@ -53,13 +59,6 @@ def run_one(
     setting: str, n_bins: int, seed: int, timesteps: int, eval_freq: int, eval_episodes: int, net_arch: list[int]
 ) -> dict:
     """Train one configuration and return its learning curve."""
-    import gymnasium as gym
-    import torch
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.evaluation import evaluate_policy
-
-    from sb3_intsac import IntegerSAC
-
     torch.set_num_threads(1)
     kwargs = {"learning_rate": 1e-3, **SETTINGS[setting]}
     policy_kwargs: dict = dict(net_arch=net_arch)
@@ -92,8 +91,6 @@ def evaluate_with_critic(model, env, episodes: int, gamma: float = 0.99) -> tupl
     The bias is min(Q1, Q2)(s_0, a_0) - sum_t gamma^t r_t over each episode (a_0 the actor's deterministic action,
     in the critic's input space), averaged over ``episodes``.
     """
-    import torch
-
     returns, biases = [], []
     for _ in range(episodes):
         obs, _ = env.reset()
@@ -130,8 +127,6 @@ def table(out: Path) -> str:
     integer settings the final deterministic return minus continuous SAC's (setting ``sac``) with a 95%
     percentile bootstrap interval over seeds, where ``sac`` runs are there.
     """
-    from benchmarks.report import bootstrap_ci
-
     runs = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
     sac_finals = np.array([r["curve"][-1]["mean"] for r in runs if r["setting"] == "sac"])
     lines = []

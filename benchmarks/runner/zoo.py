@@ -1,14 +1,18 @@
 """The launcher's experiment manager with the benchmark's settings (SAC's update-to-data ratio, Gumbel-Rao),
 the callback that checkpoints a run, and the evaluation that records each episode's ``info`` terms."""
 
+import argparse
+import json
+import os
 from collections.abc import Callable
 from fractions import Fraction
 from typing import Any
 
 import numpy as np
+import yaml
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-from benchmarks._algos import SAC_ALGOS
+from benchmarks.runner.algos import SAC_ALGOS, Run, parse_algo
 from sb3_intsac.family import INTEGER_ALGORITHMS
 from sb3_intsac.zoo import IntegerExperimentManager, evaluate_policy_kwargs
 
@@ -101,7 +105,7 @@ class CheckpointEvery(BaseCallback):
     up to ``num_timesteps``, the evaluations of those steps included.
 
     :param every: env steps between checkpoints
-    :param save: what saves one (:func:`benchmarks._checkpoint.save` with the run's arguments)
+    :param save: what saves one (:func:`benchmarks.runner.checkpoint.save` with the run's arguments)
     :param start: ``num_timesteps`` when training (re)starts, already saved
     """
 
@@ -158,3 +162,35 @@ class TermsEvalCallback(EvalCallback):
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         super()._log_success_callback(locals_, globals_)  # evaluate_policy's per-step hook of EvalCallback
         self.terms(locals_, globals_)
+
+
+def experiment_manager(run: Run, log_folder: str) -> Any:
+    """The RL Zoo experiment manager that builds a run (its YAML entry, ``--params``, wrappers, envs, seed)."""
+    algo = parse_algo(run.algo)
+    config = None
+    if run.entry is not None:  # rl_zoo3's -conf: a file of {env id: entry}, in the run's own (temporary) folder
+
+        config = os.path.join(log_folder, "entry.yml")
+        with open(config, "w") as file:
+            yaml.safe_dump({run.env: run.entry}, file, sort_keys=False)
+    return BenchmarkExperimentManager(
+        argparse.Namespace(algo=algo.zoo, env=run.env, seed=run.seed, n_bins=algo.n_bins, categorical=algo.categorical),
+        algo.zoo,
+        run.env,
+        log_folder,
+        config=config,
+        n_timesteps=run.timesteps,
+        eval_freq=-1,  # the runner's own EvalCallback, on the env rl_zoo3 builds for evaluation
+        seed=run.seed,
+        hyperparams=dict(run.params),
+        env_kwargs=dict(run.env_kwargs),
+        eval_env_kwargs=dict(run.eval_env_kwargs),
+        verbose=0,
+        update_to_data=run.update_to_data,
+        gumbel_rao_samples=algo.gumbel_rao_samples,
+    )
+
+
+def recorded_hyperparams(manager: Any, saved_hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters as a result file and a checkpoint record them: rl_zoo3's, then the runner's changes."""
+    return json.loads(json.dumps({**saved_hyperparams, **manager.record}, default=str))

@@ -13,7 +13,7 @@ a 2-core VM of the same kind, so their ratio "x rec." carries the difference bet
 
 Usage::
 
-    python benchmarks/env_throughput.py [--systems 13Bus 34Bus] [--data-dir DIR] [--markdown]
+    python benchmarks/probes/env_throughput.py [--systems 13Bus 34Bus] [--data-dir DIR] [--markdown]
 """
 
 from __future__ import annotations

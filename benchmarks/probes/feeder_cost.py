@@ -4,11 +4,11 @@ with every node's voltage (upstream's observation) and with the devices' observa
 docs/powergym.md).
 
 The feeders' observations differ in width (13Bus 48 numbers, 8500Node 8573), and so does the first layer of every
-network; the question is which budget fits (docs/benchmarks.md, 8500Node). Each round times, for every feeder in
+network; the question is which budget fits (docs/benchmarks/powergym.md, 8500Node). Each round times, for every feeder in
 turn and each observation, ``--gradient-steps`` bare ``train()`` updates and ``--env-steps`` env steps of a uniform
 random policy (the env alone); the table gives the medians over rounds, and ratios to the first row::
 
-    python -m benchmarks.feeder_cost --out docs/benchmarks/feeder_cost.json
+    python -m benchmarks.probes.feeder_cost --out docs/benchmarks/feeder_cost.json
 
 Same networks for every feeder (SB3's SAC default, [256, 256]), batch 256, one PyTorch thread.
 """
@@ -23,7 +23,7 @@ import numpy as np
 import torch as th
 
 import sb3_intsac.envs.powergym  # noqa: F401  (registers the ids)
-from benchmarks._results import write_text_atomic
+from benchmarks.runner.results import write_text_atomic
 from sb3_intsac import IntegerSAC
 from sb3_intsac.envs.powergym.env import OBSERVATIONS
 
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
               f"{r['run_1e5_hours']:.2f} |" for r in rows]
     text = (f"Integer SAC, [256, 256], batch {args.batch_size}, one PyTorch thread; medians over {args.rounds} rounds "
             f"of {args.gradient_steps} updates and {args.env_steps} env steps per feeder and observation (`python -m "
-            "benchmarks.feeder_cost`); the last column: 1e5 x (gradient step + env step), the learner's own "
+            "benchmarks.probes.feeder_cost`); the last column: 1e5 x (gradient step + env step), the learner's own "
             "collection cost left out.\n\n" + "\n".join(lines) + "\n")
     print(text)
     if args.out:

@@ -1,12 +1,12 @@
 """Cost of the integer sampler against SB3's squashed Gaussian: one sample and its log-probability, with and
 without the backward pass, at SAC's batch size, alternating rounds in one process.
 
-What the actor's distribution adds to a gradient step (``benchmarks/throughput.py`` times the whole step): SAC calls
+What the actor's distribution adds to a gradient step (``benchmarks/probes/throughput.py`` times the whole step): SAC calls
 it twice per step, once with gradient (the actor's loss) and once without (the target's next actions). Each round
 times ``--calls`` calls of every distribution in turn; the table gives the median over rounds of the time per call
 and its ratio to the Gaussian's of the same mode::
 
-    python -m benchmarks.sampler_cost --dims 6 --n-bins 9 17 --out docs/benchmarks/sampler_cost.json
+    python -m benchmarks.probes.sampler_cost --dims 6 --n-bins 9 17 --out docs/benchmarks/sampler_cost.json
 """
 
 import argparse
@@ -19,7 +19,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 
-from benchmarks._results import write_text_atomic
+from benchmarks.runner.results import write_text_atomic
 from sb3_intsac import IntegerDistribution
 
 

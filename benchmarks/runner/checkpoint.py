@@ -50,8 +50,9 @@ except ImportError:  # Windows: no advisory locks, so no claim (see :func:`claim
     fcntl = None  # type: ignore[assignment]
 
 import numpy as np
+import torch
 
-from benchmarks._results import disk_full, size_on_disk
+from benchmarks.runner.results import disk_full, size_on_disk
 from sb3_intsac.cache import user_cache_dir
 
 STATE_FILE = "state.json"
@@ -69,7 +70,7 @@ def run_checkpoint_dir(root: Path, spec: dict[str, Any]) -> Path:
     """
     The folder of one run's checkpoints: ``root / <env id> / <algorithm> / seed_<k>-<hash of the specification>``.
 
-    It is found from the run's specification without its budget (``benchmarks.compare.checkpoint_spec``), not
+    It is found from the run's specification without its budget (``benchmarks.runner.spec.checkpoint_spec``), not
     from the results folder: the same run continues wherever its results go (another ``--out``), and a larger
     budget continues from the smaller one's end.
 
@@ -214,8 +215,6 @@ def rng_states(env: Any, eval_env: Any) -> dict[str, Any]:
     The random states a run depends on besides the model's: Python's, NumPy's and PyTorch's global generators,
     and the ``np_random`` generator of every env of the training and evaluation ``VecEnv``.
     """
-    import torch
-
     return dict(python=random.getstate(), numpy=np.random.get_state(), torch=torch.get_rng_state(),
                 env=env.unwrapped.get_attr("np_random"), eval_env=eval_env.unwrapped.get_attr("np_random"))
 
@@ -228,8 +227,6 @@ def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
     ``VecEnv`` applies the seed it was given at its next reset, which would otherwise replay the run's first
     episodes instead of continuing its random stream.
     """
-    import torch
-
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])

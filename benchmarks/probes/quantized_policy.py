@@ -12,7 +12,7 @@ Prints a table (per setting: the mean and standard deviation of the episode retu
 the fraction of the episodes that reached the time limit, and the mean and largest distance of an action from its
 snapped value, in units of the grid's step) and writes it as JSON (``--out``).
 
-    python -m benchmarks.quantized_policy --results docs/benchmarks/bullet-1e5-ent0.1 --env HopperBulletEnv-v0 \\
+    python -m benchmarks.probes.quantized_policy --results docs/benchmarks/bullet-1e5-ent0.1 --env HopperBulletEnv-v0 \\
         --algo sac --seed 0 --n-bins 17 9 5 --out docs/benchmarks/bullet-1e5-ent0.1/quantized-sac-seed0.json
 """
 
@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._results import write_text_atomic
-from benchmarks.policy_day import add_run_arguments, chosen_policy, evaluation_env
+from benchmarks.runner.results import write_text_atomic
+from benchmarks.runner.trained import add_run_arguments, chosen_policy, evaluation_env
+from sb3_intsac.common import IntegerActionsMixin
 
 
 def snap_to_grid(action: np.ndarray, low: np.ndarray, high: np.ndarray, n: int) -> np.ndarray:
@@ -67,8 +68,8 @@ def play(env: Any, act: Any, episodes: int, first_seed: int) -> list[dict[str, A
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of ``python -m benchmarks.quantized_policy``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.quantized_policy", description=__doc__,
+    """Entry point of ``python -m benchmarks.probes.quantized_policy``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.quantized_policy", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
     parser.set_defaults(algo="sac")
@@ -81,8 +82,6 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if min(args.n_bins) < 2 or args.episodes < 1:
         parser.error("--n-bins needs grids of at least 2 points and --episodes at least 1")
-
-    from sb3_intsac.common import IntegerActionsMixin
 
     result, model, statistics = chosen_policy(args)
     if isinstance(model, IntegerActionsMixin):

@@ -4,7 +4,7 @@ and uniform random actions, on the same test days, with the time each search too
 The oracle (:mod:`sb3_intsac.envs.powergym.oracle`) is the upper reference of the PowerGym benchmark; this probe is
 the evidence for its defaults (a lookahead of 6 hours, the regulators' common shift)::
 
-    python -m benchmarks.oracle_search --system 13Bus --days 3 --out docs/benchmarks/oracle/search-13bus.json
+    python -m benchmarks.probes.oracle_search --system 13Bus --days 3 --out docs/benchmarks/oracle/search-13bus.json
 
 prints a markdown table (one row per day and controller) and writes it beside the JSON (``.md``).
 """
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._results import write_text_atomic
+from benchmarks.runner.results import write_text_atomic
 from sb3_intsac.envs.powergym import PowerGymEnv
 from sb3_intsac.envs.powergym.oracle import GreedyOracle
 
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     days = [int(d) for d in pool[: args.days]]
     rows = measure(args.system, days)
     text = (f"### The oracle's search on {args.system}: the day's return per setting\n\n"
-            f"`python -m benchmarks.oracle_search --system {args.system} --days {args.days}`; seconds: wall-clock "
+            f"`python -m benchmarks.probes.oracle_search --system {args.system} --days {args.days}`; seconds: wall-clock "
             "of one day's search on this machine.\n\n" + table(rows))
     print(text)
     if args.out:

@@ -11,10 +11,10 @@ Ratios are against the continuous parent (> 1 means slower). With ``--gumbel-rao
 Gumbel-Rao gradient (R Gumbel draws per straight-through gradient) on each grid is timed too, and its cost is
 also given against plain STGS (R = 1) on the same grid.
 
-    python -m benchmarks.throughput --env Pendulum-v1 --out docs/benchmarks/throughput_pendulum.json
-    python -m benchmarks.throughput --env Pendulum-v1 --n-bins 17 --gumbel-rao-samples 8 \
+    python -m benchmarks.probes.throughput --env Pendulum-v1 --out docs/benchmarks/throughput_pendulum.json
+    python -m benchmarks.probes.throughput --env Pendulum-v1 --n-bins 17 --gumbel-rao-samples 8 \
         --out docs/benchmarks/throughput_gumbel_rao.json
-    python -m benchmarks.throughput --env Pendulum-v1 --family sac tqc crossq --n-bins 17 \
+    python -m benchmarks.probes.throughput --env Pendulum-v1 --family sac tqc crossq --n-bins 17 \
         --out docs/benchmarks/throughput_family.json
 
 With ``--categorical``, integer SAC with every dimension categorical (the critic sees one-hots,
@@ -28,18 +28,13 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from sb3_contrib import TQC, CrossQ
-from stable_baselines3 import SAC
 
-from benchmarks._results import write_text_atomic
-from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerTQC
+from benchmarks.runner.results import write_text_atomic
+from sb3_intsac.family import ALGORITHMS
 
-# parent name -> (continuous class, integer class, the names in the table)
-FAMILY = {
-    "sac": (SAC, IntegerSAC, "continuous SAC", "integer SAC"),
-    "tqc": (TQC, IntegerTQC, "continuous TQC", "integer TQC"),
-    "crossq": (CrossQ, IntegerCrossQ, "continuous CrossQ", "integer CrossQ"),
-}
+# parent name -> (continuous class, integer class, the names in the table), from the family's table
+FAMILY = {spec.parent: (spec.parent_class, spec.algorithm, f"continuous {spec.parent_class.__name__}", spec.label)
+          for spec in ALGORITHMS.values()}
 
 
 def n_params(module: th.nn.Module) -> int:
@@ -65,7 +60,7 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     if "Bullet" in args.env:
-        import pybullet_envs_gymnasium  # noqa: F401
+        import pybullet_envs_gymnasium  # noqa: F401 (lazy: PyBullet is the bullet extra; registers the ids)
 
     common = dict(batch_size=args.batch_size, learning_starts=args.batch_size, seed=0)
     models, parent_of = {}, {}  # model name -> model, and -> the name of its continuous parent

@@ -30,7 +30,7 @@ A run that normalizes (``VecNormalize``) is probed as it acts: its observations 
 checkpoint's statistics, and where it normalizes rewards too its Q values are multiplied by the return scale of
 those statistics (``reward_scale`` in the numbers), so that they are in the env's units.
 
-    python -m benchmarks.critic_probe --results docs/benchmarks/critic_probe/tuned --env PowerGym-123Bus-v0 \\
+    python -m benchmarks.probes.critic_probe --results docs/benchmarks/critic_probe/tuned --env PowerGym-123Bus-v0 \\
         --seed 0 --out docs/benchmarks/critic_probe/tuned.json
 """
 
@@ -42,11 +42,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 
-from benchmarks import policy_day
-from benchmarks._algos import is_powergym
-from benchmarks._results import write_text_atomic
-from benchmarks.policy_day import add_run_arguments, best_run, checkpoint_statistics, final_checkpoint
+from benchmarks.runner.algos import is_powergym
+from benchmarks.runner.results import write_text_atomic
+from benchmarks.runner.trained import (
+    add_run_arguments,
+    best_run,
+    checkpoint_statistics,
+    evaluation_env,
+    final_checkpoint,
+    run_day,
+)
+from sb3_intsac import zoo
+from sb3_intsac.common import IntegerActionsMixin
+from sb3_intsac.masks import has_action_masks
+from sb3_intsac.spaces import grid_value
 
 # integers of a dimension that the per-dimension probe tries: all of them up to this many, else every other one
 MAX_VALUES = 17
@@ -129,10 +140,6 @@ def integer_sweep(q: Callable[[Any, Any], Any], observations: Any, policy: np.nd
         policy's; it is 0 or n - 1; the policy's is), ``slope_toward_best`` (of the states where the best is not
         the policy's: the fraction where ``dQ/da_k`` at the policy's action has the sign of best - policy)
     """
-    import torch as th
-
-    from sb3_intsac.spaces import grid_value
-
     policy = np.asarray(policy, dtype=np.int64)
     grid = th.as_tensor(nvec, dtype=th.float32)
     taken = th.as_tensor(grid_value(policy.astype(np.float32), nvec.astype(np.float32))).requires_grad_(True)
@@ -167,21 +174,17 @@ def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: An
 
     :return: ``day``, ``policy_return``, ``policy_action`` and ``dimensions`` (one dict per dimension)
     """
-    import torch as th
-
-    from sb3_intsac.envs.powergym.env import profile_split
-    from sb3_intsac.masks import has_action_masks
-    from sb3_intsac.spaces import grid_value
+    from sb3_intsac.envs.powergym.env import profile_split  # lazy: the PowerGym envs need the powergym extra (dss-python)
 
     run, nvec = result["run"], np.asarray(model.policy.nvec)
-    env = policy_day.evaluation_env(result)  # with the entry's env wrappers: the model's own observation
+    env = evaluation_env(result)  # with the entry's env wrappers: the model's own observation
     if has_action_masks(env):
         print(f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
               "every integer, which a mask forbids", file=sys.stderr)
         sys.exit(2)
     day = int(profile_split(env.unwrapped.num_profiles, "test")[0])
 
-    def run_day(first_hour: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
+    def day_with(first_hour: dict[int, int]) -> tuple[float, np.ndarray, np.ndarray]:
         """The day's return with ``first_hour``'s integers in the first action; the first state and action."""
         first: list[np.ndarray] = []
 
@@ -193,16 +196,16 @@ def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: An
                     action[k] = value
             return action
 
-        total = policy_day.run_day(env, day, act)[1]
+        total = run_day(env, day, act)[1]
         return total, first[0], first[1]
 
-    policy_return, first_obs, first_action = run_day({})
+    policy_return, first_obs, first_action = day_with({})
     numbers: dict[str, Any] = dict(day=day, policy_return=policy_return, policy_action=first_action.tolist(),
                                    dimensions=[])
     obs_tensor = th.as_tensor(normalized(first_obs[None]), dtype=th.float32)
     for k, n in enumerate(nvec):
         values = probe_values(int(n))
-        true = [run_day({k: v})[0] for v in values]
+        true = [day_with({k: v})[0] for v in values]
         held = np.repeat(first_action[None].astype(np.float32), len(values), 0)
         held[:, k] = values
         with th.no_grad():
@@ -227,19 +230,14 @@ def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: An
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of ``python -m benchmarks.critic_probe``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.critic_probe", description=__doc__,
+    """Entry point of ``python -m benchmarks.probes.critic_probe``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.critic_probe", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
     parser.add_argument("--window", type=int, default=10_000,
                         help="env steps per row of the buffer's episodes (default: %(default)s)")
     parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
     args = parser.parse_args(argv)
-
-    import torch as th
-
-    from sb3_intsac import zoo
-    from sb3_intsac.common import IntegerActionsMixin
 
     zoo.import_env_packages()
     try:
