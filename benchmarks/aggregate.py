@@ -86,6 +86,11 @@ def normalized(scores: Sequence[float] | np.ndarray, random: float, reference: f
     return (np.asarray(scores, dtype=float) - random) / (reference - random)
 
 
+#: The fewest seeds on every task an algorithm is aggregated with: with one, every bootstrap resample is the same
+#: runs and the interval is a point, which says nothing of the spread
+MIN_SEEDS = 2
+
+
 def score_matrices(
     envs: dict[str, dict[str, list[dict[str, Any]]]], references: dict[str, Reference]
 ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, list[int]]]:
@@ -95,7 +100,8 @@ def score_matrices(
     :param envs: ``{env: {algo: results sorted by seed}}`` of one preset (:func:`benchmarks.tables.group_results`)
     :param references: score 1 of each env
     :return: ``({algo: matrix}, {env: random's score}, {algo: the seeds used})``; tasks in the order of ``envs``;
-        an algorithm that lacks a task is left out (:func:`missing_tasks`)
+        an algorithm that lacks a task (:func:`missing_tasks`) or has fewer than :data:`MIN_SEEDS` seeds on all of
+        them (:func:`too_few_seeds`) is left out
     :raise ValueError: an env without ``random`` runs or without a reference score
     """
     randoms = {}
@@ -112,8 +118,8 @@ def score_matrices(
     for algo in learners:
         if not all(algo in algos for algos in envs.values()):
             continue
-        seeds = sorted(set.intersection(*({r["run"]["seed"] for r in algos[algo]} for algos in envs.values())))
-        if not seeds:
+        seeds = common_seeds(envs, algo)
+        if len(seeds) < MIN_SEEDS:
             continue
         columns = []
         for env, algos in envs.items():
@@ -121,6 +127,18 @@ def score_matrices(
             columns.append(normalized([by_seed[seed] for seed in seeds], randoms[env], references[env].score))
         matrices[algo], seeds_used[algo] = np.stack(columns, axis=1), seeds
     return matrices, randoms, seeds_used
+
+
+def common_seeds(envs: dict[str, dict[str, list[dict[str, Any]]]], algo: str) -> list[int]:
+    """The seeds an algorithm has on every task."""
+    return sorted(set.intersection(*({r["run"]["seed"] for r in algos.get(algo, [])} for algos in envs.values())))
+
+
+def too_few_seeds(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, list[int]]:
+    """The learners that have every task but fewer than :data:`MIN_SEEDS` seeds on all of them, and those seeds."""
+    learners = {algo for algos in envs.values() for algo in algos if algo not in BASELINES}
+    found = {algo: common_seeds(envs, algo) for algo in sorted(learners) if algo not in missing_tasks(envs)}
+    return {algo: seeds for algo, seeds in found.items() if len(seeds) < MIN_SEEDS}
 
 
 def missing_tasks(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, list[str]]:
@@ -234,7 +252,9 @@ def aggregate(envs: dict[str, dict[str, list[dict[str, Any]]]], references: dict
                                                                confidence_interval_size=CONFIDENCE)
     return dict(
         format="sb3-intsac-aggregate/1", last_evaluations=LAST_EVALUATIONS, confidence=CONFIDENCE,
-        bootstrap_reps=reps, tasks=tasks, missing=missing_tasks(envs), aggregates=aggregates, comparisons=comparisons,
+        bootstrap_reps=reps, tasks=tasks, missing=missing_tasks(envs), too_few_seeds=too_few_seeds(envs),
+        aggregates=aggregates,
+        comparisons=comparisons,
         profiles={algo: dict(taus=PROFILE_TAUS.tolist(), fraction=profiles[algo].tolist(),
                              low=profile_cis[algo][0].tolist(), high=profile_cis[algo][1].tolist())
                   for algo in matrices})
@@ -272,9 +292,13 @@ def markdown(numbers: dict[str, Any]) -> str:
         f"Intervals: {percent}% stratified bootstrap over runs within each task ({numbers['bootstrap_reps']} "
         "resamples, rliable).\n\n" + markdown_table(task_rows, TASK_COLUMNS) + "\n\n"
         "Across the tasks (normalized scores; an algorithm over the seeds all its tasks have):\n\n"
-        + markdown_table(aggregate_rows, AGGREGATE_COLUMNS) + "\n")
+        + (markdown_table(aggregate_rows, AGGREGATE_COLUMNS) if aggregate_rows
+           else f"none yet: no algorithm has {MIN_SEEDS} seeds or more on every task.") + "\n")
     for algo, envs in numbers["missing"].items():
         text += f"\n{algo} is not aggregated: it has no runs on {', '.join(envs)}.\n"
+    for algo, seeds in numbers.get("too_few_seeds", {}).items():
+        have = f"seed {seeds[0]}" if seeds else "no seed"
+        text += f"\n{algo} is not aggregated: it has {have} on every task, an interval needs {MIN_SEEDS}.\n"
     if ratio_rows:
         text += ("\nEach integer algorithm against its continuous parent, over the seeds both have: the ratio of "
                  "their IQMs and the probability of improvement (the probability that a run of X scores above a "

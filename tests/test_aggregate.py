@@ -99,7 +99,8 @@ def test_the_command_writes_the_report(tmp_path, monkeypatch):
 
 def test_envs_choose_the_tasks(tmp_path, monkeypatch):
     write_campaign(tmp_path)
-    fake_result(tmp_path, "B-v0", "intsac-d9", 0, [0.0, 5.0])  # d9 lacks A-v0: left out, and said
+    for seed in range(2):
+        fake_result(tmp_path, "B-v0", "intsac-d9", seed, [0.0, 5.0 + seed])  # d9 lacks A-v0: left out, and said
     monkeypatch.setattr(aggregate, "REFERENCE_SCORES", REFERENCES)
     text = aggregate.write_aggregate([tmp_path], reps=REPS)
     assert "intsac-d9 is not aggregated: it has no runs on A-v0" in text
@@ -111,3 +112,21 @@ def test_envs_choose_the_tasks(tmp_path, monkeypatch):
     assert numbers["aggregates"]["intsac-d17"]["seeds"] == [0, 1, 2, 3] and "not aggregated" not in text
     with pytest.raises(ValueError, match="--envs: no results for C-v0"):
         aggregate.write_aggregate([tmp_path], reps=REPS, envs=["B-v0", "C-v0"])
+
+
+def test_a_learner_with_one_seed_on_every_task_is_not_aggregated(tmp_path, monkeypatch):
+    """With one run per task every bootstrap resample is the same runs: a point, not an interval; it is said."""
+    write_campaign(tmp_path)
+    for env in REFERENCES:
+        fake_result(tmp_path, env, "intsac-d9", 0, [0.0, 5.0])
+    monkeypatch.setattr(aggregate, "REFERENCE_SCORES", REFERENCES)
+    text = aggregate.write_aggregate([tmp_path], reps=REPS)
+    assert "intsac-d9 is not aggregated: it has seed 0 on every task, an interval needs 2" in text
+    numbers = json.loads((tmp_path / "aggregate.json").read_text())["bullet"]
+    assert set(numbers["aggregates"]) == {"sac", "intsac-d17"} and numbers["too_few_seeds"] == {"intsac-d9": [0]}
+    assert "| intsac-d9 (" not in text and "| intsac-d9 | sac |" not in text  # in no aggregate or comparison row
+    for env in REFERENCES:  # a second seed everywhere: aggregated
+        fake_result(tmp_path, env, "intsac-d9", 1, [0.0, 6.0])
+    numbers = aggregate.aggregate(aggregate.group_results(aggregate.read_folders([tmp_path])[0])["bullet"],
+                                  REFERENCES, reps=REPS)
+    assert numbers["aggregates"]["intsac-d9"]["seeds"] == [0, 1] and not numbers["too_few_seeds"]
