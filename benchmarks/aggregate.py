@@ -44,8 +44,10 @@ LAST_EVALUATIONS = 3  # a run's final score: the mean of its last evaluations (o
 CONFIDENCE = 0.95
 BOOTSTRAP_REPS = 5_000  # rliable resamples in Python: 5000 take about a minute for four tasks
 PROFILE_TAUS = np.linspace(0.0, 1.5, 61)  # normalized-score thresholds of the performance profiles
-SOURCE = ("rl-baselines3-zoo benchmark.md (github.com/DLR-RM/rl-baselines3-zoo, commit 0088472): sac, mean reward of "
-          "the trained agent, deterministic policy")
+SOURCE = (
+    "rl-baselines3-zoo benchmark.md (github.com/DLR-RM/rl-baselines3-zoo, commit 0088472): sac, mean reward of "
+    "the trained agent, deterministic policy"
+)
 
 
 class Reference(NamedTuple):
@@ -107,13 +109,14 @@ def score_matrices(
     randoms = {}
     for env, algos in envs.items():
         if "random" not in algos:
-            raise ValueError(f"{env} has no 'random' runs to normalize by (benchmarks.compare --envs {env} "
-                             "--algos random)")
+            raise ValueError(f"{env} has no 'random' runs to normalize by (benchmarks.compare --envs {env} --algos random)")
         if env not in references:
             raise ValueError(f"{env} has no reference score (known: {', '.join(sorted(references))})")
         randoms[env] = float(np.mean([final_score(r) for r in algos["random"]]))
-    learners = sorted({algo for algos in envs.values() for algo in algos if algo not in BASELINES},
-                      key=lambda algo: [a for algos in envs.values() for a in algos].index(algo))
+    learners = sorted(
+        {algo for algos in envs.values() for algo in algos if algo not in BASELINES},
+        key=lambda algo: [a for algos in envs.values() for a in algos].index(algo),
+    )
     matrices, seeds_used = {}, {}
     for algo in learners:
         if not all(algo in algos for algos in envs.values()):
@@ -172,8 +175,9 @@ def _improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
     return np.array([metrics.probability_of_improvement(scores_x, scores_y)])
 
 
-def interval(score_dict: dict[str, Any], func: Any, reps: int = BOOTSTRAP_REPS,
-             seed: int = 0) -> dict[str, tuple[float, float, float]]:
+def interval(
+    score_dict: dict[str, Any], func: Any, reps: int = BOOTSTRAP_REPS, seed: int = 0
+) -> dict[str, tuple[float, float, float]]:
     """
     rliable's stratified bootstrap estimate of ``func`` for each entry of ``score_dict``.
 
@@ -188,10 +192,9 @@ def interval(score_dict: dict[str, Any], func: Any, reps: int = BOOTSTRAP_REPS,
     with warnings.catch_warnings():  # rliable hands arch the RandomState that arch now calls deprecated
         warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
         points, intervals = rly.get_interval_estimates(
-            score_dict, func, reps=reps, confidence_interval_size=CONFIDENCE,
-            random_state=np.random.RandomState(seed))
-    return {name: (float(points[name][0]), float(intervals[name][0][0]), float(intervals[name][1][0]))
-            for name in score_dict}
+            score_dict, func, reps=reps, confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed)
+        )
+    return {name: (float(points[name][0]), float(intervals[name][0][0]), float(intervals[name][1][0])) for name in score_dict}
 
 
 def pairs(algos: Sequence[str]) -> list[tuple[str, str]]:
@@ -208,8 +211,11 @@ def pairs(algos: Sequence[str]) -> list[tuple[str, str]]:
     return found
 
 
-def aggregate(envs: dict[str, dict[str, list[dict[str, Any]]]], references: dict[str, Reference] | None = None,
-              reps: int = BOOTSTRAP_REPS) -> dict[str, Any]:
+def aggregate(
+    envs: dict[str, dict[str, list[dict[str, Any]]]],
+    references: dict[str, Reference] | None = None,
+    reps: int = BOOTSTRAP_REPS,
+) -> dict[str, Any]:
     """
     Every number of the aggregate report of one preset's results.
 
@@ -229,35 +235,52 @@ def aggregate(envs: dict[str, dict[str, list[dict[str, Any]]]], references: dict
             if algo == "random":
                 continue
             scores = np.array([final_score(result) for result in group])
-            tasks.append(dict(
-                env=env, algo=algo, seeds=[r["run"]["seed"] for r in group], mean=float(scores.mean()),
-                std=seed_std(scores) if len(scores) > 1 else None,
-                normalized=float(normalized(scores, randoms[env], references[env].score).mean()),
-                random=randoms[env], reference=references[env]._asdict()))
+            tasks.append(
+                dict(
+                    env=env,
+                    algo=algo,
+                    seeds=[r["run"]["seed"] for r in group],
+                    mean=float(scores.mean()),
+                    std=seed_std(scores) if len(scores) > 1 else None,
+                    normalized=float(normalized(scores, randoms[env], references[env].score).mean()),
+                    random=randoms[env],
+                    reference=references[env]._asdict(),
+                )
+            )
     iqms, means = interval(matrices, _iqm, reps), interval(matrices, _mean, reps)
-    aggregates = {algo: dict(tasks=list(envs), seeds=seeds_used[algo], iqm=iqms[algo], mean=means[algo])
-                  for algo in matrices}
+    aggregates = {algo: dict(tasks=list(envs), seeds=seeds_used[algo], iqm=iqms[algo], mean=means[algo]) for algo in matrices}
     comparisons = []
     found = pairs(list(matrices))
     if found:
         # the pair's common seeds: rliable resamples the rows of the two matrices together
-        paired = {f"{x},{y}": [matrices[x][_rows(seeds_used, x, y)], matrices[y][_rows(seeds_used, y, x)]]
-                  for x, y in found}
+        paired = {f"{x},{y}": [matrices[x][_rows(seeds_used, x, y)], matrices[y][_rows(seeds_used, y, x)]] for x, y in found}
         ratios, improvements = interval(paired, _iqm_ratio, reps), interval(paired, _improvement, reps)
-        comparisons = [dict(x=x, y=y, iqm_ratio=ratios[f"{x},{y}"], improvement=improvements[f"{x},{y}"])
-                       for x, y in found]
+        comparisons = [dict(x=x, y=y, iqm_ratio=ratios[f"{x},{y}"], improvement=improvements[f"{x},{y}"]) for x, y in found]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        profiles, profile_cis = rly.create_performance_profile(matrices, PROFILE_TAUS, reps=reps,
-                                                               confidence_interval_size=CONFIDENCE)
+        profiles, profile_cis = rly.create_performance_profile(
+            matrices, PROFILE_TAUS, reps=reps, confidence_interval_size=CONFIDENCE
+        )
     return dict(
-        format="sb3-intsac-aggregate/1", last_evaluations=LAST_EVALUATIONS, confidence=CONFIDENCE,
-        bootstrap_reps=reps, tasks=tasks, missing=missing_tasks(envs), too_few_seeds=too_few_seeds(envs),
+        format="sb3-intsac-aggregate/1",
+        last_evaluations=LAST_EVALUATIONS,
+        confidence=CONFIDENCE,
+        bootstrap_reps=reps,
+        tasks=tasks,
+        missing=missing_tasks(envs),
+        too_few_seeds=too_few_seeds(envs),
         aggregates=aggregates,
         comparisons=comparisons,
-        profiles={algo: dict(taus=PROFILE_TAUS.tolist(), fraction=profiles[algo].tolist(),
-                             low=profile_cis[algo][0].tolist(), high=profile_cis[algo][1].tolist())
-                  for algo in matrices})
+        profiles={
+            algo: dict(
+                taus=PROFILE_TAUS.tolist(),
+                fraction=profiles[algo].tolist(),
+                low=profile_cis[algo][0].tolist(),
+                high=profile_cis[algo][1].tolist(),
+            )
+            for algo in matrices
+        },
+    )
 
 
 def _rows(seeds_used: dict[str, list[int]], algo: str, other: str) -> list[int]:
@@ -273,17 +296,32 @@ def _ci(values: tuple[float, float, float], digits: int = 3) -> str:
 
 def markdown(numbers: dict[str, Any]) -> str:
     """``aggregate.md`` of :func:`aggregate`'s numbers."""
-    task_rows = [{
-        "env": t["env"], "algorithm": t["algo"], "seeds": str(len(t["seeds"])),
-        "final score": f"{t['mean']:.4g}" + ("" if t["std"] is None else f" ± {t['std']:.3g}"),
-        "normalized": f"{t['normalized']:.3f}", "random": f"{t['random']:.4g}",
-        "reference": f"{t['reference']['score']:.4g} ({t['reference']['budget']:.0e} steps)"}
-        for t in numbers["tasks"]]
-    aggregate_rows = [{
-        "algorithm": f"{algo} ({label(algo)})", "tasks": str(len(a["tasks"])), "seeds per task": str(len(a["seeds"])),
-        "IQM [95% CI]": _ci(a["iqm"]), "mean [95% CI]": _ci(a["mean"])} for algo, a in numbers["aggregates"].items()]
-    ratio_rows = [{"X": c["x"], "Y": c["y"], "IQM(X) / IQM(Y) [95% CI]": _ci(c["iqm_ratio"]),
-                   "P(X > Y) [95% CI]": _ci(c["improvement"])} for c in numbers["comparisons"]]
+    task_rows = [
+        {
+            "env": t["env"],
+            "algorithm": t["algo"],
+            "seeds": str(len(t["seeds"])),
+            "final score": f"{t['mean']:.4g}" + ("" if t["std"] is None else f" ± {t['std']:.3g}"),
+            "normalized": f"{t['normalized']:.3f}",
+            "random": f"{t['random']:.4g}",
+            "reference": f"{t['reference']['score']:.4g} ({t['reference']['budget']:.0e} steps)",
+        }
+        for t in numbers["tasks"]
+    ]
+    aggregate_rows = [
+        {
+            "algorithm": f"{algo} ({label(algo)})",
+            "tasks": str(len(a["tasks"])),
+            "seeds per task": str(len(a["seeds"])),
+            "IQM [95% CI]": _ci(a["iqm"]),
+            "mean [95% CI]": _ci(a["mean"]),
+        }
+        for algo, a in numbers["aggregates"].items()
+    ]
+    ratio_rows = [
+        {"X": c["x"], "Y": c["y"], "IQM(X) / IQM(Y) [95% CI]": _ci(c["iqm_ratio"]), "P(X > Y) [95% CI]": _ci(c["improvement"])}
+        for c in numbers["comparisons"]
+    ]
     percent = round(100 * numbers["confidence"])
     text = (
         f"Final score: the mean return of a run's last {numbers['last_evaluations']} evaluations; mean ± std over "
@@ -292,18 +330,24 @@ def markdown(numbers: dict[str, Any]) -> str:
         f"Intervals: {percent}% stratified bootstrap over runs within each task ({numbers['bootstrap_reps']} "
         "resamples, rliable).\n\n" + markdown_table(task_rows, TASK_COLUMNS) + "\n\n"
         "Across the tasks (normalized scores; an algorithm over the seeds all its tasks have):\n\n"
-        + (markdown_table(aggregate_rows, AGGREGATE_COLUMNS) if aggregate_rows
-           else f"none yet: no algorithm has {MIN_SEEDS} seeds or more on every task.") + "\n")
+        + (
+            markdown_table(aggregate_rows, AGGREGATE_COLUMNS)
+            if aggregate_rows
+            else f"none yet: no algorithm has {MIN_SEEDS} seeds or more on every task."
+        )
+        + "\n"
+    )
     for algo, envs in numbers["missing"].items():
         text += f"\n{algo} is not aggregated: it has no runs on {', '.join(envs)}.\n"
     for algo, seeds in numbers.get("too_few_seeds", {}).items():
         have = f"seed {seeds[0]}" if seeds else "no seed"
         text += f"\n{algo} is not aggregated: it has {have} on every task, an interval needs {MIN_SEEDS}.\n"
     if ratio_rows:
-        text += ("\nEach integer algorithm against its continuous parent, over the seeds both have: the ratio of "
-                 "their IQMs and the probability of improvement (the probability that a run of X scores above a "
-                 "run of Y on a task, averaged over tasks; 0.5 = neither).\n\n"
-                 + markdown_table(ratio_rows, RATIO_COLUMNS) + "\n")
+        text += (
+            "\nEach integer algorithm against its continuous parent, over the seeds both have: the ratio of "
+            "their IQMs and the probability of improvement (the probability that a run of X scores above a "
+            "run of Y on a task, averaged over tasks; 0.5 = neither).\n\n" + markdown_table(ratio_rows, RATIO_COLUMNS) + "\n"
+        )
     return text
 
 
@@ -324,8 +368,7 @@ def plot(numbers: dict[str, Any], path: Path, title: str) -> None:
         iqm_axis.plot([estimate, estimate], [row - 0.25, row + 0.25], color="black")
         profile = numbers["profiles"][algo]
         profile_axis.plot(profile["taus"], profile["fraction"], color=colour, label=label(algo))
-        profile_axis.fill_between(profile["taus"], profile["low"], profile["high"], color=colour, alpha=0.15,
-                                  linewidth=0)
+        profile_axis.fill_between(profile["taus"], profile["low"], profile["high"], color=colour, alpha=0.15, linewidth=0)
     iqm_axis.set_yticks(range(len(algos)), [label(algo) for algo in algos])
     iqm_axis.set_xlabel("IQM of normalized score (95% CI)")
     profile_axis.set_xlabel(r"normalized score $\tau$")
@@ -349,8 +392,9 @@ def plot(numbers: dict[str, Any], path: Path, title: str) -> None:
     plt.close(figure)
 
 
-def write_aggregate(results_dirs: Sequence[Path], dest: Path | None = None, reps: int = BOOTSTRAP_REPS,
-                    envs: Sequence[str] | None = None) -> str:
+def write_aggregate(
+    results_dirs: Sequence[Path], dest: Path | None = None, reps: int = BOOTSTRAP_REPS, envs: Sequence[str] | None = None
+) -> str:
     """
     Write ``aggregate.md``, ``aggregate.json`` and ``<preset>-aggregate.png`` of a results folder (or several read
     as one).
@@ -391,14 +435,21 @@ def write_aggregate(results_dirs: Sequence[Path], dest: Path | None = None, reps
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.aggregate``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.aggregate", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("results_dirs", type=Path, nargs="+", metavar="RESULTS_DIR",
-                        help="a folder written by benchmarks.compare, or several read as one")
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.aggregate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "results_dirs",
+        type=Path,
+        nargs="+",
+        metavar="RESULTS_DIR",
+        help="a folder written by benchmarks.compare, or several read as one",
+    )
     parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR; several folders need it)")
     parser.add_argument("--envs", nargs="+", help="the tasks to aggregate over (default: all the folders hold)")
-    parser.add_argument("--reps", type=int, default=BOOTSTRAP_REPS,
-                        help=f"bootstrap resamples of every interval (default {BOOTSTRAP_REPS})")
+    parser.add_argument(
+        "--reps", type=int, default=BOOTSTRAP_REPS, help=f"bootstrap resamples of every interval (default {BOOTSTRAP_REPS})"
+    )
     args = parser.parse_args(argv)
     if args.reps < 100:
         parser.error(f"--reps must be at least 100, not {args.reps}")

@@ -135,17 +135,27 @@ def make_runs(args: argparse.Namespace) -> list[Run]:
         for algo in algos:
             zoo_algo = parse_algo(algo).zoo
             for seed in range(args.first_seed, args.first_seed + seeds):
-                runs.append(Run(
-                    preset=args.preset, env=env_id, algo=algo, seed=seed, timesteps=timesteps, eval_freq=eval_freq,
-                    eval_episodes=eval_episodes, env_kwargs=env_kwargs, eval_env_kwargs=eval_env_kwargs,
-                    update_to_data=args.update_to_data if zoo_algo in SAC_ALGOS else None,
-                    params=dict(args.params) if algo not in BASELINES else {},
-                    entry=None if args.entry is None or algo in BASELINES else given_entry(args.entry, env_id),
-                ))
+                runs.append(
+                    Run(
+                        preset=args.preset,
+                        env=env_id,
+                        algo=algo,
+                        seed=seed,
+                        timesteps=timesteps,
+                        eval_freq=eval_freq,
+                        eval_episodes=eval_episodes,
+                        env_kwargs=env_kwargs,
+                        eval_env_kwargs=eval_env_kwargs,
+                        update_to_data=args.update_to_data if zoo_algo in SAC_ALGOS else None,
+                        params=dict(args.params) if algo not in BASELINES else {},
+                        entry=None if args.entry is None or algo in BASELINES else given_entry(args.entry, env_id),
+                    )
+                )
     learners = sorted({run.algo for run in runs if run.algo not in BASELINES})
     if args.entry is not None and len(learners) != 1:
-        raise ValueError(f"--entry {args.entry} is the entry of one learning algorithm; the sweep has "
-                         f"{', '.join(learners) or 'none'}")
+        raise ValueError(
+            f"--entry {args.entry} is the entry of one learning algorithm; the sweep has {', '.join(learners) or 'none'}"
+        )
     _check_runs(runs)
     return runs
 
@@ -181,11 +191,13 @@ def _check_runs(runs: list[Run]) -> None:
         if algo == "sac" and not is_box:
             raise ValueError(f"algorithm 'sac' needs a Box action space; {env_id} has {action_spaces[env_id]}")
         if algo == "dqn" and not isinstance(action_spaces[env_id], spaces.Discrete):
-            raise ValueError(f"algorithm 'dqn' (SB3's DQN) needs a Discrete action space; {env_id} has "
-                             f"{action_spaces[env_id]}")
+            raise ValueError(
+                f"algorithm 'dqn' (SB3's DQN) needs a Discrete action space; {env_id} has {action_spaces[env_id]}"
+            )
         if parse_algo(algo).n_bins is not None and not is_box:
-            raise ValueError(f"algorithm {algo!r} discretizes a Box action space; {env_id} has none (use "
-                             f"{re.sub(r'-d[0-9]+', '', algo)!r})")
+            raise ValueError(
+                f"algorithm {algo!r} discretizes a Box action space; {env_id} has none (use {re.sub(r'-d[0-9]+', '', algo)!r})"
+            )
 
 
 def sweep(args: argparse.Namespace, command: list[str]) -> int:
@@ -204,18 +216,28 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
     runs = make_runs(args)
     todo, done = plan(runs, args.out)
     for run in todo:
-        run.checkpoint = None if not args.checkpoint_every else dict(
-            every=args.checkpoint_every,
-            run_dir=str(checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))))
-    print(f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
-          f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}", flush=True)
+        run.checkpoint = (
+            None
+            if not args.checkpoint_every
+            else dict(
+                every=args.checkpoint_every,
+                run_dir=str(checkpoint.run_checkpoint_dir(args.checkpoint_dir, checkpoint_spec(run))),
+            )
+        )
+    print(
+        f"{len(runs)} runs in {args.out}: {done} finished, {len(todo)} to do, on "
+        f"{'Ray (' + args.ray_address + ')' if args.ray_address else f'{args.workers} local processes'}",
+        flush=True,
+    )
     stamps = {run.label: modified_ns(result_path(args.out, run.env, run.algo, run.seed)) for run in todo}
     failed = busy = 0
     steps_left, steps_done = sum(steps_trained_here(run) for run in todo), 0
     if todo:
         execute: Callable[..., Iterator] = (
-            (lambda: execute_ray(todo, args.ray_address, args.workers)) if args.ray_address
-            else (lambda: execute_local(todo, args.workers)))
+            (lambda: execute_ray(todo, args.ray_address, args.workers))
+            if args.ray_address
+            else (lambda: execute_local(todo, args.workers))
+        )
         start = time.time()
         for count, (run, output, error) in enumerate(execute(), 1):
             steps_left -= steps_trained_here(run)
@@ -229,24 +251,33 @@ def sweep(args: argparse.Namespace, command: list[str]) -> int:
                 continue
             if error is not None:  # report it, keep the others going
                 failed += 1
-                print(f"[{count}/{len(todo)}] {run.label} FAILED: "
-                      f"{type(error).__name__}: {error}", flush=True)
+                print(f"[{count}/{len(todo)}] {run.label} FAILED: {type(error).__name__}: {error}", flush=True)
                 continue
             if finished_meanwhile(run, args.out, stamps[run.label]):  # by another runner on this folder
-                print(f"[{count}/{len(todo)}] {run.label}: finished meanwhile by another process; its result is kept",
-                      flush=True)
+                print(
+                    f"[{count}/{len(todo)}] {run.label}: finished meanwhile by another process; its result is kept", flush=True
+                )
                 continue
             path = finish(run, output, args.out, command)
             elapsed = time.time() - start
             steps_done += steps_trained_here(run, output)
-            eta = (elapsed / steps_done * steps_left if steps_done  # by the env steps trained in this process
-                   else elapsed / (count - busy) * (len(todo) - count))  # only baselines so far: by runs
-            print(f"[{done + count}/{len(runs)}] {run.label}: final return "
-                  f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
-                  f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}", flush=True)
+            eta = (
+                elapsed / steps_done * steps_left
+                if steps_done  # by the env steps trained in this process
+                else elapsed / (count - busy) * (len(todo) - count)
+            )  # only baselines so far: by runs
+            print(
+                f"[{done + count}/{len(runs)}] {run.label}: final return "
+                f"{output['curve'][-1]['mean']:.2f} ({output['wall_time']:.0f} s) -> {path}; "
+                f"elapsed {_duration(elapsed)}, ETA {_duration(eta)}",
+                flush=True,
+            )
     if busy:
-        print(f"{busy} runs left to the other processes that are training them; re-run the command after they "
-              "end to include them", flush=True)
+        print(
+            f"{busy} runs left to the other processes that are training them; re-run the command after they "
+            "end to include them",
+            flush=True,
+        )
     if (failed or busy) and not tables.read_folders([args.out])[0]:  # nothing finished yet: no report to write
         print(f"no finished result in {args.out} yet: no report", flush=True)
         return failed
@@ -263,54 +294,96 @@ def _duration(seconds: float) -> str:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line (see the module docstring)."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.compare", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="the grid of runs (default quick)")
     parser.add_argument("--envs", nargs="+", help="env ids (default: the preset's)")
     parser.add_argument("--algos", nargs="+", help="algorithms (default: the preset's for each env)")
     parser.add_argument("--seeds", type=int, help="seeds 0..N-1 (default: the preset's)")
-    parser.add_argument("--first-seed", type=int, default=0, metavar="K",
-                        help="the first seed: --seeds N runs seeds K..K+N-1 (default 0); e.g. to grow one seed of a "
-                             "campaign to a larger budget, or to share a campaign's seeds among machines")
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        metavar="K",
+        help="the first seed: --seeds N runs seeds K..K+N-1 (default 0); e.g. to grow one seed of a "
+        "campaign to a larger budget, or to share a campaign's seeds among machines",
+    )
     parser.add_argument("--timesteps", type=int, help="env steps per run (default: the preset's)")
     parser.add_argument("--eval-freq", type=int, help="env steps between evaluations (default: the preset's)")
     parser.add_argument("--eval-episodes", type=int, help="episodes per evaluation (default: the preset's)")
-    parser.add_argument("--update-to-data", type=float, metavar="RATIO",
-                        help="gradient steps per env step of every SAC variant (default: the YAML entry's, 1 for "
-                             "the reference settings); e.g. 0.25 when compute-bound")
-    parser.add_argument("--env-kwargs", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
-                        help="keyword arguments of every env, training and evaluation (VALUE a Python literal, "
-                             "e.g. max_tap_change=2); put such a variant in its own --out folder")
-    parser.add_argument("--eval-days", choices=EVAL_DAYS, default="test",
-                        help="PowerGym: the days runs are evaluated on (default test, the final numbers); "
-                             "validation trains on the fit days and evaluates on the validation days, the splits "
-                             "of benchmarks.tune, to choose between entries without the test days")
-    parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
-                        help="overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
-                             "ent_coef=\"'auto_0.01'\"); put such a variant in its own --out folder")
-    parser.add_argument("--entry", type=Path, metavar="FILE",
-                        help="the learner's YAML entries from FILE ({env id: entry}, as benchmarks.tune writes one "
-                             "per trial) instead of hyperparams/<algo>.yml; one learning algorithm; put such runs "
-                             "in their own --out folder")
+    parser.add_argument(
+        "--update-to-data",
+        type=float,
+        metavar="RATIO",
+        help="gradient steps per env step of every SAC variant (default: the YAML entry's, 1 for "
+        "the reference settings); e.g. 0.25 when compute-bound",
+    )
+    parser.add_argument(
+        "--env-kwargs",
+        type=env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword arguments of every env, training and evaluation (VALUE a Python literal, "
+        "e.g. max_tap_change=2); put such a variant in its own --out folder",
+    )
+    parser.add_argument(
+        "--eval-days",
+        choices=EVAL_DAYS,
+        default="test",
+        help="PowerGym: the days runs are evaluated on (default test, the final numbers); "
+        "validation trains on the fit days and evaluates on the validation days, the splits "
+        "of benchmarks.tune, to choose between entries without the test days",
+    )
+    parser.add_argument(
+        "--params",
+        type=env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
+        "ent_coef=\"'auto_0.01'\"); put such a variant in its own --out folder",
+    )
+    parser.add_argument(
+        "--entry",
+        type=Path,
+        metavar="FILE",
+        help="the learner's YAML entries from FILE ({env id: entry}, as benchmarks.tune writes one "
+        "per trial) instead of hyperparams/<algo>.yml; one learning algorithm; put such runs "
+        "in their own --out folder",
+    )
     parser.add_argument("--out", type=Path, help="results folder (default logs/benchmarks/<preset>)")
-    parser.add_argument("--checkpoint-every", type=int, default=checkpoint.DEFAULT_EVERY, metavar="N",
-                        help="save each run's state every N env steps, and at its end, so that re-running the "
-                             f"command continues it (default {checkpoint.DEFAULT_EVERY}; 0: no checkpoints)")
-    parser.add_argument("--checkpoint-dir", type=Path, default=checkpoint.default_checkpoint_dir(),
-                        help="where checkpoints go (default: the user cache, "
-                             f"{checkpoint.default_checkpoint_dir()})")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=checkpoint.DEFAULT_EVERY,
+        metavar="N",
+        help="save each run's state every N env steps, and at its end, so that re-running the "
+        f"command continues it (default {checkpoint.DEFAULT_EVERY}; 0: no checkpoints)",
+    )
+    parser.add_argument(
+        "--checkpoint-dir",
+        type=Path,
+        default=checkpoint.default_checkpoint_dir(),
+        help=f"where checkpoints go (default: the user cache, {checkpoint.default_checkpoint_dir()})",
+    )
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local processes (default: cores)")
     parser.add_argument("--ray-address", help="run on Ray: a cluster address, 'auto', or 'local'")
     args = parser.parse_args(argv)
     for option in ("env_kwargs", "params"):
         keys = [key for key, _ in getattr(args, option)]
         if len(set(keys)) < len(keys):
-            parser.error(f"argument --{option.replace('_', '-')}: a key given twice in "
-                         f"{' '.join(sys.argv[1:] if argv is None else argv)}")
+            parser.error(
+                f"argument --{option.replace('_', '-')}: a key given twice in "
+                f"{' '.join(sys.argv[1:] if argv is None else argv)}"
+            )
         setattr(args, option, dict(getattr(args, option)))
     if "load_profiles" in args.env_kwargs:  # it would set the training and the evaluation days alike
-        parser.error("argument --env-kwargs: load_profiles is set by --eval-days (training and evaluation days "
-                     "differ); --env-kwargs would give both envs the same days")
+        parser.error(
+            "argument --env-kwargs: load_profiles is set by --eval-days (training and evaluation days "
+            "differ); --env-kwargs would give both envs the same days"
+        )
     if args.out is None:
         args.out = Path("logs") / "benchmarks" / args.preset
     if args.workers < 1:
@@ -337,8 +410,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     if failed:
-        print(f"{failed} runs failed or were stopped; re-run the same command to redo them (a stopped run "
-              "continues from its checkpoint)", file=sys.stderr)
+        print(
+            f"{failed} runs failed or were stopped; re-run the same command to redo them (a stopped run "
+            "continues from its checkpoint)",
+            file=sys.stderr,
+        )
         sys.exit(1)
 
 

@@ -45,7 +45,7 @@ def published(result: dict[str, Any], dest: Path, home: Path, root: Path) -> dic
         folder = Path(command[at + 1]).expanduser()
         if not folder.is_relative_to(home):
             elsewhere = folder
-            del command[at:at + 2]
+            del command[at : at + 2]
     for at, argument in enumerate(command):
         if at > 0 and command[at - 1] == "--out" or not Path(argument).is_absolute():
             continue
@@ -54,8 +54,10 @@ def published(result: dict[str, Any], dest: Path, home: Path, root: Path) -> dic
         elif Path(argument).is_relative_to(home):
             command[at] = (Path("~") / Path(argument).relative_to(home)).as_posix()
         else:
-            raise ValueError(f"its command names {argument}, a path of the machine it ran on (outside the checkout "
-                             f"{root} and the home folder): pass --root the checkout it ran from")
+            raise ValueError(
+                f"its command names {argument}, a path of the machine it ran on (outside the checkout "
+                f"{root} and the home folder): pass --root the checkout it ran from"
+            )
     result["command"] = command
     checkpoint = result["run"].get("checkpoint")
     if checkpoint and checkpoint.get("run_dir"):
@@ -99,8 +101,9 @@ def publish(source: Path, dest: Path, home: Path | None = None, root: Path | Non
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.publish``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.publish", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.publish", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("source", type=Path, help="a folder written by benchmarks.compare")
     parser.add_argument("dest", type=Path, help="where the result files go (e.g. docs/benchmarks/NAME)")
     parser.add_argument("--root", type=Path, help="the checkout the sweep ran from, if not the current folder")

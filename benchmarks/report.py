@@ -63,15 +63,31 @@ from benchmarks.runner.statistics import (
 from benchmarks.runner.tables import group_results, label, read_folders, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
-COLUMNS = ("env", "algorithm", "steps", "UTD", "seeds", "final return", "IQM", "vs", "ratio or difference [95% CI]",
-           "wall-clock per run")
+COLUMNS = (
+    "env",
+    "algorithm",
+    "steps",
+    "UTD",
+    "seeds",
+    "final return",
+    "IQM",
+    "vs",
+    "ratio or difference [95% CI]",
+    "wall-clock per run",
+)
 NORMALIZED_COLUMNS = ("env", "algorithm", "seeds", "final return", "normalized score [95% CI]")
 AUC_COLUMNS = ("env", "algorithm", "steps", "seeds", "mean return over training", "vs", "ratio or difference [95% CI]")
-TERM_COLUMNS = ("env", "algorithm", "seeds", "final return", "voltage violations (vol_reward)",
-                "control (ctrl_reward)", "power losses (the rest)")
+TERM_COLUMNS = (
+    "env",
+    "algorithm",
+    "seeds",
+    "final return",
+    "voltage violations (vol_reward)",
+    "control (ctrl_reward)",
+    "power losses (the rest)",
+)
 TERMS = ("vol_reward", "ctrl_reward")  # PowerGym's reward terms, as its env's info names them
-TIME_COLUMNS = ("env", "algorithm", "target", "target return", "seeds that reach it", "median env steps",
-                "median wall-clock")
+TIME_COLUMNS = ("env", "algorithm", "target", "target return", "seeds that reach it", "median env steps", "median wall-clock")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -164,7 +180,7 @@ def plot(envs: dict[str, dict[str, list[dict[str, Any]]]], path: Path, title: st
         axis.set_ylabel("daily cost / OpenDSS's (lower is better)" if relative else "evaluation return")
         axis.grid(alpha=0.3)
         axis.legend(fontsize=7, title="(seeds)", title_fontsize=7)
-    for axis in list(axes.flat)[len(envs):]:
+    for axis in list(axes.flat)[len(envs) :]:
         axis.set_visible(False)
     figure.suptitle(title)
     figure.tight_layout()
@@ -181,30 +197,34 @@ def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[st
         for algo, group in algos.items():
             returns = final_returns(group)
             steps = sorted({r["curve"][-1]["timesteps"] for r in group})
-            utd = {(r["hyperparams"].get("update_to_data"), r["hyperparams"].get("entry_update_to_data"))
-                   for r in group}
+            utd = {(r["hyperparams"].get("update_to_data"), r["hyperparams"].get("entry_update_to_data")) for r in group}
             versus, compared = "", ""
             found = comparison(algo, algos)
             if found is not None:
                 baseline, statistic = found
                 estimate, low, high = bootstrap_ci(returns, final_returns(algos[baseline]), statistic)
                 versus = baseline
-                compared = (f"ratio {estimate:.3f} [{low:.3f}, {high:.3f}]" if statistic == "ratio"
-                            else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]")
+                compared = (
+                    f"ratio {estimate:.3f} [{low:.3f}, {high:.3f}]"
+                    if statistic == "ratio"
+                    else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]"
+                )
             wall = np.array([r["wall_time"] for r in group]) / 60
-            rows.append({
-                "env": env,
-                "algorithm": algo,
-                "steps": ("-" if steps == [0] else "/".join(str(s) for s in steps))
-                + (" (extended)" if any(extended_with_schedules(r) for r in group) else ""),
-                "UTD": _format_utd(utd),
-                "seeds": str(len(group)),
-                "final return": f"{returns.mean():.4g} ± {seed_std(returns):.3g}",
-                "IQM": f"{interquartile_mean(returns):.4g}",
-                "vs": versus,
-                "ratio or difference [95% CI]": compared,
-                "wall-clock per run": f"{wall.mean():.1f} min",
-            })
+            rows.append(
+                {
+                    "env": env,
+                    "algorithm": algo,
+                    "steps": ("-" if steps == [0] else "/".join(str(s) for s in steps))
+                    + (" (extended)" if any(extended_with_schedules(r) for r in group) else ""),
+                    "UTD": _format_utd(utd),
+                    "seeds": str(len(group)),
+                    "final return": f"{returns.mean():.4g} ± {seed_std(returns):.3g}",
+                    "IQM": f"{interquartile_mean(returns):.4g}",
+                    "vs": versus,
+                    "ratio or difference [95% CI]": compared,
+                    "wall-clock per run": f"{wall.mean():.1f} min",
+                }
+            )
     return rows
 
 
@@ -228,12 +248,23 @@ def area_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str
                 statistic = "ratio" if baseline_areas.mean() > 0 else "difference"
                 estimate, low, high = bootstrap_ci(areas, baseline_areas, statistic)
                 versus = baseline
-                compared = (f"ratio {estimate:.3f} [{low:.3f}, {high:.3f}]" if statistic == "ratio"
-                            else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]")
+                compared = (
+                    f"ratio {estimate:.3f} [{low:.3f}, {high:.3f}]"
+                    if statistic == "ratio"
+                    else f"difference {estimate:+.4g} [{low:+.4g}, {high:+.4g}]"
+                )
             steps = sorted({r["curve"][-1]["timesteps"] for r in group})
-            rows.append({"env": env, "algorithm": algo, "steps": "/".join(str(s) for s in steps),
-                         "seeds": str(len(group)), "mean return over training": f"{areas.mean():.4g} ± {seed_std(areas):.3g}",
-                         "vs": versus, "ratio or difference [95% CI]": compared})
+            rows.append(
+                {
+                    "env": env,
+                    "algorithm": algo,
+                    "steps": "/".join(str(s) for s in steps),
+                    "seeds": str(len(group)),
+                    "mean return over training": f"{areas.mean():.4g} ± {seed_std(areas):.3g}",
+                    "vs": versus,
+                    "ratio or difference [95% CI]": compared,
+                }
+            )
     return rows
 
 
@@ -261,9 +292,15 @@ def normalized_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[di
             if algo in ("random", "oracle"):
                 continue
             estimate, low, high = normalized_ci(final_returns(group), floor, ceiling)
-            rows.append({"env": env, "algorithm": algo, "seeds": str(len(group)),
-                         "final return": f"{final_returns(group).mean():.4g}",
-                         "normalized score [95% CI]": f"{estimate:.3f} [{low:.3f}, {high:.3f}]"})
+            rows.append(
+                {
+                    "env": env,
+                    "algorithm": algo,
+                    "seeds": str(len(group)),
+                    "final return": f"{final_returns(group).mean():.4g}",
+                    "normalized score [95% CI]": f"{estimate:.3f} [{low:.3f}, {high:.3f}]",
+                }
+            )
     return rows
 
 
@@ -282,12 +319,17 @@ def time_to_target_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> lis
                 points = [first_reached(result, target) for result in group]
                 steps = _median_or_never([None if p is None else p["timesteps"] for p in points])
                 wall = _median_or_never([None if p is None else p["wall"] / 60 for p in points])
-                rows.append({
-                    "env": env, "algorithm": algo, "target": name, "target return": f"{target:.4g}",
-                    "seeds that reach it": f"{sum(p is not None for p in points)}/{len(points)}",
-                    "median env steps": "not reached" if steps is None else f"{steps:.0f}",
-                    "median wall-clock": "not reached" if wall is None else f"{wall:.1f} min",
-                })
+                rows.append(
+                    {
+                        "env": env,
+                        "algorithm": algo,
+                        "target": name,
+                        "target return": f"{target:.4g}",
+                        "seeds that reach it": f"{sum(p is not None for p in points)}/{len(points)}",
+                        "median env steps": "not reached" if steps is None else f"{steps:.0f}",
+                        "median wall-clock": "not reached" if wall is None else f"{wall:.1f} min",
+                    }
+                )
     return rows
 
 
@@ -305,8 +347,15 @@ def term_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str
             terms = np.array([[point["terms"][term] for term in TERMS] for point in finals])
             returns = final_returns(group)
             cells = [f"{values.mean():.3g} ± {seed_std(values):.2g}" for values in (*terms.T, returns - terms.sum(axis=1))]
-            rows.append({"env": env, "algorithm": algo, "seeds": str(len(group)), "final return": f"{returns.mean():.4g}",
-                         **dict(zip(TERM_COLUMNS[4:], cells))})
+            rows.append(
+                {
+                    "env": env,
+                    "algorithm": algo,
+                    "seeds": str(len(group)),
+                    "final return": f"{returns.mean():.4g}",
+                    **dict(zip(TERM_COLUMNS[4:], cells)),
+                }
+            )
     return rows
 
 
@@ -356,12 +405,23 @@ def write_csv(results: list[dict[str, Any]], path: Path) -> None:
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["preset", "env", "algo", "seed", "timesteps", "mean_return", "std_return", "wall_time_s"])
-        for result in sorted(results, key=lambda r: (r.get("preset", ""), r["run"]["env"], r["run"]["algo"],
-                                                     r["run"]["seed"])):
+        for result in sorted(
+            results, key=lambda r: (r.get("preset", ""), r["run"]["env"], r["run"]["algo"], r["run"]["seed"])
+        ):
             run = result["run"]
             for point in result["curve"]:
-                writer.writerow([result.get("preset", ""), run["env"], run["algo"], run["seed"], point["timesteps"],
-                                 repr(point["mean"]), repr(point["std"]), f"{point['wall']:.2f}"])
+                writer.writerow(
+                    [
+                        result.get("preset", ""),
+                        run["env"],
+                        run["algo"],
+                        run["seed"],
+                        point["timesteps"],
+                        repr(point["mean"]),
+                        repr(point["std"]),
+                        f"{point['wall']:.2f}",
+                    ]
+                )
 
 
 def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) -> str:
@@ -388,13 +448,17 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
     for preset, envs in group_results(results).items():
         plot(envs, dest / f"{preset}.png", f"{preset}: evaluation return (mean over seeds, 95% CI)")
         if any("dss" in algos and final_returns(algos["dss"]).mean() < 0 for algos in envs.values()):
-            plot(envs, dest / f"{preset}-vs-dss.png",
-                 f"{preset}: daily cost relative to OpenDSS's controllers (mean over seeds, 95% CI)", relative=True)
+            plot(
+                envs,
+                dest / f"{preset}-vs-dss.png",
+                f"{preset}: daily cost relative to OpenDSS's controllers (mean over seeds, 95% CI)",
+                relative=True,
+            )
         episodes = sorted({r["run"]["eval_episodes"] for algos in envs.values() for g in algos.values() for r in g})
         sections.append(
             f"### {preset}\n\nFinal return: the last evaluation of each run (deterministic policy, "
             f"{'/'.join(map(str, episodes))} episodes on a separate env), mean ± std over seeds (ddof 1); IQM: interquartile "
-            "mean over seeds. Steps: env steps of the run (the reference experiments ran about 1e6; \"extended\": "
+            'mean over seeds. Steps: env steps of the run (the reference experiments ran about 1e6; "extended": '
             "some run was extended to it from a smaller budget, its schedules restarting part-way, so it is not "
             "one run of that budget). UTD: gradient "
             "steps per env step of the SAC variants. 95% CI: percentile bootstrap over seeds "
@@ -404,15 +468,16 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
             f"#### {preset}: area under the learning curve\n\nThe mean evaluation return over training (the "
             "trapezoid area under a run's curve from its first evaluation to its last, per env step), mean ± std "
             "over seeds; a slower start lowers it even where the final return catches up. Against the same "
-            "baseline as above, with a 95% bootstrap interval.\n\n" + markdown_table(area_rows(envs), AUC_COLUMNS)
-            + "\n")
+            "baseline as above, with a 95% bootstrap interval.\n\n" + markdown_table(area_rows(envs), AUC_COLUMNS) + "\n"
+        )
         time_rows = time_to_target_rows(envs)
         if time_rows:
             sections.append(
                 f"#### {preset}: time to a good policy\n\nThe first evaluation of a run at or above the target (the "
                 "mean final return of `dss`, or halfway from `random` to it); median over seeds, a seed that never "
                 "gets there counting as never. Wall-clock: since the run started, evaluations included.\n\n"
-                + markdown_table(time_rows, TIME_COLUMNS) + "\n"
+                + markdown_table(time_rows, TIME_COLUMNS)
+                + "\n"
             )
         normalized = normalized_rows(envs)
         if normalized:
@@ -420,15 +485,15 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
                 f"#### {preset}: normalized score\n\nThe final return on the scale 0 = uniform random actions (`random`), "
                 "1 = the upper reference (`oracle`: a search of each hour's action with the simulator as its model, "
                 "which sees the hour ahead; `sb3_intsac.envs.powergym.oracle`), from the means over seeds; 95% "
-                "percentile bootstrap over the seeds of all three.\n\n"
-                + markdown_table(normalized, NORMALIZED_COLUMNS) + "\n")
+                "percentile bootstrap over the seeds of all three.\n\n" + markdown_table(normalized, NORMALIZED_COLUMNS) + "\n"
+            )
         rows = term_rows(envs)
         if rows:
             sections.append(
                 f"#### {preset}: where the cost goes\n\nThe reward's terms at the final evaluation (each a sum over "
                 "the day, averaged over the evaluation's episodes), mean ± std over seeds (ddof 1); the power losses are the "
-                "rest of the return (`-power_w * power_loss_ratio`).\n\n" + markdown_table(rows, TERM_COLUMNS)
-                + "\n")
+                "rest of the return (`-power_w * power_loss_ratio`).\n\n" + markdown_table(rows, TERM_COLUMNS) + "\n"
+            )
     text = "\n".join(sections)
     write_text_atomic(dest / "table.md", text)
     write_csv(results, dest / "curves.csv")
@@ -437,10 +502,16 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.report``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("results_dirs", type=Path, nargs="+", metavar="RESULTS_DIR",
-                        help="a folder written by benchmarks.compare, or several read as one")
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "results_dirs",
+        type=Path,
+        nargs="+",
+        metavar="RESULTS_DIR",
+        help="a folder written by benchmarks.compare, or several read as one",
+    )
     parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR; several folders need it)")
     args = parser.parse_args(argv)
     try:

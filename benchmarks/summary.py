@@ -61,22 +61,58 @@ class Claim:
 
 BULLET = ("bullet-1e5",)
 CLAIMS = [
-    *(Claim(f"{name} (PyBullet), {grid}", f"{name}BulletEnv-v0", f"intsac-{grid}", "sac", BULLET, "pybullet.md")
-      for name in ("Reacher", "Hopper", "HalfCheetah", "Walker2D") for grid in ("d17", "d9")),
-    Claim("PowerGym 13Bus, finite-horizon entries", "PowerGym-13Bus-v0", "intsac", "ppo",
-          ("powergym-13bus-rescore/test-intsac-finite", "powergym-13bus-finite-1e5"),
-          "powergym.md#13bus", ("powergym-tuned-1e5",)),
-    Claim("PowerGym 34Bus, first-study entries", "PowerGym-34Bus-v0", "intsac", "ppo", ("powergym-tuned-1e5",),
-          "powergym.md#34bus"),
-    Claim("PowerGym 123Bus, finite-horizon entries", "PowerGym-123Bus-v0", "intsac", "ppo", ("powergym-tuned-1e5",),
-          "powergym.md#123bus"),
-    Claim("PowerGym 8500Node, untuned entries", "PowerGym-8500Node-v0", "intsac", "ppo", ("powergym-8500-2e4",),
-          "powergym.md#8500node-at-2e4-steps"),
-    Claim("Pendulum, d17", "Pendulum-v1", "intsac-d17", "sac", ("family",),
-          "sac-family.md"),
+    *(
+        Claim(f"{name} (PyBullet), {grid}", f"{name}BulletEnv-v0", f"intsac-{grid}", "sac", BULLET, "pybullet.md")
+        for name in ("Reacher", "Hopper", "HalfCheetah", "Walker2D")
+        for grid in ("d17", "d9")
+    ),
+    Claim(
+        "PowerGym 13Bus, finite-horizon entries",
+        "PowerGym-13Bus-v0",
+        "intsac",
+        "ppo",
+        ("powergym-13bus-rescore/test-intsac-finite", "powergym-13bus-finite-1e5"),
+        "powergym.md#13bus",
+        ("powergym-tuned-1e5",),
+    ),
+    Claim(
+        "PowerGym 34Bus, first-study entries",
+        "PowerGym-34Bus-v0",
+        "intsac",
+        "ppo",
+        ("powergym-tuned-1e5",),
+        "powergym.md#34bus",
+    ),
+    Claim(
+        "PowerGym 123Bus, finite-horizon entries",
+        "PowerGym-123Bus-v0",
+        "intsac",
+        "ppo",
+        ("powergym-tuned-1e5",),
+        "powergym.md#123bus",
+    ),
+    Claim(
+        "PowerGym 8500Node, untuned entries",
+        "PowerGym-8500Node-v0",
+        "intsac",
+        "ppo",
+        ("powergym-8500-2e4",),
+        "powergym.md#8500node-at-2e4-steps",
+    ),
+    Claim("Pendulum, d17", "Pendulum-v1", "intsac-d17", "sac", ("family",), "sac-family.md"),
 ]
-COLUMNS = ("task", "budget", "seeds", "integer", "baseline", "integer's final return", "baseline's",
-           "integer vs baseline [95% CI]", "verdict", "normalized: 0 random, 1 oracle [95% CI]")
+COLUMNS = (
+    "task",
+    "budget",
+    "seeds",
+    "integer",
+    "baseline",
+    "integer's final return",
+    "baseline's",
+    "integer vs baseline [95% CI]",
+    "verdict",
+    "normalized: 0 random, 1 oracle [95% CI]",
+)
 REFERENCES = ("random", "oracle", "dss")
 
 
@@ -109,8 +145,23 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
     mine, theirs = groups.get(claim.algo, []), groups.get(claim.baseline, [])
     if len(mine) < 2 or len(theirs) < 2:
         seeds = f"{len(mine)} / {len(theirs)}"
-        return dict(zip(COLUMNS, (task, "", seeds, f"`{claim.algo}`", f"`{claim.baseline}`", "", "", "",
-                                  "not measured yet (fewer than 2 seeds)", "")))
+        return dict(
+            zip(
+                COLUMNS,
+                (
+                    task,
+                    "",
+                    seeds,
+                    f"`{claim.algo}`",
+                    f"`{claim.baseline}`",
+                    "",
+                    "",
+                    "",
+                    "not measured yet (fewer than 2 seeds)",
+                    "",
+                ),
+            )
+        )
     a, b = statistics.final_returns(mine), statistics.final_returns(theirs)
     statistic = "ratio" if b.mean() > 0 else "difference"
     estimate, low, high = statistics.bootstrap_ci(a, b, statistic)
@@ -120,10 +171,23 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
         versus = f"ratio {estimate:.2f} [{low:.2f}, {high:.2f}]"
     else:
         versus = f"{estimate:+.3g} [{low:+.3g}, {high:+.3g}]"
-    return dict(zip(COLUMNS, (
-        task, _steps(mine), f"{len(mine)} / {len(theirs)}", f"`{claim.algo}`", f"`{claim.baseline}`",
-        f"{a.mean():.4g} ± {statistics.seed_std(a):.3g}", f"{b.mean():.4g} ± {statistics.seed_std(b):.3g}", versus, verdict,
-        normalized(groups, claim))))
+    return dict(
+        zip(
+            COLUMNS,
+            (
+                task,
+                _steps(mine),
+                f"{len(mine)} / {len(theirs)}",
+                f"`{claim.algo}`",
+                f"`{claim.baseline}`",
+                f"{a.mean():.4g} ± {statistics.seed_std(a):.3g}",
+                f"{b.mean():.4g} ± {statistics.seed_std(b):.3g}",
+                versus,
+                verdict,
+                normalized(groups, claim),
+            ),
+        )
+    )
 
 
 def normalized(groups: dict[str, list[dict]], claim: Claim) -> str:
@@ -143,12 +207,14 @@ def normalized(groups: dict[str, list[dict]], claim: Claim) -> str:
 def table(root: Path = ROOT, base: str = "") -> str:
     """The summary table in Markdown, with its one-line legend (``base``: see :func:`claim_row`)."""
     rows = [claim_row(claim, root, base) for claim in CLAIMS]
-    legend = ("Final return: the last evaluation of each run, mean ± std (ddof 1) over seeds; seeds: integer / "
-              "baseline; the interval: 95% percentile bootstrap over seeds (`benchmarks.report`'s). **ahead** / "
-              "**behind**: the interval excludes no difference; tied: it does not (not separated at these seeds). "
-              "Normalized (PowerGym): the final return on the scale 0 = uniform random actions, 1 = the oracle "
-              "(a search of each hour's action with the simulator as its model, which sees the hour ahead). "
-              "Generated by `python -m benchmarks.summary` from the committed result files.")
+    legend = (
+        "Final return: the last evaluation of each run, mean ± std (ddof 1) over seeds; seeds: integer / "
+        "baseline; the interval: 95% percentile bootstrap over seeds (`benchmarks.report`'s). **ahead** / "
+        "**behind**: the interval excludes no difference; tied: it does not (not separated at these seeds). "
+        "Normalized (PowerGym): the final return on the scale 0 = uniform random actions, 1 = the oracle "
+        "(a search of each hour's action with the simulator as its model, which sees the hour ahead). "
+        "Generated by `python -m benchmarks.summary` from the committed result files."
+    )
     return legend + "\n\n" + report.markdown_table(rows, COLUMNS)
 
 
@@ -163,11 +229,15 @@ def paste(text: str, block: str, where: str) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.summary``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.summary", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.summary", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--root", type=Path, default=ROOT, help="the project's root (default: this checkout)")
-    parser.add_argument("--check", action="store_true", help="exit 1 if README.md or docs/benchmarks/README.md "
-                                                             "differ from what the result files give")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 if README.md or docs/benchmarks/README.md differ from what the result files give",
+    )
     args = parser.parse_args(argv)
     stale = []
     for name, base in (("README.md", f"{RESULTS.as_posix()}/"), (INDEX, "")):
@@ -181,8 +251,11 @@ def main(argv: list[str] | None = None) -> None:
                 write_text_atomic(path, new)
     print(block)
     if args.check and stale:
-        print(f"error: {', '.join(stale)}: the summary table is not what the result files give; run "
-              "python -m benchmarks.summary", file=sys.stderr)
+        print(
+            f"error: {', '.join(stale)}: the summary table is not what the result files give; run "
+            "python -m benchmarks.summary",
+            file=sys.stderr,
+        )
         sys.exit(1)
 
 

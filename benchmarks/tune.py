@@ -84,12 +84,40 @@ def optimize_command(args: argparse.Namespace, env_id: str, algo: str, worker: i
     """The ``python -m sb3_intsac.train -optimize`` command line of one study's ``worker``-th process."""
     storage = args.storage_dir / f"{study_name(env_id, algo)}.log"
     return [
-        sys.executable, "-m", "sb3_intsac.train", "--algo", algo, "--env", env_id, "-n", str(args.timesteps),
-        "-optimize", "--max-total-trials", str(args.trials), "--n-evaluations", str(args.evaluations),
-        "--eval-episodes", str(args.eval_episodes), "--sampler", "tpe", "--pruner", "median",
-        "--n-startup-trials", str(args.startup_trials), "--storage", str(storage),
-        "--study-name", study_name(env_id, algo), "--seed", str(args.seed + worker), "--num-threads", "1",
-        "--no-optim-plots", "-f", str(args.storage_dir / "runs"), *env_kwargs_arguments(env_id),
+        sys.executable,
+        "-m",
+        "sb3_intsac.train",
+        "--algo",
+        algo,
+        "--env",
+        env_id,
+        "-n",
+        str(args.timesteps),
+        "-optimize",
+        "--max-total-trials",
+        str(args.trials),
+        "--n-evaluations",
+        str(args.evaluations),
+        "--eval-episodes",
+        str(args.eval_episodes),
+        "--sampler",
+        "tpe",
+        "--pruner",
+        "median",
+        "--n-startup-trials",
+        str(args.startup_trials),
+        "--storage",
+        str(storage),
+        "--study-name",
+        study_name(env_id, algo),
+        "--seed",
+        str(args.seed + worker),
+        "--num-threads",
+        "1",
+        "--no-optim-plots",
+        "-f",
+        str(args.storage_dir / "runs"),
+        *env_kwargs_arguments(env_id),
         *(["--discount-range", *map(str, args.discount_range)] if args.discount_range else []),
         *(["-params", *launcher_params(args.params)] if args.params else []),  # last: rl_zoo3's takes every item
     ]
@@ -143,11 +171,22 @@ def trials_table(storage_path: Path, name: str) -> list[dict[str, Any]]:
     study, _ = _open_study(storage_path, name)
     rows = []
     for trial in study.get_trials(states=(TrialState.COMPLETE, TrialState.PRUNED)):
-        value = trial.value if trial.value is not None else (
-            trial.intermediate_values[max(trial.intermediate_values)] if trial.intermediate_values else None)
+        value = (
+            trial.value
+            if trial.value is not None
+            else (trial.intermediate_values[max(trial.intermediate_values)] if trial.intermediate_values else None)
+        )
         minutes = (trial.datetime_complete - trial.datetime_start).total_seconds() / 60
-        rows.append(dict(number=trial.number, state=trial.state.name, value=value, minutes=round(minutes, 2),
-                         **trial.params, **{f"attr_{k}": v for k, v in trial.user_attrs.items()}))
+        rows.append(
+            dict(
+                number=trial.number,
+                state=trial.state.name,
+                value=value,
+                minutes=round(minutes, 2),
+                **trial.params,
+                **{f"attr_{k}": v for k, v in trial.user_attrs.items()},
+            )
+        )
     return rows
 
 
@@ -183,8 +222,10 @@ def _complete_trial(study: Any, storage_path: Path, name: str, number: int | Non
         return ranked[0]
     found = [trial for trial in ranked if trial.number == number]
     if not found:
-        raise ValueError(f"study {name} in {storage_path} has no complete trial {number} (complete: "
-                         f"{', '.join(str(trial.number) for trial in sorted(ranked, key=lambda t: t.number))})")
+        raise ValueError(
+            f"study {name} in {storage_path} has no complete trial {number} (complete: "
+            f"{', '.join(str(trial.number) for trial in sorted(ranked, key=lambda t: t.number))})"
+        )
     return found[0]
 
 
@@ -203,8 +244,14 @@ def launcher_budget(env_id: str, algo: str) -> float:
         raise ValueError(f"{path}: no n_timesteps for {env_id} ({error})") from error
 
 
-def tuned_entry(storage_path: Path, name: str, env_id: str, algo: str, params: list[tuple[str, Any]] | None = None,
-                trial: int | None = None) -> dict[str, Any]:
+def tuned_entry(
+    storage_path: Path,
+    name: str,
+    env_id: str,
+    algo: str,
+    params: list[tuple[str, Any]] | None = None,
+    trial: int | None = None,
+) -> dict[str, Any]:
     """
     A complete trial of a study (its best by default) as a YAML entry of the launcher: the study's ``policy``
     and ``n_timesteps`` (where the study has none, :func:`launcher_budget`), the tuner's ``--params`` (fixed in
@@ -235,8 +282,15 @@ def tuned_entry(storage_path: Path, name: str, env_id: str, algo: str, params: l
     return entry
 
 
-def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str,
-                params: list[tuple[str, Any]] | None = None, trial: int | None = None) -> Path:
+def write_entry(
+    out: Path,
+    storage_path: Path,
+    name: str,
+    env_id: str,
+    algo: str,
+    params: list[tuple[str, Any]] | None = None,
+    trial: int | None = None,
+) -> Path:
     """
     Write ``{env_id: tuned_entry(...)}`` under a comment naming the study, the trial and its rank: the best
     trial to ``<out>/<name>.yml``, another one to ``<out>/<name>-trial<N>.yml``.
@@ -249,16 +303,16 @@ def write_entry(out: Path, storage_path: Path, name: str, env_id: str, algo: str
     rank = [t.number for t in ranked].index(chosen.number) + 1
     finished = sum(t.state.name in ("COMPLETE", "PRUNED") for t in study.trials)
     place = "the best" if rank == 1 else f"number {rank} by validation return"
-    header = (f"# {name}: trial {chosen.number}, validation return {chosen.value:.3f}, "
-              f"{place} of {finished} finished trials\n")
+    header = f"# {name}: trial {chosen.number}, validation return {chosen.value:.3f}, {place} of {finished} finished trials\n"
     path = out / (f"{name}.yml" if rank == 1 else f"{name}-trial{chosen.number}.yml")
     entry = tuned_entry(storage_path, name, env_id, algo, params, chosen.number)
     write_text_atomic(path, header + yaml.safe_dump({env_id: entry}, sort_keys=False))
     return path
 
 
-def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str,
-                params: list[tuple[str, Any]] | None = None, top: int = 1) -> dict[str, Any]:
+def write_study(
+    out: Path, storage_path: Path, name: str, env_id: str, algo: str, params: list[tuple[str, Any]] | None = None, top: int = 1
+) -> dict[str, Any]:
     """
     Write ``<out>/<name>.csv`` and the entries of the ``top`` best complete trials (:func:`write_entry`);
     return the study's summary.
@@ -273,23 +327,37 @@ def write_study(out: Path, storage_path: Path, name: str, env_id: str, algo: str
         write_entry(out, storage_path, name, env_id, algo, params, trial.number)
     complete = [row for row in rows if row["state"] == "COMPLETE"]
     best = next(row for row in complete if row["number"] == ranked[0].number) if ranked else None
-    return dict(name=name, finished=len(rows), complete=len(complete), best=best,
-                minutes=sum(row["minutes"] for row in rows))
+    return dict(name=name, finished=len(rows), complete=len(complete), best=best, minutes=sum(row["minutes"] for row in rows))
 
 
 def write_summary(out: Path, summaries: list[dict[str, Any]], command: list[str]) -> Path:
     """``<out>/summary.md``: per study the trials, the best validation return and its parameters."""
-    lines = ["# Tuning studies", "", "```bash", " ".join(command), "```", "",
-             "| study | finished trials (complete) | minutes | best trial | validation return | parameters |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "# Tuning studies",
+        "",
+        "```bash",
+        " ".join(command),
+        "```",
+        "",
+        "| study | finished trials (complete) | minutes | best trial | validation return | parameters |",
+        "|---|---|---|---|---|---|",
+    ]
     for summary in summaries:
         best = summary["best"]
-        params = "" if best is None else ", ".join(
-            f"{key}={value}" for key, value in best.items()
-            if key not in ("number", "state", "value", "minutes") and not key.startswith("attr_"))
-        lines.append(f"| {summary['name']} | {summary['finished']} ({summary['complete']}) | "
-                     f"{summary['minutes']:.0f} | {'-' if best is None else best['number']} | "
-                     f"{'-' if best is None else format(best['value'], '.3f')} | {params} |")
+        params = (
+            ""
+            if best is None
+            else ", ".join(
+                f"{key}={value}"
+                for key, value in best.items()
+                if key not in ("number", "state", "value", "minutes") and not key.startswith("attr_")
+            )
+        )
+        lines.append(
+            f"| {summary['name']} | {summary['finished']} ({summary['complete']}) | "
+            f"{summary['minutes']:.0f} | {'-' if best is None else best['number']} | "
+            f"{'-' if best is None else format(best['value'], '.3f')} | {params} |"
+        )
     path = out / "summary.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
@@ -297,8 +365,9 @@ def write_summary(out: Path, summaries: list[dict[str, Any]], command: list[str]
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line (see the module docstring)."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.tune", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.tune", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--envs", nargs="+", required=True, help="env ids")
     parser.add_argument("--algos", nargs="+", default=["ppo", "intsac"], help="algorithms (default ppo intsac)")
     parser.add_argument("--trials", type=int, default=20, help="finished trials per study (default 20)")
@@ -307,21 +376,44 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-episodes", type=int, default=18, help="episodes per evaluation (default 18)")
     parser.add_argument("--startup-trials", type=int, default=5, help="trials before TPE and pruning (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the Optuna sampler (default 0)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="optimizing processes per study, one core each (default 1)")
-    parser.add_argument("--discount-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
-                        help="search the discount over [LOW, HIGH] for every algorithm (the launcher's "
-                        "--discount-range; default: the samplers' 0.97..0.9999)")
-    parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE",
-                        help="keys fixed in every trial of every study, as benchmarks.compare's --params (the "
-                        "launcher's -params), e.g. env_wrapper=sb3_intsac.wrappers.FiniteHorizon")
-    parser.add_argument("--storage-dir", type=Path, default=DEFAULT_STORAGE_DIR,
-                        help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})")
+    parser.add_argument("--workers", type=int, default=1, help="optimizing processes per study, one core each (default 1)")
+    parser.add_argument(
+        "--discount-range",
+        type=float,
+        nargs=2,
+        metavar=("LOW", "HIGH"),
+        default=None,
+        help="search the discount over [LOW, HIGH] for every algorithm (the launcher's "
+        "--discount-range; default: the samplers' 0.97..0.9999)",
+    )
+    parser.add_argument(
+        "--params",
+        type=env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keys fixed in every trial of every study, as benchmarks.compare's --params (the "
+        "launcher's -params), e.g. env_wrapper=sb3_intsac.wrappers.FiniteHorizon",
+    )
+    parser.add_argument(
+        "--storage-dir",
+        type=Path,
+        default=DEFAULT_STORAGE_DIR,
+        help=f"the studies' journal files and trial runs (default {DEFAULT_STORAGE_DIR})",
+    )
     parser.add_argument("--out", type=Path, required=True, help="folder of the CSV tables and summary.md")
-    parser.add_argument("--top", type=int, default=1, metavar="K",
-                        help="write the entries of the K best complete trials of each study (default 1: the best)")
-    parser.add_argument("--report-only", action="store_true",
-                        help="write the tables of the studies as they are (finished or not), run no trial")
+    parser.add_argument(
+        "--top",
+        type=int,
+        default=1,
+        metavar="K",
+        help="write the entries of the K best complete trials of each study (default 1: the best)",
+    )
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="write the tables of the studies as they are (finished or not), run no trial",
+    )
     args = parser.parse_args(argv)
     for name in ("trials", "timesteps", "evaluations", "eval_episodes", "workers", "top"):
         if getattr(args, name) < 1:
@@ -350,13 +442,16 @@ def main(argv: list[str] | None = None) -> None:
                 stale = fail_stale_trials(storage_path, name)
                 if stale:
                     print(f"{name}: {stale} trial(s) interrupted earlier, marked failed and redone", flush=True)
-                print(f"{name}: up to {args.trials} trials of {args.timesteps} steps, {args.workers} worker(s)",
-                      flush=True)
+                print(f"{name}: up to {args.trials} trials of {args.timesteps} steps, {args.workers} worker(s)", flush=True)
                 # the study's processes end with this one (a killed tuner leaves no trial training on)
-                workers = [subprocess.Popen(optimize_command(args, env_id, algo, worker),
-                                            env={**os.environ, "OMP_NUM_THREADS": "1"},
-                                            preexec_fn=preexec_exit_with_parent)
-                           for worker in range(args.workers)]
+                workers = [
+                    subprocess.Popen(
+                        optimize_command(args, env_id, algo, worker),
+                        env={**os.environ, "OMP_NUM_THREADS": "1"},
+                        preexec_fn=preexec_exit_with_parent,
+                    )
+                    for worker in range(args.workers)
+                ]
                 codes = [worker.wait() for worker in workers]
                 if any(codes):
                     print(f"error: study {name} failed (exit codes {codes}); re-run to continue it", file=sys.stderr)
@@ -364,8 +459,11 @@ def main(argv: list[str] | None = None) -> None:
             summaries.append(write_study(args.out, storage_path, name, env_id, algo, args.params, args.top))
             write_summary(args.out, summaries, command)
             best = summaries[-1]["best"]
-            print(f"{name}: {summaries[-1]['finished']} trials, best validation return "
-                  f"{'-' if best is None else round(best['value'], 3)} -> {args.out}", flush=True)
+            print(
+                f"{name}: {summaries[-1]['finished']} trials, best validation return "
+                f"{'-' if best is None else round(best['value'], 3)} -> {args.out}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

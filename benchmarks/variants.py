@@ -62,9 +62,14 @@ def group_variants(variants: list[tuple[str, Path]]) -> Grouped:
             run = result["run"]
             grouped.setdefault(run["env"], {}).setdefault(run["algo"], {}).setdefault(label, []).append(result)
     labels = [label for label, _ in variants]
-    common = {env: {algo: {label: by_label[label] for label in labels}
-                    for algo, by_label in algos.items() if set(by_label) == set(labels)}
-              for env, algos in grouped.items()}
+    common = {
+        env: {
+            algo: {label: by_label[label] for label in labels}
+            for algo, by_label in algos.items()
+            if set(by_label) == set(labels)
+        }
+        for env, algos in grouped.items()
+    }
     common = {env: algos for env, algos in common.items() if algos}
     if not common:
         raise ValueError("no env and algorithm has results in every variant's folder")
@@ -90,15 +95,30 @@ def table(grouped: Grouped, terms: list[str] | None) -> tuple[str, list[str]]:
     :param terms: the terms to show, None for every term all the runs recorded
     :raise ValueError: for a term of ``terms`` that some run did not record
     """
-    recorded = set.intersection(*(set(final_terms(results)) for algos in grouped.values()
-                                  for by_label in algos.values() for results in by_label.values()))
+    recorded = set.intersection(
+        *(
+            set(final_terms(results))
+            for algos in grouped.values()
+            for by_label in algos.values()
+            for results in by_label.values()
+        )
+    )
     if terms is None:
         terms = sorted(recorded)
     missing = [term for term in terms if term not in recorded]
     if missing:
         raise ValueError(f"terms {missing} are not recorded by every run (recorded by all: {sorted(recorded)})")
-    columns = ("env", "algorithm", "variant", "seeds", "steps", "final return", "difference [95% CI]",
-               "mean return over training", *terms)
+    columns = (
+        "env",
+        "algorithm",
+        "variant",
+        "seeds",
+        "steps",
+        "final return",
+        "difference [95% CI]",
+        "mean return over training",
+        *terms,
+    )
     rows = []
     for env, algos in grouped.items():
         for algo, by_label in algos.items():
@@ -112,15 +132,27 @@ def table(grouped: Grouped, terms: list[str] | None) -> tuple[str, list[str]]:
                     difference = f"{estimate:+.3f} [{low:+.3f}, {high:+.3f}]"
                 steps = "/".join(sorted({str(result["run"]["timesteps"]) for result in results}))
                 areas = np.array([curve_area(result) for result in results])
-                rows.append({"env": env, "algorithm": algo, "variant": label, "seeds": str(len(results)),
-                             "steps": steps, "final return": _mean_std(returns), "difference [95% CI]": difference,
-                             "mean return over training": _mean_std(areas),
-                             **{term: _mean_std(found[term]) for term in terms}})
-    text = ("Final return: the last evaluation of each run, mean ± std over seeds; difference: from the first "
-            f"variant, with a 95% percentile bootstrap interval over seeds ({BOOTSTRAP_SAMPLES} resamples). Mean "
-            "return over training: the area under each run's learning curve per env step, mean ± std over seeds. Terms: "
-            "the per-episode sum of the env's info entry at the last evaluation, mean ± std over seeds.\n\n"
-            + markdown_table(rows, columns) + "\n")
+                rows.append(
+                    {
+                        "env": env,
+                        "algorithm": algo,
+                        "variant": label,
+                        "seeds": str(len(results)),
+                        "steps": steps,
+                        "final return": _mean_std(returns),
+                        "difference [95% CI]": difference,
+                        "mean return over training": _mean_std(areas),
+                        **{term: _mean_std(found[term]) for term in terms},
+                    }
+                )
+    text = (
+        "Final return: the last evaluation of each run, mean ± std over seeds; difference: from the first "
+        f"variant, with a 95% percentile bootstrap interval over seeds ({BOOTSTRAP_SAMPLES} resamples). Mean "
+        "return over training: the area under each run's learning curve per env step, mean ± std over seeds. Terms: "
+        "the per-episode sum of the env's info entry at the last evaluation, mean ± std over seeds.\n\n"
+        + markdown_table(rows, columns)
+        + "\n"
+    )
     return text, terms
 
 
@@ -134,16 +166,31 @@ def write_csv(grouped: Grouped, terms: list[str], path: Path) -> None:
                 for label, results in by_label.items():
                     for result in results:
                         last = result["curve"][-1]
-                        writer.writerow([env, algo, label, result["run"]["seed"], last["timesteps"],
-                                         repr(last["mean"]), *(repr(last["terms"][term]) for term in terms)])
+                        writer.writerow(
+                            [
+                                env,
+                                algo,
+                                label,
+                                result["run"]["seed"],
+                                last["timesteps"],
+                                repr(last["mean"]),
+                                *(repr(last["terms"][term]) for term in terms),
+                            ]
+                        )
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.variants``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.variants", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("variants", type=variant, nargs="+", metavar="LABEL=FOLDER",
-                        help="a variant's label and its results folder; the first is the reference")
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.variants", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "variants",
+        type=variant,
+        nargs="+",
+        metavar="LABEL=FOLDER",
+        help="a variant's label and its results folder; the first is the reference",
+    )
     parser.add_argument("--terms", nargs="+", help="the info terms to show (default: every term all runs recorded)")
     parser.add_argument("--out", type=Path, required=True, help="where table.md and variants.csv go")
     args = parser.parse_args(argv)

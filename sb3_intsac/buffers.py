@@ -75,7 +75,6 @@ class DictNStepReplayBuffer(NStepReplayBuffer, DictReplayBuffer):
         return DictReplayBufferSamples(*samples)  # type: ignore[arg-type]  # its observations are dicts here
 
 
-
 def end_stored_episodes(buffer: Any) -> None:
     """
     Mark the last stored transition of each env as the end of what is stored: a time-out where it is no terminal.

@@ -72,9 +72,12 @@ def warn_if_no_gradient_step(model: Any, total_timesteps: int, reset_num_timeste
     end = total_timesteps + (0 if reset_num_timesteps else model.num_timesteps)
     if end > learning_starts:
         return False
-    warnings.warn(f"training ends at step {end}, not past learning_starts={learning_starts}: no gradient step "
-                  "will be taken and the policy stays untrained; give more steps or a smaller learning_starts",
-                  UserWarning, stacklevel=3)
+    warnings.warn(
+        f"training ends at step {end}, not past learning_starts={learning_starts}: no gradient step "
+        "will be taken and the policy stays untrained; give more steps or a smaller learning_starts",
+        UserWarning,
+        stacklevel=3,
+    )
     return True
 
 
@@ -152,8 +155,10 @@ class IntegerActionsMixin:
         if categorical is not None:
             policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
             if policy_kwargs.get("categorical", categorical) != categorical:
-                raise ValueError(f"{name}: categorical={categorical!r} and policy_kwargs categorical="
-                                 f"{policy_kwargs['categorical']!r} differ; give it once")
+                raise ValueError(
+                    f"{name}: categorical={categorical!r} and policy_kwargs categorical="
+                    f"{policy_kwargs['categorical']!r} differ; give it once"
+                )
             kwargs["policy_kwargs"] = {**policy_kwargs, "categorical": categorical}
         if kwargs.get("ent_coef", "auto") == "auto":
             kwargs["ent_coef"] = f"auto_{DEFAULT_INITIAL_ENT_COEF}"
@@ -170,15 +175,18 @@ class IntegerActionsMixin:
         masked = env is not None and (has_action_masks(env) or is_masked_space(env.observation_space))
         if masked and policy == "MlpPolicy":  # the mask rides in a Dict observation
             if "MultiInputPolicy" not in self.policy_aliases:
-                raise TypeError(f"{name} has no MultiInputPolicy, which invalid-action masks need (the mask is part "
-                                "of a Dict observation)")
+                raise TypeError(
+                    f"{name} has no MultiInputPolicy, which invalid-action masks need (the mask is part of a Dict observation)"
+                )
             policy = "MultiInputPolicy"
         self._feasible_entropy = [0.0, 0]  # sum over collected states of sum_k log(feasible_k), and their count
         space = getattr(env, "action_space", None)
         # The user's own action space when it is Discrete/MultiDiscrete/Tuple/Dict: predict() answers in it.
         self.env_action_space = own_action_space(space)
-        if isinstance(policy, str) and policy in self.mixed_policy_aliases and (
-            isinstance(space, MixedBox) or (isinstance(space, MixedSpace) and MixedLayout(space).n_continuous)
+        if (
+            isinstance(policy, str)
+            and policy in self.mixed_policy_aliases
+            and (isinstance(space, MixedBox) or (isinstance(space, MixedSpace) and MixedLayout(space).n_continuous))
         ):
             policy = self.mixed_policy_aliases[policy]
         super().__init__(policy, env, **kwargs)  # type: ignore[call-arg]
@@ -250,9 +258,11 @@ class IntegerActionsMixin:
             actor = model.policy.actor
             wanted = resolve_categorical(categorical, len(model.policy.nvec), int(actor.n_continuous))
             if wanted != model.policy.categorical:
-                raise ValueError(f"categorical={categorical!r} (dimensions {list(wanted)}): the model {path} was "
-                                 f"trained with categorical dimensions {list(model.policy.categorical)}; its critic "
-                                 "takes that input, so load it without categorical= (or with that choice)")
+                raise ValueError(
+                    f"categorical={categorical!r} (dimensions {list(wanted)}): the model {path} was "
+                    f"trained with categorical dimensions {list(model.policy.categorical)}; its critic "
+                    "takes that input, so load it without categorical= (or with that choice)"
+                )
         space = None if env is None else own_action_space(env.action_space)
         if space is not None:
             model.env_action_space = space
@@ -273,7 +283,8 @@ class IntegerActionsMixin:
                 f"these parameters do not fit this {type(self).__name__} (integer grid nvec="
                 f"{self.policy.nvec.tolist()}, categorical dimensions {list(self.policy.categorical)}, "  # type: ignore[attr-defined]
                 f"{type(self.policy).__name__}): they come from a model of another algorithm, grid or network "
-                f"({detail[1].strip() if len(detail) > 1 else detail[0]})") from error
+                f"({detail[1].strip() if len(detail) > 1 else detail[0]})"
+            ) from error
 
     def _setup_model(self) -> None:
         auto_target = self.target_entropy == "auto"
@@ -283,8 +294,10 @@ class IntegerActionsMixin:
         if self.replay_buffer_class is None and isinstance(self.observation_space, spaces.Dict):
             if n_steps > 1:  # SB3 sets up n-step returns for flat observations only (masks make them Dict)
                 if self.dict_replay_buffer_class is not None:
-                    raise ValueError(f"{type(self).__name__}: n-step returns (n_steps={n_steps}) with Dict "
-                                     "observations (an env with action masks) are not supported; use n_steps=1")
+                    raise ValueError(
+                        f"{type(self).__name__}: n-step returns (n_steps={n_steps}) with Dict "
+                        "observations (an env with action masks) are not supported; use n_steps=1"
+                    )
                 self.replay_buffer_class = DictNStepReplayBuffer
                 self.replay_buffer_kwargs.update({"n_steps": n_steps, "gamma": self.gamma})
             elif self.dict_replay_buffer_class is not None:
@@ -349,8 +362,15 @@ class IntegerActionsMixin:
         mean = self._feasible_entropy[0] / self._feasible_entropy[1]
         self.target_entropy = self.target_entropy_fraction * mean - int(self.policy.actor.n_continuous)
 
-    def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray, new_obs: Any, reward: np.ndarray,
-                          dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+    def _store_transition(
+        self,
+        replay_buffer: Any,
+        buffer_action: np.ndarray,
+        new_obs: Any,
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
         """SB3's, after checking what the env returned: a NaN is named where it came from, not at the actor."""
         step = f"at step {self.num_timesteps}"
         check_finite(reward, f"reward the env returned {step}")
@@ -402,8 +422,10 @@ class IntegerActionsMixin:
             observation = masked_observation(observation, mask)
         elif masked:
             if not (isinstance(observation, dict) and MASK_KEY in observation):
-                raise ValueError("this model was trained with invalid-action masks: pass action_masks= (the env's "
-                                 "action_masks()) or the masked observation of its env")
+                raise ValueError(
+                    "this model was trained with invalid-action masks: pass action_masks= (the env's "
+                    "action_masks()) or the masked observation of its env"
+                )
             check_mask(observation[MASK_KEY], self.policy.nvec, "in the observation given to predict")
         actions, state = super().predict(observation, state, episode_start, deterministic)  # type: ignore[misc]
         if isinstance(self.env_action_space, MixedSpace):
@@ -414,4 +436,3 @@ class IntegerActionsMixin:
         if self.env_action_space is not None:
             actions = np.asarray(box_to_integer_action(actions, self.env_action_space))  # type: ignore[arg-type]
         return actions, state
-

@@ -56,16 +56,23 @@ class BatchRenormTrunk:
         **kwargs: Any,
     ):
         # Set before the actor's __init__, which builds the trunk through _trunk().
-        self.batch_norm_params: dict[str, Any] = dict(batch_norm=batch_norm, batch_norm_momentum=batch_norm_momentum,
-                                      batch_norm_eps=batch_norm_eps, renorm_warmup_steps=renorm_warmup_steps)
+        self.batch_norm_params: dict[str, Any] = dict(
+            batch_norm=batch_norm,
+            batch_norm_momentum=batch_norm_momentum,
+            batch_norm_eps=batch_norm_eps,
+            renorm_warmup_steps=renorm_warmup_steps,
+        )
         super().__init__(*args, **kwargs)
 
     def _trunk(self, features_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> list[nn.Module]:
         if not self.batch_norm_params["batch_norm"]:
             return create_mlp(features_dim, -1, net_arch, activation_fn)
-        renorm = partial(BatchRenorm1d, momentum=self.batch_norm_params["batch_norm_momentum"],
-                         eps=self.batch_norm_params["batch_norm_eps"],
-                         warmup_steps=self.batch_norm_params["renorm_warmup_steps"])
+        renorm = partial(
+            BatchRenorm1d,
+            momentum=self.batch_norm_params["batch_norm_momentum"],
+            eps=self.batch_norm_params["batch_norm_eps"],
+            warmup_steps=self.batch_norm_params["renorm_warmup_steps"],
+        )
         layers = create_mlp(features_dim, -1, net_arch, activation_fn, pre_linear_modules=[renorm])  # type: ignore[list-item]
         return layers + [renorm(net_arch[-1])] if net_arch else layers
 
@@ -144,8 +151,9 @@ class CatDict(dict):
     """
 
     @classmethod
-    def __torch_function__(cls, func: Callable, types: Sequence[type], args: tuple = (),
-                           kwargs: dict[str, Any] | None = None) -> Any:
+    def __torch_function__(
+        cls, func: Callable, types: Sequence[type], args: tuple = (), kwargs: dict[str, Any] | None = None
+    ) -> Any:
         if func is not th.cat:
             return NotImplemented
         kwargs = dict(kwargs or {})
@@ -164,8 +172,9 @@ class CrossQDictReplayBuffer(DictReplayBuffer):
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
         """SB3's sample, its observations as :class:`CatDict`."""
         samples = super().sample(batch_size, env)
-        return samples._replace(observations=CatDict(samples.observations),
-                                next_observations=CatDict(samples.next_observations))
+        return samples._replace(
+            observations=CatDict(samples.observations), next_observations=CatDict(samples.next_observations)
+        )
 
 
 class IntegerCrossQ(IntegerActionsMixin, CrossQ):

@@ -56,9 +56,7 @@ class IntegerDistribution(Distribution):
         (Gumbel-Rao); 1 is plain STGS
     """
 
-    def __init__(
-        self, nvec: Sequence[int] | np.ndarray, gumbel_temperature: float = 1.0, gumbel_rao_samples: int = 1
-    ):
+    def __init__(self, nvec: Sequence[int] | np.ndarray, gumbel_temperature: float = 1.0, gumbel_rao_samples: int = 1):
         super().__init__()
         if not (np.isfinite(gumbel_temperature) and gumbel_temperature > 0):
             raise ValueError(f"gumbel_temperature must be a positive number, got {gumbel_temperature!r}")
@@ -133,8 +131,10 @@ class IntegerDistribution(Distribution):
         # log softmax(logits_k) in one fused operation (cheaper forward and backward than logits - logsumexp)
         self.log_softmax = th.log_softmax(logits, dim=-1)  # (batch, K, n_max)
         if not bool(th.isfinite(self.log_softmax).all()):  # NaN or an infinite logit
-            raise ValueError("the actor produced non-finite logits (NaN or inf) from finite observations: training "
-                             "has diverged (its weights are not finite, or too large)")
+            raise ValueError(
+                "the actor produced non-finite logits (NaN or inf) from finite observations: training "
+                "has diverged (its weights are not finite, or too large)"
+            )
         self.sampled_index = self.sampled_one_hot = None
         return self
 
@@ -232,9 +232,7 @@ class IntegerDistribution(Distribution):
         """Analytic entropy ``-sum_k sum_j p_kj log p_kj``, shape ``(batch,)``."""
         return self.entropy_per_dimension().sum(dim=-1)
 
-    def actions_from_params(
-        self, logits: th.Tensor, deterministic: bool = False, mask: th.Tensor | None = None
-    ) -> th.Tensor:
+    def actions_from_params(self, logits: th.Tensor, deterministic: bool = False, mask: th.Tensor | None = None) -> th.Tensor:
         """Set the logits (and the mask) and return the mode or an STGS sample, shape ``(batch, K)``."""
         self.proba_distribution(logits, mask)
         return self.get_actions(deterministic=deterministic)

@@ -80,11 +80,17 @@ class ObservationNormalization:
         rms: Any = vec_normalize.obs_rms
         if isinstance(rms, dict):  # a masked model's: only its observation may be normalized, never the mask
             if set(rms) != {OBSERVATION_KEY}:
-                raise TypeError(f"export supports Box observations (and masked ones); this VecNormalize normalizes "
-                                f"the Dict keys {sorted(rms)}")
+                raise TypeError(
+                    f"export supports Box observations (and masked ones); this VecNormalize normalizes "
+                    f"the Dict keys {sorted(rms)}"
+                )
             rms = rms[OBSERVATION_KEY]
-        return cls(np.asarray(rms.mean, np.float64), np.asarray(rms.var, np.float64),
-                   float(vec_normalize.epsilon), float(vec_normalize.clip_obs))
+        return cls(
+            np.asarray(rms.mean, np.float64),
+            np.asarray(rms.var, np.float64),
+            float(vec_normalize.epsilon),
+            float(vec_normalize.clip_obs),
+        )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """SB3's ``VecNormalize.normalize_obs``: float64 arithmetic, float32 result."""
@@ -134,8 +140,9 @@ def find_run_files(path: str | Path, best: bool = False) -> tuple[Path, Path | N
         path = path.with_suffix(".zip")
     if not path.is_file():
         raise FileNotFoundError(f"no run folder or model file at {path}")
-    candidates = [path.parent / VECNORMALIZE_FILE] + [d / VECNORMALIZE_FILE for d in sorted(path.parent.glob("*/"))
-                                                      if (d / "config.yml").is_file()]
+    candidates = [path.parent / VECNORMALIZE_FILE] + [
+        d / VECNORMALIZE_FILE for d in sorted(path.parent.glob("*/")) if (d / "config.yml").is_file()
+    ]
     return path, next((c for c in candidates if c.is_file()), None)
 
 
@@ -161,8 +168,10 @@ def load_model(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
     algorithm = algorithm_for_policy(policy_class)
     if algorithm is None:
         name = getattr(policy_class, "__name__", policy_class)
-        raise TypeError(f"export supports integer models (IntegerSAC, IntegerTQC, IntegerCrossQ, or SAC/TQC/CrossQ "
-                        f"with an integer policy); {path} holds a model with the policy {name}")
+        raise TypeError(
+            f"export supports integer models (IntegerSAC, IntegerTQC, IntegerCrossQ, or SAC/TQC/CrossQ "
+            f"with an integer policy); {path} holds a model with the policy {name}"
+        )
     model = algorithm.load(path, device=device)
     actor = getattr(model.policy, "actor", None)
     if not isinstance(getattr(actor, "action_dist", None), IntegerDistribution):
@@ -324,7 +333,9 @@ def export_onnx(
 
 
 def reference_actions(
-    model: BaseAlgorithm, observations: np.ndarray, normalization: ObservationNormalization | None = None,
+    model: BaseAlgorithm,
+    observations: np.ndarray,
+    normalization: ObservationNormalization | None = None,
     masks: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """
@@ -348,8 +359,12 @@ def reference_actions(
         env_space = _env_action_space(model)
         start = MixedLayout(env_space).start if isinstance(env_space, (spaces.Tuple, spaces.Dict)) else 0
         n_int = len(dist.nvec)
-        return {"index": index.numpy(), "integer_action": as_integers(box_actions[:, :n_int], dist.nvec) + start,
-                "continuous_action": box_actions[:, n_int:], "valid": np.ones(len(observations), dtype=bool)}
+        return {
+            "index": index.numpy(),
+            "integer_action": as_integers(box_actions[:, :n_int], dist.nvec) + start,
+            "continuous_action": box_actions[:, n_int:],
+            "valid": np.ones(len(observations), dtype=bool),
+        }
     actions, _ = model.predict(obs, deterministic=True)
     actions = np.asarray(actions)
     if isinstance(model.action_space, IntegerBox) and not np.issubdtype(actions.dtype, np.integer):
@@ -418,9 +433,15 @@ def check_onnx(
     for row, value in enumerate((np.nan, np.inf, -np.inf)):
         broken[row].reshape(-1)[row % broken[row].size] = value
     flagged = dict(zip(names, session.run(None, feed(broken, None if masks is None else masks[:3]))))
-    unflagged = (flagged["valid"].any() or (flagged["index"] != -1).any()
-                 or any(np.isfinite(flagged[name]).any() for name in ("action", "continuous_action")
-                        if name in flagged and np.issubdtype(flagged[name].dtype, np.floating)))
+    unflagged = (
+        flagged["valid"].any()
+        or (flagged["index"] != -1).any()
+        or any(
+            np.isfinite(flagged[name]).any()
+            for name in ("action", "continuous_action")
+            if name in flagged and np.issubdtype(flagged[name].dtype, np.floating)
+        )
+    )
     if unflagged:
         raise AssertionError(f"the graph does not flag non-finite observations: {flagged}")
     if report["integer_mismatches"]:
@@ -463,9 +484,11 @@ def main(argv: list[str] | None = None) -> int:
         except AssertionError as error:  # the graph does not do what the policy does
             print(f"error: {error}", file=sys.stderr)
             return 1
-        print(f"onnxruntime matches PyTorch on {report['n_observations']} observations "
-              f"(integer mismatches: {report['integer_mismatches']}, "
-              f"largest float difference: {report['max_float_error']:.3g})")
+        print(
+            f"onnxruntime matches PyTorch on {report['n_observations']} observations "
+            f"(integer mismatches: {report['integer_mismatches']}, "
+            f"largest float difference: {report['max_float_error']:.3g})"
+        )
     return 0
 
 

@@ -58,12 +58,16 @@ class AlgorithmSpec:
 
 
 #: Every integer algorithm, by name
-ALGORITHMS: dict[str, AlgorithmSpec] = {spec.name: spec for spec in (
-    AlgorithmSpec("intsac", IntegerSAC, "sac", SAC, sample_intsac_params, "integer SAC", "SAC (continuous)"),
-    AlgorithmSpec("inttqc", IntegerTQC, "tqc", TQC, sample_inttqc_params, "integer TQC", "TQC (continuous)"),
-    AlgorithmSpec("intcrossq", IntegerCrossQ, "crossq", CrossQ, sample_intcrossq_params, "integer CrossQ",
-                  "CrossQ (continuous)"),
-)}
+ALGORITHMS: dict[str, AlgorithmSpec] = {
+    spec.name: spec
+    for spec in (
+        AlgorithmSpec("intsac", IntegerSAC, "sac", SAC, sample_intsac_params, "integer SAC", "SAC (continuous)"),
+        AlgorithmSpec("inttqc", IntegerTQC, "tqc", TQC, sample_inttqc_params, "integer TQC", "TQC (continuous)"),
+        AlgorithmSpec(
+            "intcrossq", IntegerCrossQ, "crossq", CrossQ, sample_intcrossq_params, "integer CrossQ", "CrossQ (continuous)"
+        ),
+    )
+}
 # Views of the table, by name
 INTEGER_ALGORITHMS: dict[str, type[IntegerActionsMixin]] = {name: spec.algorithm for name, spec in ALGORITHMS.items()}
 CONTINUOUS_PARENT: dict[str, str] = {name: spec.parent for name, spec in ALGORITHMS.items()}

@@ -44,18 +44,23 @@ def check_mask(mask: np.ndarray, nvec: np.ndarray, where: str) -> np.ndarray:
     mask = np.asarray(mask)
     total = int(np.sum(nvec))
     if mask.shape[-1:] != (total,) or mask.ndim > 2:
-        raise ValueError(f"action mask {where} has shape {mask.shape}, expected ({total},): one entry per integer "
-                         f"of each dimension (nvec={np.asarray(nvec).tolist()})")
+        raise ValueError(
+            f"action mask {where} has shape {mask.shape}, expected ({total},): one entry per integer "
+            f"of each dimension (nvec={np.asarray(nvec).tolist()})"
+        )
     if mask.dtype != bool:
         if not (np.issubdtype(mask.dtype, np.number) and np.isin(mask, (0, 1)).all()):
             odd = np.unique(mask[~np.isin(mask, (0, 1))])[:5].tolist() if np.issubdtype(mask.dtype, np.number) else []
-            raise ValueError(f"action mask {where} must be boolean or 0 and 1 (True/1 feasible), got dtype "
-                             f"{mask.dtype}{' with values ' + str(odd) if odd else ''}")
+            raise ValueError(
+                f"action mask {where} must be boolean or 0 and 1 (True/1 feasible), got dtype "
+                f"{mask.dtype}{' with values ' + str(odd) if odd else ''}"
+            )
     mask = mask.astype(bool)
     for k, block in enumerate(mask_blocks(mask, nvec)):
         if not np.all(block.any(axis=-1)):
-            raise ValueError(f"action mask {where} leaves no feasible integer in dimension {k} "
-                             f"(its {nvec[k]} integers are all masked)")
+            raise ValueError(
+                f"action mask {where} leaves no feasible integer in dimension {k} (its {nvec[k]} integers are all masked)"
+            )
     return mask
 
 
@@ -153,8 +158,10 @@ def check_batch_sizes(observation: Any, mask: np.ndarray, space: spaces.Dict) ->
     observations = own.shape[0] if is_vectorized_observation(own, space[key]) else 1
     masks = mask.shape[0] if mask.ndim == 2 else 1
     if observations != masks:
-        raise ValueError(f"predict got {observations} observations and {masks} masks: give one mask per observation "
-                         f"(shape ({observations}, {mask.shape[-1]}) for this batch)")
+        raise ValueError(
+            f"predict got {observations} observations and {masks} masks: give one mask per observation "
+            f"(shape ({observations}, {mask.shape[-1]}) for this batch)"
+        )
 
 
 def masked_observation(observation: Any, action_masks: Any) -> dict[str, Any]:

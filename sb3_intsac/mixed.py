@@ -143,9 +143,7 @@ class MixedPolicyMixin:
     def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
         assert isinstance(action_space, MixedBox)
         if n_bins is not None or (nvec is not None and not np.array_equal(check_nvec(nvec), action_space.nvec)):
-            raise ValueError(
-                f"the action space carries nvec={action_space.nvec.tolist()}: do not pass n_bins or another nvec"
-            )
+            raise ValueError(f"the action space carries nvec={action_space.nvec.tolist()}: do not pass n_bins or another nvec")
         return action_space.nvec
 
     def integer_actor_kwargs(self) -> dict[str, Any]:
@@ -181,4 +179,3 @@ class MixedMultiInputPolicy(MixedSACPolicy):
     def __init__(self, *args: Any, **kwargs: Any):
         kwargs.setdefault("features_extractor_class", CombinedExtractor)
         super().__init__(*args, **kwargs)
-

@@ -27,9 +27,7 @@ from sb3_intsac.spaces import IntegerBox, MixedBox, check_finite, check_finite_b
 _GAUSSIAN_ACTOR_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
 
 
-def resolve_nvec(
-    action_space: spaces.Space, n_bins: int | None = None, nvec: Sequence[int] | None = None
-) -> np.ndarray:
+def resolve_nvec(action_space: spaces.Space, n_bins: int | None = None, nvec: Sequence[int] | None = None) -> np.ndarray:
     """
     Find the number of integers of each action dimension.
 
@@ -42,12 +40,13 @@ def resolve_nvec(
     """
     if not isinstance(action_space, spaces.Box):
         raise TypeError(
-            f"integer SAC needs a Box action space (use sb3_intsac.MultiDiscreteToBox for discrete ones), "
-            f"got {action_space}"
+            f"integer SAC needs a Box action space (use sb3_intsac.MultiDiscreteToBox for discrete ones), got {action_space}"
         )
     if isinstance(action_space, MixedBox):  # integer and continuous dimensions
-        raise TypeError(f"{action_space} mixes integer and continuous dimensions: use a mixed policy "
-                        "(sb3_intsac.MixedSACPolicy, MixedTQCPolicy or MixedCrossQPolicy)")
+        raise TypeError(
+            f"{action_space} mixes integer and continuous dimensions: use a mixed policy "
+            "(sb3_intsac.MixedSACPolicy, MixedTQCPolicy or MixedCrossQPolicy)"
+        )
     if n_bins is not None and nvec is not None:
         raise ValueError("give either n_bins or nvec, not both")
     n_dims = int(np.prod(action_space.shape))
@@ -222,12 +221,18 @@ class IntegerPolicyMixin:
             )
         gaussian = [key for key in _GAUSSIAN_ACTOR_KEYS[1:] if key in kwargs]
         if gaussian:
-            raise TypeError(f"{type(self).__name__} got an unexpected keyword argument {gaussian[0]!r}: it is a "
-                            "parameter of the Gaussian actor, and the integer actor has none")
-        if isinstance(observation_space, spaces.Dict) and kwargs.get("features_extractor_class",
-                                                                     FlattenExtractor) is FlattenExtractor:
-            raise TypeError(f"{type(self).__name__} takes flat observations, and this one is a Dict "
-                            f"({list(observation_space.spaces)}): use IntegerMultiInputPolicy (\"MultiInputPolicy\")")
+            raise TypeError(
+                f"{type(self).__name__} got an unexpected keyword argument {gaussian[0]!r}: it is a "
+                "parameter of the Gaussian actor, and the integer actor has none"
+            )
+        if (
+            isinstance(observation_space, spaces.Dict)
+            and kwargs.get("features_extractor_class", FlattenExtractor) is FlattenExtractor
+        ):
+            raise TypeError(
+                f"{type(self).__name__} takes flat observations, and this one is a Dict "
+                f'({list(observation_space.spaces)}): use IntegerMultiInputPolicy ("MultiInputPolicy")'
+            )
         # Set before the parent's __init__, which builds the actor through make_actor().
         self.nvec = self._resolve_nvec(action_space, n_bins, nvec)
         self.gumbel_temperature = gumbel_temperature
@@ -261,8 +266,7 @@ class IntegerPolicyMixin:
 
     def integer_actor_kwargs(self) -> dict[str, Any]:
         """What :attr:`actor_class` takes beyond the parent's actor arguments (the hook, with :attr:`actor_class`)."""
-        return dict(nvec=self.nvec, gumbel_temperature=self.gumbel_temperature,
-                    gumbel_rao_samples=self.gumbel_rao_samples)
+        return dict(nvec=self.nvec, gumbel_temperature=self.gumbel_temperature, gumbel_rao_samples=self.gumbel_rao_samples)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)  # type: ignore[attr-defined]

@@ -40,7 +40,8 @@ def sample_inttqc_params(trial: optuna.Trial, n_actions: int, n_envs: int, addit
     sampled = _sample_integer(trial)
     sampled["n_quantiles"] = trial.suggest_int("n_quantiles", 5, 50)
     sampled["top_quantiles_to_drop_per_net"] = trial.suggest_int(
-        "top_quantiles_to_drop_per_net", 0, min(sampled["n_quantiles"] - 1, 5))
+        "top_quantiles_to_drop_per_net", 0, min(sampled["n_quantiles"] - 1, 5)
+    )
     return convert_intsac_params(sampled)
 
 

@@ -56,8 +56,10 @@ def check_finite_box(space: spaces.Box, continuous: bool = False) -> None:
     with np.errstate(over="ignore"):
         width = space.high.astype(np.float32) - space.low.astype(np.float32)
     if not np.all(np.isfinite(width)):
-        raise ValueError(f"a Box whose bounds are so far apart that high - low overflows float32 {use}: {space}; "
-                         "give it the range its actions really take")
+        raise ValueError(
+            f"a Box whose bounds are so far apart that high - low overflows float32 {use}: {space}; "
+            "give it the range its actions really take"
+        )
 
 
 def check_finite(values: Any, what: str) -> None:
@@ -106,9 +108,7 @@ def as_integers(values: np.ndarray, nvec: np.ndarray, what: str = "action") -> n
     tolerance = np.minimum(0.25, np.maximum(1e-4, 2.5e-7 * (nvec - 1)))
     off_grid = ~np.isfinite(values) | (np.abs(values - a_int) > tolerance) | (a_int < 0) | (a_int > nvec - 1)
     if np.any(off_grid):
-        raise ValueError(
-            f"{what} {values.tolist()} is not on the integer grid {{0, ..., n_k - 1}} for nvec={nvec.tolist()}"
-        )
+        raise ValueError(f"{what} {values.tolist()} is not on the integer grid {{0, ..., n_k - 1}} for nvec={nvec.tolist()}")
     return a_int.astype(np.int64)
 
 
@@ -274,11 +274,15 @@ def resolve_categorical(
         if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
             raise ValueError(f"categorical dimension {index!r} is not a whole number (give dimension indices)")
         if n_integer <= index < n_integer + n_continuous:
-            raise ValueError(f"categorical dimension {index} is a continuous dimension of the mixed action (the "
-                             f"integer dimensions are 0..{n_integer - 1})")
+            raise ValueError(
+                f"categorical dimension {index} is a continuous dimension of the mixed action (the "
+                f"integer dimensions are 0..{n_integer - 1})"
+            )
         if not 0 <= index < n_integer:
-            raise ValueError(f"categorical dimension {index} is out of range: the action has {n_integer} integer "
-                             f"dimensions (0..{n_integer - 1})")
+            raise ValueError(
+                f"categorical dimension {index} is out of range: the action has {n_integer} integer "
+                f"dimensions (0..{n_integer - 1})"
+            )
         indices.append(int(index))
     return tuple(sorted(set(indices)))
 
@@ -304,7 +308,7 @@ def mask_blocks(mask: np.ndarray, nvec: ArrayLike) -> list[np.ndarray]:
     :param nvec: integers per dimension, shape ``(K,)``
     """
     bounds = mask_bounds(nvec)
-    return [mask[..., bounds[k]:bounds[k + 1]] for k in range(len(bounds) - 1)]
+    return [mask[..., bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)]
 
 
 def integer_box(space: spaces.Space) -> "IntegerBox":

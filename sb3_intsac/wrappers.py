@@ -72,7 +72,9 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 "(it would pick infeasible integers): give the env itself to IntegerSAC (or IntegerTQC, "
                 "IntegerCrossQ), which wraps it and uses the masks, or wrap it with "
                 "sb3_intsac.masks.ActionMaskObservation first (IntegerMultiInputPolicy then reads them; see "
-                "docs/masks.md)", stacklevel=2)
+                "docs/masks.md)",
+                stacklevel=2,
+            )
 
     def action(self, action: np.ndarray) -> np.ndarray | int:
         """
@@ -88,8 +90,10 @@ class MultiDiscreteToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 raise ValueError(f"integer action {own.tolist()} is not an action of the env's space {space}")
             return int(own) if isinstance(space, spaces.Discrete) else own.astype(space.dtype)
         if np.shape(action) != self.action_space.shape:  # a batch belongs to VecMultiDiscreteToBox
-            raise ValueError(f"action has shape {np.shape(action)}, expected {self.action_space.shape} (one action "
-                             "of this env; for a batch of envs wrap the VecEnv with VecMultiDiscreteToBox)")
+            raise ValueError(
+                f"action has shape {np.shape(action)}, expected {self.action_space.shape} (one action "
+                "of this env; for a batch of envs wrap the VecEnv with VecMultiDiscreteToBox)"
+            )
         return box_to_integer_action(action, self.env.action_space)  # type: ignore[arg-type]  # checked in __init__
 
 
@@ -192,7 +196,6 @@ class FiniteHorizon(TimeAwareObservation):
 
 # ---------------------------------------------------------------------------------------------------------------
 # Mixed integer and continuous actions: Tuple / Dict -> one box
-
 
 
 class MixedToBox(gym.ActionWrapper, gym.utils.RecordConstructorArgs):

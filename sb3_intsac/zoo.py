@@ -207,8 +207,11 @@ def _check_value(key: str, value: Any) -> None:
         if not isinstance(value, int) or value < 2:
             raise ValueError("expected an integer >= 2")
     elif key == "categorical":
-        if not (value is None or isinstance(value, bool) or (
-                isinstance(value, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in value))):
+        if not (
+            value is None
+            or isinstance(value, bool)
+            or (isinstance(value, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in value))
+        ):
             raise ValueError("expected true (every integer dimension), false (none) or a list of dimension indices")
     elif key in ("env_wrapper", "vec_env_wrapper", "callback") and value is not None:
         for name in _wrapper_names(value):
@@ -279,8 +282,7 @@ class IntegerExperimentManager(ExperimentManager):
         rl_zoo3's ``VecNormalize`` wrapping; of a masked observation (:meth:`_apply_masks`) it normalizes the env's
         own observation and not the mask (``norm_obs_keys``, unless the entry names them).
         """
-        if (self.normalize and is_masked_space(env.observation_space)
-                and "norm_obs_keys" not in self.normalize_kwargs):
+        if self.normalize and is_masked_space(env.observation_space) and "norm_obs_keys" not in self.normalize_kwargs:
             self.normalize_kwargs = {**self.normalize_kwargs, "norm_obs_keys": unmasked_keys(env.observation_space)}
         return super()._maybe_normalize(env, eval_env)
 
@@ -294,8 +296,9 @@ class IntegerExperimentManager(ExperimentManager):
         self._apply_n_bins(hyperparams, saved_hyperparams)
         if self.categorical_argument is not None:  # the constructor's argument, recorded in config.yml as one
             if self.algo not in INTEGER_ALGORITHMS:
-                raise HyperparameterError(f"--categorical: {self.algo} has no integer critic input to choose "
-                                          f"(only {', '.join(INTEGER_ALGORITHMS)})")
+                raise HyperparameterError(
+                    f"--categorical: {self.algo} has no integer critic input to choose (only {', '.join(INTEGER_ALGORITHMS)})"
+                )
             hyperparams["categorical"] = saved_hyperparams["categorical"] = self.categorical_argument
         if self.algo in INTEGER_ALGORITHMS:
             self._apply_masks(hyperparams, saved_hyperparams)
@@ -353,8 +356,9 @@ class IntegerExperimentManager(ExperimentManager):
         else:
             self._n_bins_ignored("it has no discrete policy")
 
-    def _apply_n_bins_integer(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any],
-                              entry_n_bins: int | None) -> None:
+    def _apply_n_bins_integer(
+        self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any], entry_n_bins: int | None
+    ) -> None:
         """An integer algorithm on a Box: the grid goes into ``policy_kwargs["n_bins"]`` (an entry's ``nvec`` is kept)."""
         policy_kwargs = evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {}))
         if "nvec" in policy_kwargs:
@@ -368,8 +372,9 @@ class IntegerExperimentManager(ExperimentManager):
         hyperparams["policy_kwargs"] = {**policy_kwargs, "n_bins": n_bins}
         saved_hyperparams["n_bins"] = n_bins
 
-    def _apply_n_bins_ppo(self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any],
-                          entry_n_bins: int | None) -> None:
+    def _apply_n_bins_ppo(
+        self, hyperparams: dict[str, Any], saved_hyperparams: dict[str, Any], entry_n_bins: int | None
+    ) -> None:
         """PPO on a Box: the launcher's :class:`~sb3_intsac.wrappers.Discretize` is the last env wrapper."""
         # The launcher owns the Discretize wrapper (a reused config.yml lists it): probe the env without it
         env_wrapper = _without_discretize(hyperparams.get("env_wrapper"))
@@ -392,11 +397,15 @@ class IntegerExperimentManager(ExperimentManager):
         """
         trained = trained_n_bins(self.trained_agent, self.algo) if self.continue_training else None
         if trained is not None and self.n_bins_argument is not None and self.n_bins_argument != trained:
-            raise HyperparameterError(f"--n-bins {self.n_bins_argument}: the model {self.trained_agent} was trained "
-                                      f"on a grid of {trained} points; drop --n-bins or give --n-bins {trained}")
+            raise HyperparameterError(
+                f"--n-bins {self.n_bins_argument}: the model {self.trained_agent} was trained "
+                f"on a grid of {trained} points; drop --n-bins or give --n-bins {trained}"
+            )
         n_bins = trained or self.n_bins_argument or entry_n_bins or DEFAULT_N_BINS
-        print(f"Discretizing the Box action space into {n_bins} bins per dimension"
-              + (" (the grid of the model being continued)" if trained is not None else ""))
+        print(
+            f"Discretizing the Box action space into {n_bins} bins per dimension"
+            + (" (the grid of the model being continued)" if trained is not None else "")
+        )
         return n_bins
 
     def _n_bins_ignored(self, reason: str) -> None:
@@ -429,8 +438,11 @@ class IntegerExperimentManager(ExperimentManager):
         (rl_zoo3's ``--save-replay-buffer``).
         """
         if not isinstance(model, IntegerActionsMixin):  # which warns itself
-            warn_if_no_gradient_step(model, self.n_timesteps - (model.num_timesteps if self.continue_training else 0),
-                                     reset_num_timesteps=not self.continue_training)
+            warn_if_no_gradient_step(
+                model,
+                self.n_timesteps - (model.num_timesteps if self.continue_training else 0),
+                reset_num_timesteps=not self.continue_training,
+            )
         # SIGTERM (timeout, Slurm, docker stop) ends training at the next step, and the model is saved as after Ctrl-C
         with stop_on_signals(signal.SIGTERM) as request:
             self.callbacks.append(StopTrainingOnRequest(request))
@@ -439,8 +451,7 @@ class IntegerExperimentManager(ExperimentManager):
             finally:
                 self.callbacks.pop()
         if request:
-            print(f"{request.signal}: training stopped at step {model.num_timesteps}; the model is saved as after "
-                  "Ctrl-C")
+            print(f"{request.signal}: training stopped at step {model.num_timesteps}; the model is saved as after Ctrl-C")
         print(self.outcome(model), flush=True)
 
     def outcome(self, model: Any) -> str:
@@ -457,9 +468,11 @@ class IntegerExperimentManager(ExperimentManager):
         if evaluations:
             callback = evaluations[-1]
             returns = np.asarray(callback.evaluations_results[-1], dtype=float)
-            line += (f"; last evaluation (step {callback.evaluations_timesteps[-1]}, {len(returns)} episodes, "
-                     f"{'deterministic' if callback.deterministic else 'stochastic'}): "
-                     f"{returns.mean():.2f} +- {returns.std():.2f}")
+            line += (
+                f"; last evaluation (step {callback.evaluations_timesteps[-1]}, {len(returns)} episodes, "
+                f"{'deterministic' if callback.deterministic else 'stochastic'}): "
+                f"{returns.mean():.2f} +- {returns.std():.2f}"
+            )
         else:
             line += "; no evaluation (--eval-freq off): enjoy or evaluate_policy scores it"
         return f"{line}; the model goes to {self.save_path}"
@@ -470,8 +483,10 @@ class IntegerExperimentManager(ExperimentManager):
             return super().learn(model)
         done = int(model.num_timesteps)
         if done >= self.n_timesteps:
-            print(f"The model has trained {done} steps, not fewer than -n {self.n_timesteps}: nothing to train "
-                  "(give the total budget with -n)")
+            print(
+                f"The model has trained {done} steps, not fewer than -n {self.n_timesteps}: nothing to train "
+                "(give the total budget with -n)"
+            )
             return None
         print(f"Continuing training at step {done} of {self.n_timesteps}")
         warm_up = {}
@@ -481,8 +496,10 @@ class IntegerExperimentManager(ExperimentManager):
         if buffer is not None and buffer.size() == 0 and getattr(model, "learning_starts", 0) > 0:
             # saved without its replay buffer: past learning_starts, SAC would train at once on 1, 2, 3 transitions
             warm_up = {"learning_starts": done + model.learning_starts}
-            print(f"The model was saved without its replay buffer (rl_zoo3's --save-replay-buffer): a fresh warm-up "
-                  f"of {model.learning_starts} steps (learning_starts) fills it before training goes on")
+            print(
+                f"The model was saved without its replay buffer (rl_zoo3's --save-replay-buffer): a fresh warm-up "
+                f"of {model.learning_starts} steps (learning_starts) fills it before training goes on"
+            )
         # rl_zoo3 calls model.learn(self.n_timesteps, ...): for this call only, the remaining steps, not reset
         model.learn = functools.partial(type(model).learn, model, reset_num_timesteps=False)
         try:
@@ -524,8 +541,9 @@ class IntegerExperimentManager(ExperimentManager):
                 ranged = DiscountRangeTrial(trial, *discount_range)
                 sampled = sample(cast(optuna.Trial, ranged), *args)  # the trial, but for the discount
                 if not ranged.searched:
-                    raise HyperparameterError(f"--discount-range: the {self.algo} sampler searches no discount "
-                                              "(no one_minus_gamma)")
+                    raise HyperparameterError(
+                        f"--discount-range: the {self.algo} sampler searches no discount (no one_minus_gamma)"
+                    )
             if fixed_policy_kwargs:
                 sampled["policy_kwargs"] = {**fixed_policy_kwargs, **sampled.get("policy_kwargs", {})}
             if search_normalize:
@@ -559,8 +577,7 @@ class DiscountRangeTrial:
         self._trial, self.low, self.high = trial, low, high
         self.searched = False
 
-    def suggest_float(self, name: str, low: float, high: float, *, step: float | None = None,
-                      log: bool = False) -> float:
+    def suggest_float(self, name: str, low: float, high: float, *, step: float | None = None, log: bool = False) -> float:
         """``trial.suggest_float``, over ``[1 - self.high, 1 - self.low]`` for the discount."""
         if name == self.NAME:
             self.searched = True
@@ -623,8 +640,15 @@ def _check_run_exists(parser: argparse.ArgumentParser, parsed: argparse.Namespac
 
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # "Loading latest experiment, id=..." comes again later
-            _, model_path, _ = get_model_path(parsed.exp_id, parsed.folder, parsed.algo, parsed.env, parsed.load_best,
-                                              parsed.load_checkpoint, parsed.load_last_checkpoint)
+            _, model_path, _ = get_model_path(
+                parsed.exp_id,
+                parsed.folder,
+                parsed.algo,
+                parsed.env,
+                parsed.load_best,
+                parsed.load_checkpoint,
+                parsed.load_last_checkpoint,
+            )
     except (AssertionError, ValueError) as error:
         if "rl-trained-agents" not in parsed.folder:  # rl_zoo3 downloads those from the hub
             parser.error(f"{error} (train one with python -m sb3_intsac.train, or give -f / --exp-id)")
@@ -637,8 +661,9 @@ def _check_model_file(parser: argparse.ArgumentParser, path: str, what: str) -> 
     if not os.path.isfile(path):
         parser.error(f"{what} {path} does not exist")
     if not path.endswith(".zip") or not zipfile.is_zipfile(path):
-        parser.error(f"{what} {path} is not a model SB3 can load: not a zip archive (a truncated or corrupt file, "
-                     "or not a model)")
+        parser.error(
+            f"{what} {path} is not a model SB3 can load: not a zip archive (a truncated or corrupt file, or not a model)"
+        )
 
 
 def _parse_categorical(parser: argparse.ArgumentParser, values: list[str]) -> bool | list[int]:
@@ -698,8 +723,10 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
             # rl_zoo3 reads any -n below 1 as "the entry's budget" (its default is -1): a 0 or -5 given by hand
             # would silently train the entry's whole budget
             if command == "train" and parsed.n_timesteps != -1 and parsed.n_timesteps < 1:
-                self.error(f"argument -n/--n-timesteps: must be at least 1, not {parsed.n_timesteps} (leave it out "
-                           "for the entry's n_timesteps)")
+                self.error(
+                    f"argument -n/--n-timesteps: must be at least 1, not {parsed.n_timesteps} (leave it out "
+                    "for the entry's n_timesteps)"
+                )
             if command == "train" and parsed.categorical is not None:
                 parsed.categorical = _parse_categorical(self, parsed.categorical)
             if command == "train" and parsed.discount_range is not None:
@@ -783,4 +810,3 @@ def run(command: str) -> None:
         except data_errors as error:  # the env's data: its own clear message, not a traceback before it
             print(f"error: {error}", file=sys.stderr)
             sys.exit(1)
-

@@ -1,6 +1,8 @@
 """Shared fixtures and helpers: one torch thread, where the PowerGym feeder data is, a recording env."""
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -9,6 +11,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
+from benchmarks.runner.results import FORMAT, result_path, write_atomic
 from sb3_intsac.envs.powergym.data import DATA_ENV_VAR
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -85,9 +88,69 @@ def assert_only_the_box_range_warning(check) -> None:
 
 def fake_result(out: Path, env: str, algo: str, seed: int, final: float, timesteps: int = 10) -> None:
     """A finished result file of ``benchmarks.compare`` with one evaluation, of return ``final``."""
-    from benchmarks.runner.results import FORMAT, result_path, write_atomic
 
     run = dict(env=env, algo=algo, seed=seed, timesteps=timesteps, eval_freq=timesteps, eval_episodes=1)
-    write_atomic(result_path(out, env, algo, seed), dict(
-        format=FORMAT, status="done", preset="gumbel-rao", run=run, hyperparams={}, wall_time=1.0,
-        curve=[dict(timesteps=timesteps, mean=final, std=0.0, wall=1.0, returns=[final])]))
+    write_atomic(
+        result_path(out, env, algo, seed),
+        dict(
+            format=FORMAT,
+            status="done",
+            preset="gumbel-rao",
+            run=run,
+            hyperparams={},
+            wall_time=1.0,
+            curve=[dict(timesteps=timesteps, mean=final, std=0.0, wall=1.0, returns=[final])],
+        ),
+    )
+
+
+# ---- the benchmark runner's command line, shared by its test files
+REPO = REPO_ROOT
+TINY = ["--timesteps", "200", "--eval-freq", "100", "--eval-episodes", "2"]
+TIMEOUT = 300
+
+
+def compare_command(out: Path, *args: str) -> list[str]:
+    """The runner's command line; the checkpoints go beside ``out`` (never into the user's cache)."""
+    checkpoints = out.parent / f"{out.name}-checkpoints"
+    return [sys.executable, "-m", "benchmarks.compare", "--out", str(out), "--checkpoint-dir", str(checkpoints), *args]
+
+
+def run_compare(out: Path, data_dir: Path, *args: str) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        compare_command(out, *args), cwd=REPO, env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT
+    )
+    return result
+
+
+def environment(data_dir: Path) -> dict[str, str]:
+    return {**os.environ, "PYTHONUNBUFFERED": "1", "SB3_INTSAC_POWERGYM_DATA": str(data_dir)}
+
+
+def assert_ok(result: subprocess.CompletedProcess) -> None:
+    assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout[-4000:]}\n{result.stderr[-4000:]}"
+
+
+def expected_files(out: Path, envs_algos: dict[str, list[str]], seeds: int) -> list[Path]:
+    return [result_path(out, env, algo, seed) for env, algos in envs_algos.items() for algo in algos for seed in range(seeds)]
+
+
+def curve_result(out: Path, env: str, algo: str, seed: int, means: list[float]) -> None:
+    """A finished result file whose run evaluated ``means`` at steps 100, 200, ... (one minute apart)."""
+    run = dict(env=env, algo=algo, seed=seed, timesteps=100 * len(means), eval_freq=100, eval_episodes=1)
+    steps = [0] if algo in ("random", "dss", "oracle") else [100 * (k + 1) for k in range(len(means))]
+    write_atomic(
+        result_path(out, env, algo, seed),
+        dict(
+            format=FORMAT,
+            status="done",
+            preset="powergym",
+            run=run,
+            hyperparams={},
+            wall_time=60.0 * len(means),
+            curve=[
+                dict(timesteps=t, mean=m, std=0.0, wall=60.0 * (k + 1), returns=[m])
+                for k, (t, m) in enumerate(zip(steps, means))
+            ],
+        ),
+    )

@@ -22,9 +22,18 @@ def fake_result(out: Path, env: str, algo: str, seed: int, returns: list[float])
     """A finished run evaluated at 10, 20, ... with these mean returns (one evaluation at 0 for a baseline)."""
     steps = [0] if algo == "random" else [10 * (i + 1) for i in range(len(returns))]
     run = dict(env=env, algo=algo, seed=seed, timesteps=steps[-1], eval_freq=10, eval_episodes=1)
-    write_atomic(result_path(out, env, algo, seed), dict(
-        format=FORMAT, status="done", preset="bullet", run=run, hyperparams={}, wall_time=1.0,
-        curve=[dict(timesteps=t, mean=m, std=0.0, wall=1.0, returns=[m]) for t, m in zip(steps, returns)]))
+    write_atomic(
+        result_path(out, env, algo, seed),
+        dict(
+            format=FORMAT,
+            status="done",
+            preset="bullet",
+            run=run,
+            hyperparams={},
+            wall_time=1.0,
+            curve=[dict(timesteps=t, mean=m, std=0.0, wall=1.0, returns=[m]) for t, m in zip(steps, returns)],
+        ),
+    )
 
 
 def test_final_score_is_the_mean_of_the_last_three_evaluations():
@@ -92,8 +101,13 @@ def test_the_command_writes_the_report(tmp_path, monkeypatch):
     assert "| intsac-d17 | sac |" in text and (tmp_path / "bullet-aggregate.png").stat().st_size > 0
     numbers = json.loads((tmp_path / "aggregate.json").read_text())
     assert numbers["bullet"]["comparisons"][0]["x"] == "intsac-d17"
-    result = subprocess.run([sys.executable, "-m", "benchmarks.aggregate", str(tmp_path), "--reps", "100"], cwd=REPO,
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "benchmarks.aggregate", str(tmp_path), "--reps", "100"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2 and "A-v0 has no reference score" in result.stderr
 
 
@@ -127,6 +141,7 @@ def test_a_learner_with_one_seed_on_every_task_is_not_aggregated(tmp_path, monke
     assert "| intsac-d9 (" not in text and "| intsac-d9 | sac |" not in text  # in no aggregate or comparison row
     for env in REFERENCES:  # a second seed everywhere: aggregated
         fake_result(tmp_path, env, "intsac-d9", 1, [0.0, 6.0])
-    numbers = aggregate.aggregate(aggregate.group_results(aggregate.read_folders([tmp_path])[0])["bullet"],
-                                  REFERENCES, reps=REPS)
+    numbers = aggregate.aggregate(
+        aggregate.group_results(aggregate.read_folders([tmp_path])[0])["bullet"], REFERENCES, reps=REPS
+    )
     assert numbers["aggregates"]["intsac-d9"]["seeds"] == [0, 1] and not numbers["too_few_seeds"]

@@ -27,8 +27,14 @@ def filled(n_steps: int, n_envs: int, size: int, added: int) -> tuple[NStepRepla
         done = rng.random(n_envs) < 0.2
         infos = [{"TimeLimit.truncated": bool(d and rng.random() < 0.5)} for d in done]
         flat.add(obs, next_obs, action, reward, done, infos)
-        keyed.add({"observation": obs, "action_mask": mask}, {"observation": next_obs, "action_mask": 1 - mask},
-                  action, reward, done, infos)
+        keyed.add(
+            {"observation": obs, "action_mask": mask},
+            {"observation": next_obs, "action_mask": 1 - mask},
+            action,
+            reward,
+            done,
+            infos,
+        )
     return flat, keyed
 
 
@@ -59,8 +65,9 @@ def test_the_buffer_pickles_with_its_n_step_settings():
     np.random.seed(2)
     after = loaded.sample(16)
     np.testing.assert_array_equal(before.rewards.numpy(), after.rewards.numpy())
-    np.testing.assert_array_equal(before.next_observations["action_mask"].numpy(),
-                                  after.next_observations["action_mask"].numpy())
+    np.testing.assert_array_equal(
+        before.next_observations["action_mask"].numpy(), after.next_observations["action_mask"].numpy()
+    )
 
 
 @pytest.mark.parametrize("masked", [False, True], ids=["flat", "dict"])
@@ -72,8 +79,7 @@ def test_an_n_step_return_does_not_run_across_a_resume(masked):
     def add(step: int, done: bool = False) -> None:
         obs = np.full((1, 3), step, np.float32)
         observation = {"observation": obs, "action_mask": np.ones((1, 4), np.int8)} if masked else obs
-        buffer.add(observation, observation, np.zeros((1, 2), np.float32), np.array([float(step)]),
-                   np.array([done]), [{}])
+        buffer.add(observation, observation, np.zeros((1, 2), np.float32), np.array([float(step)]), np.array([done]), [{}])
 
     def target(index: int) -> tuple[float, float]:
         sample = buffer._get_samples(np.array([index]))

@@ -40,8 +40,13 @@ def test_resolve_categorical(categorical, expected):
 
 @pytest.mark.parametrize(
     "categorical, match",
-    [([5], "dimension 5 is out of range"), ([-1], "dimension -1 is out of range"),
-     ([4], "dimension 4 is a continuous dimension"), ([1.0], "not a whole number"), ("all", "True, False")],
+    [
+        ([5], "dimension 5 is out of range"),
+        ([-1], "dimension -1 is out of range"),
+        ([4], "dimension 4 is a continuous dimension"),
+        ([1.0], "not a whole number"),
+        ("all", "True, False"),
+    ],
 )
 def test_resolve_categorical_refuses(categorical, match):
     with pytest.raises(ValueError, match=match):
@@ -122,8 +127,9 @@ def test_stock_sac_on_discrete():
 def test_mixed_categorical():
     """A mixed action: the integer entries may be categorical, never a continuous dimension."""
     space = spaces.Tuple([spaces.Discrete(3), spaces.Box(-1, 1, (2,), np.float32)])
-    model = IntegerSAC("MlpPolicy", RecordActionEnv(space), learning_starts=10,
-                       policy_kwargs=dict(categorical=[0], net_arch=[16]))
+    model = IntegerSAC(
+        "MlpPolicy", RecordActionEnv(space), learning_starts=10, policy_kwargs=dict(categorical=[0], net_arch=[16])
+    )
     assert first_layer(model).in_features == 2 + 3 + 2
     model.learn(60)
     with pytest.raises(ValueError, match="dimension 1 is a continuous dimension"):
@@ -163,8 +169,10 @@ def test_categorical_argument(algorithm):
         algorithm("MlpPolicy", IdentityEnvMultiDiscrete(4), categorical=True, policy_kwargs=dict(categorical=False))
 
 
-@pytest.mark.parametrize("ent_coef, start", [(None, DEFAULT_INITIAL_ENT_COEF), ("auto", DEFAULT_INITIAL_ENT_COEF),
-                                              ("auto_1.0", 1.0), ("auto_0.5", 0.5)])
+@pytest.mark.parametrize(
+    "ent_coef, start",
+    [(None, DEFAULT_INITIAL_ENT_COEF), ("auto", DEFAULT_INITIAL_ENT_COEF), ("auto_1.0", 1.0), ("auto_0.5", 0.5)],
+)
 def test_temperature_start(ent_coef, start):
     """``ent_coef="auto"`` starts at the project's default; ``"auto_X"`` at X, as in SB3."""
     kwargs = {} if ent_coef is None else dict(ent_coef=ent_coef)
@@ -176,6 +184,9 @@ def test_load_with_another_categorical_choice_is_refused(tmp_path):
     """``load(..., categorical=...)`` (what the launcher's -i passes) must match the critic's saved input."""
     IntegerSAC("MlpPolicy", IdentityEnvMultiDiscrete(4), categorical=[1]).save(tmp_path / "model.zip")
     assert IntegerSAC.load(tmp_path / "model.zip", categorical=[1]).policy.categorical == (1,)
-    with pytest.raises(ValueError, match=r"categorical=True \(dimensions \[0, 1\]\).*trained with categorical "
-                                         r"dimensions \[1\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"categorical=True \(dimensions \[0, 1\]\).*trained with categorical "
+        r"dimensions \[1\]",
+    ):
         IntegerSAC.load(tmp_path / "model.zip", categorical=True)

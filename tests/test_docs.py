@@ -54,6 +54,8 @@ def test_every_relative_link_resolves(page):
 def test_a_broken_link_or_heading_is_found(tmp_path):
     (tmp_path / "other.md").write_text("# Other page\n\n## The `tap-rate` limit: k\n\n## Again\n\n## Again\n")
     page = tmp_path / "page.md"
-    page.write_text("[ok](other.md#the-tap-rate-limit-k) [ok](other.md#again-1) [ok](#top) [web](https://x.org/a)\n"
-                    "# Top\n[gone](missing.md) [bad](other.md#nowhere)\n```\n[in code](not-checked.md)\n```\n")
+    page.write_text(
+        "[ok](other.md#the-tap-rate-limit-k) [ok](other.md#again-1) [ok](#top) [web](https://x.org/a)\n"
+        "# Top\n[gone](missing.md) [bad](other.md#nowhere)\n```\n[in code](not-checked.md)\n```\n"
+    )
     assert broken_links(page) == ["missing.md (no such file)", "other.md#nowhere (no such heading in other.md)"]

@@ -86,8 +86,18 @@ def test_onnx_flags_non_finite_observations(kind, tmp_path):
         model.predict(obs[1:2], deterministic=True)
 
 
-@pytest.mark.parametrize("kind", ["multidiscrete-start", "discrete", "box-n_bins", "sac-integer-box",
-                                  "tqc-multidiscrete", "crossq-box-n_bins", "multibinary"])
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "multidiscrete-start",
+        "discrete",
+        "box-n_bins",
+        "sac-integer-box",
+        "tqc-multidiscrete",
+        "crossq-box-n_bins",
+        "multibinary",
+    ],
+)
 def test_onnx_matches_pytorch(kind, tmp_path):
     model = build(kind)
     model.learn(100)
@@ -112,18 +122,42 @@ def test_onnx_matches_pytorch(kind, tmp_path):
 def normalized_run(tmp_path_factory):
     """A tiny run of the launcher on Pendulum-v1 with --n-bins 9 and VecNormalize."""
     folder = tmp_path_factory.mktemp("export")
-    args = ["--algo", "intsac", "--env", "Pendulum-v1", "-n", "300", "-f", "logs", "--seed", "0",
-            "--num-threads", "1", "--eval-freq", "-1", "--n-bins", "9",
-            "-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32])", "normalize:True"]
-    result = subprocess.run([sys.executable, "-m", "sb3_intsac.train", *args], cwd=folder, capture_output=True,
-                            text=True, timeout=240)
+    args = [
+        "--algo",
+        "intsac",
+        "--env",
+        "Pendulum-v1",
+        "-n",
+        "300",
+        "-f",
+        "logs",
+        "--seed",
+        "0",
+        "--num-threads",
+        "1",
+        "--eval-freq",
+        "-1",
+        "--n-bins",
+        "9",
+        "-params",
+        "learning_starts:100",
+        "policy_kwargs:dict(net_arch=[32])",
+        "normalize:True",
+    ]
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_intsac.train", *args], cwd=folder, capture_output=True, text=True, timeout=240
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     return folder / "logs" / "intsac" / "Pendulum-v1_1"
 
 
 def test_command_line_on_a_normalized_run(normalized_run, tmp_path):
-    result = subprocess.run([sys.executable, "-m", "sb3_intsac.export", str(normalized_run), "--onnx",
-                             str(tmp_path / "policy.onnx")], capture_output=True, text=True, timeout=240)
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_intsac.export", str(normalized_run), "--onnx", str(tmp_path / "policy.onnx")],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "vecnormalize.pkl" in result.stdout and "integer mismatches: 0" in result.stdout
 
@@ -146,13 +180,18 @@ def test_docs_example_needs_only_onnxruntime_and_numpy(normalized_run, tmp_path)
     section = r"## Inference with onnxruntime and numpy only\n\n```python\n(.*?)```"
     example = re.search(section, text, re.DOTALL).group(1)
     assert len(example.strip().splitlines()) <= 10
-    model, normalization = load_model(find_run_files(normalized_run)[0]), load_vec_normalize(
-        find_run_files(normalized_run)[1])
+    model, normalization = load_model(find_run_files(normalized_run)[0]), load_vec_normalize(find_run_files(normalized_run)[1])
     export_onnx(model, tmp_path / "policy.onnx", normalization)
     blocker = "import sys\nfor name in ('torch', 'stable_baselines3', 'gymnasium', 'sb3_intsac'):\n"
     blocker += "    sys.modules[name] = None\n"
-    result = subprocess.run([sys.executable, "-c", blocker + example], cwd=tmp_path, capture_output=True, text=True,
-                            timeout=120, env={**os.environ, "PYTHONPATH": ""})
+    result = subprocess.run(
+        [sys.executable, "-c", blocker + example],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": ""},
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     observation = np.array([[1.0, 0.0, 0.5]], dtype=np.float32)
     expected, _ = model.predict(normalization(observation), deterministic=True)
@@ -171,10 +210,17 @@ def test_errors(tmp_path):
         load_model(tmp_path / "gaussian.zip")
     PPO("MlpPolicy", "CartPole-v1", n_steps=32, batch_size=32).save(tmp_path / "ppo.zip")
     (tmp_path / "corrupt.zip").write_bytes(b"PK\x03\x04 not really a zip")
-    for name, message, code in (("ppo.zip", "export supports integer models.*ActorCriticPolicy", 2),
-                                ("corrupt.zip", "not a readable SB3 model file", 2), ("none.zip", "no run folder", 2)):
-        result = subprocess.run([sys.executable, "-m", "sb3_intsac.export", str(tmp_path / name), "--onnx",
-                                 str(tmp_path / "x.onnx")], capture_output=True, text=True, timeout=120)
+    for name, message, code in (
+        ("ppo.zip", "export supports integer models.*ActorCriticPolicy", 2),
+        ("corrupt.zip", "not a readable SB3 model file", 2),
+        ("none.zip", "no run folder", 2),
+    ):
+        result = subprocess.run(
+            [sys.executable, "-m", "sb3_intsac.export", str(tmp_path / name), "--onnx", str(tmp_path / "x.onnx")],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert result.returncode == code and "Traceback" not in result.stderr, result.stderr
         assert re.search(f"^error: .*{message}", result.stderr, re.MULTILINE), result.stderr
     multi_obs = IntegerSAC("MultiInputPolicy", SimpleMultiObsEnv(), **TINY)

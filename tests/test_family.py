@@ -207,8 +207,12 @@ def test_save_load_in_a_fresh_process(name, tmp_path):
         "model = cls.load(sys.argv[1])\n"
         "np.save(sys.argv[3], model.predict(np.load(sys.argv[2]), deterministic=True)[0])\n"
     )
-    result = subprocess.run([sys.executable, "-c", script, str(tmp_path / "model.zip"), str(tmp_path / "obs.npy"),
-                             str(tmp_path / "after.npy")], capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "model.zip"), str(tmp_path / "obs.npy"), str(tmp_path / "after.npy")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert np.array_equal(np.load(tmp_path / "after.npy"), before)
     loaded = cls.load(tmp_path / "model.zip", env=identity_env())
@@ -226,8 +230,15 @@ def test_pendulum_d9_learns(name):
     integer TQC -204 (seed 0), integer CrossQ -737 and -165 (seeds 0, 1); both near -200 at 6000 steps.
     """
     extra = dict(policy_delay=2) if name == "intcrossq" else {}
-    model = INTEGER_ALGORITHMS[name]("MlpPolicy", "Pendulum-v1", learning_rate=1e-3, ent_coef=0.05, seed=0,
-                                     policy_kwargs=dict(n_bins=9, net_arch=[64, 64]), **extra)
+    model = INTEGER_ALGORITHMS[name](
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_rate=1e-3,
+        ent_coef=0.05,
+        seed=0,
+        policy_kwargs=dict(n_bins=9, net_arch=[64, 64]),
+        **extra,
+    )
     model.learn(4000)
     eval_env = gym.make("Pendulum-v1")
     eval_env.reset(seed=1234)
@@ -237,7 +248,6 @@ def test_pendulum_d9_learns(name):
 
 def test_stock_parents_take_the_integer_policies_on_a_discretized_box():
     for _, parent, policy in FAMILY.values():
-        model = parent(policy, MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 5)), **TINY,
-                       policy_kwargs=dict(NETS))
+        model = parent(policy, MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 5)), **TINY, policy_kwargs=dict(NETS))
         model.learn(150)
         assert on_grid(model.replay_buffer.actions[:150, 0], [5])

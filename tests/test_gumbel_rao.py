@@ -38,7 +38,7 @@ def test_conditional_gumbel_has_the_law_given_the_argmax(nvec, dim, integer):
     maximum = (block + conditional).max(-1).values.double().numpy()
     assert stats.kstest(maximum, stats.gumbel_r(loc=float(th.logsumexp(block.double(), 0))).cdf).pvalue > 1e-3
     if len(nvec) == 2 and nvec[dim] < max(nvec):  # padding entries carry no noise
-        assert th.equal(dist.conditional_gumbel(index, 3)[:, 0, dim, nvec[dim]:], th.zeros(3, max(nvec) - nvec[dim]))
+        assert th.equal(dist.conditional_gumbel(index, 3)[:, 0, dim, nvec[dim] :], th.zeros(3, max(nvec) - nvec[dim]))
 
 
 def test_conditional_gumbel_of_an_unlikely_integer():
@@ -132,8 +132,15 @@ def test_integer_sac_trains_with_gumbel_rao_and_saves_it(tmp_path):
     def run(**policy_kwargs):
         env = IdentityEnvMultiDiscrete(dim=3, ep_length=20)
         env.action_space.seed(0)
-        model = IntegerSAC("MlpPolicy", env, learning_starts=50, batch_size=32, buffer_size=500, seed=0,
-                           policy_kwargs=dict(net_arch=[32], **policy_kwargs))
+        model = IntegerSAC(
+            "MlpPolicy",
+            env,
+            learning_starts=50,
+            batch_size=32,
+            buffer_size=500,
+            seed=0,
+            policy_kwargs=dict(net_arch=[32], **policy_kwargs),
+        )
         return model.learn(150)
 
     default, rao = run(), run(gumbel_rao_samples=8)

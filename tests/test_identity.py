@@ -35,8 +35,7 @@ def test_identity_tasks_reach_sb3s_bar(task, setting):
 def test_the_benchmark_writes_its_runs_and_table_and_skips_finished_runs(tmp_path, capsys):
     from benchmarks.probes import identity
 
-    argv = ["--tasks", "box-d9", "--settings", "start 0.1, ordinal", "--seeds", "1", "--workers", "1",
-            "--out", str(tmp_path)]
+    argv = ["--tasks", "box-d9", "--settings", "start 0.1, ordinal", "--seeds", "1", "--workers", "1", "--out", str(tmp_path)]
     identity.main(argv)
     run = tmp_path / "box-d9" / "start_0.1_ordinal" / "seed_0.json"
     assert run.exists() and "| box-d9 | 700 | start 0.1, ordinal | 1 |" in (tmp_path / "table.md").read_text()

@@ -38,24 +38,49 @@ def modules(folder: str) -> dict[str, set[str]]:
     return {module_name(path): imports(path) for path in sorted((REPO / folder).rglob("*.py"))}
 
 
-CLI = {"benchmarks.compare", "benchmarks.report", "benchmarks.variants", "benchmarks.tune", "benchmarks.publish",
-       "benchmarks.summary", "benchmarks.aggregate"}
+CLI = {
+    "benchmarks.compare",
+    "benchmarks.report",
+    "benchmarks.variants",
+    "benchmarks.tune",
+    "benchmarks.publish",
+    "benchmarks.summary",
+    "benchmarks.aggregate",
+}
 
 
 def test_the_library_never_imports_the_benchmarks():
-    offenders = {name: sorted(i for i in found if i.startswith("benchmarks"))
-                 for name, found in modules("sb3_intsac").items()}
+    offenders = {name: sorted(i for i in found if i.startswith("benchmarks")) for name, found in modules("sb3_intsac").items()}
     assert not {name: found for name, found in offenders.items() if found}
 
 
 # the algorithms and what builds or launches them; the envs may use the rest (the spaces' mask layout, the cache)
-ALGORITHM_MODULES = ("intsac", "tqc", "crossq", "common", "policies", "mixed", "critics", "distributions", "buffers",
-                     "family", "samplers", "zoo", "train", "enjoy", "export", "stopping")
+ALGORITHM_MODULES = (
+    "intsac",
+    "tqc",
+    "crossq",
+    "common",
+    "policies",
+    "mixed",
+    "critics",
+    "distributions",
+    "buffers",
+    "family",
+    "samplers",
+    "zoo",
+    "train",
+    "enjoy",
+    "export",
+    "stopping",
+)
 
 
 def test_the_envs_know_nothing_of_the_algorithms():
-    offenders = {name: sorted(i for i in found if i.split(".")[1:2] and i.split(".")[1] in ALGORITHM_MODULES)
-                 for name, found in modules("sb3_intsac").items() if name.startswith("sb3_intsac.envs")}
+    offenders = {
+        name: sorted(i for i in found if i.split(".")[1:2] and i.split(".")[1] in ALGORITHM_MODULES)
+        for name, found in modules("sb3_intsac").items()
+        if name.startswith("sb3_intsac.envs")
+    }
     assert offenders and not {name: found for name, found in offenders.items() if found}
 
 
@@ -64,9 +89,12 @@ def test_runner_and_probes_import_only_the_runner_and_the_library(layer):
     """The probes import the runner, never each other or the command-line tools; the runner none of them."""
     found = {name: imports_ for name, imports_ in modules("benchmarks").items() if name.startswith(layer)}
     assert found, layer
-    offenders = {name: sorted(i for i in imports_ if i.startswith("benchmarks") and i != "benchmarks"
-                              and not i.startswith("benchmarks.runner"))
-                 for name, imports_ in found.items()}
+    offenders = {
+        name: sorted(
+            i for i in imports_ if i.startswith("benchmarks") and i != "benchmarks" and not i.startswith("benchmarks.runner")
+        )
+        for name, imports_ in found.items()
+    }
     assert not {name: bad for name, bad in offenders.items() if bad}
 
 

@@ -21,8 +21,14 @@ def test_pendulum_d9_swings_up(ent_coef):
     -163, -163.
     """
     th.set_num_threads(1)
-    model = IntegerSAC("MlpPolicy", "Pendulum-v1", learning_rate=1e-3, ent_coef=ent_coef,
-                       policy_kwargs=dict(n_bins=9, net_arch=[64, 64]), seed=0)
+    model = IntegerSAC(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_rate=1e-3,
+        ent_coef=ent_coef,
+        policy_kwargs=dict(n_bins=9, net_arch=[64, 64]),
+        seed=0,
+    )
     means = []
     for steps in (4000, 2000):
         model.learn(steps, reset_num_timesteps=False)

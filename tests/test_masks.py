@@ -50,7 +50,7 @@ class MaskedBandit(gym.Env):
         mask[4] = False  # dimension 1, integer 0
         if self.all_masked_dimension is not None:
             start = NVEC[: self.all_masked_dimension].sum()
-            mask[start:start + NVEC[self.all_masked_dimension]] = False
+            mask[start : start + NVEC[self.all_masked_dimension]] = False
         return mask
 
     def step(self, action):
@@ -132,9 +132,9 @@ def test_log_prob_and_entropy_are_those_of_the_renormalized_law():
     direct_log_prob, direct_entropy = th.zeros(5), th.zeros(5)
     index = th.tensor([[0, 1], [2, 2], [3, 1], [3, 2], [0, 1]])
     for k, (start, n) in enumerate(((0, 4), (4, 3))):
-        block = logits[:, start:start + n].masked_fill(~mask[:, start:start + n], -th.inf)
+        block = logits[:, start : start + n].masked_fill(~mask[:, start : start + n], -th.inf)
         log_p = th.log_softmax(block, dim=-1)
-        direct_log_prob += log_p.gather(1, index[:, k:k + 1]).squeeze(1)
+        direct_log_prob += log_p.gather(1, index[:, k : k + 1]).squeeze(1)
         direct_entropy -= th.where(th.isfinite(log_p), log_p.exp() * log_p, 0.0).sum(1)
     assert th.allclose(dist.index_log_prob(index), direct_log_prob, atol=1e-5)
     assert th.allclose(dist.entropy(), direct_entropy, atol=1e-5)
@@ -146,12 +146,14 @@ def test_log_prob_and_entropy_are_those_of_the_renormalized_law():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm, kwargs", [
-    (IntegerSAC, {}), (IntegerCrossQ, {"policy_delay": 1, "policy_kwargs": dict(net_arch=[64, 64])})])
+@pytest.mark.parametrize(
+    "algorithm, kwargs", [(IntegerSAC, {}), (IntegerCrossQ, {"policy_delay": 1, "policy_kwargs": dict(net_arch=[64, 64])})]
+)
 def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned(algorithm, kwargs):
     # CrossQ: an actor update per critic update, and batch renormalization in a trunk wider than one layer of 32
-    model = algorithm("MlpPolicy", MaskedBandit(), ent_coef=0.02, learning_rate=3e-3,
-                      **{**TINY, "learning_starts": 100, **kwargs})
+    model = algorithm(
+        "MlpPolicy", MaskedBandit(), ent_coef=0.02, learning_rate=3e-3, **{**TINY, "learning_starts": 100, **kwargs}
+    )
     model.learn(1500)
     obs = np.array([[1, 0], [0, 1]], np.float32)
     mask = np.ones((2, NVEC.sum()), bool)
@@ -201,8 +203,10 @@ def test_masks_through_sb3_contribs_action_masker_and_vec_envs(tmp_path):
     model = IntegerSAC("MlpPolicy", vec, **TINY)
     model.learn(400)
     buffer = model.replay_buffer
-    assert feasible(buffer.observations[MASK_KEY][: buffer.pos].reshape(-1, 7),
-                    grid_index(buffer.actions[: buffer.pos].reshape(-1, 2), NVEC))
+    assert feasible(
+        buffer.observations[MASK_KEY][: buffer.pos].reshape(-1, 7),
+        grid_index(buffer.actions[: buffer.pos].reshape(-1, 2), NVEC),
+    )
     # the mask is part of what the buffer saves
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     other = IntegerSAC("MlpPolicy", vec, **TINY)
@@ -260,14 +264,28 @@ def test_the_launcher_trains_and_enjoys_a_masked_env(tmp_path, normalize):
     common = ["--env", "MaskedTest-v0", "--gym-packages", "masked_test_env", "-f", "logs"]
 
     def run(module, *args):
-        result = subprocess.run([sys.executable, "-m", module, *args], cwd=tmp_path, env=env, capture_output=True,
-                                text=True, timeout=300)
+        result = subprocess.run(
+            [sys.executable, "-m", module, *args], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+        )
         assert result.returncode == 0, result.stderr[-3000:]
         return result
 
-    out = run("sb3_intsac.train", "--algo", "intsac", *common, "-n", "300", "--eval-freq", "150",
-              "--eval-episodes", "2", "-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[16])",
-              *(["normalize:True"] if normalize else []))
+    out = run(
+        "sb3_intsac.train",
+        "--algo",
+        "intsac",
+        *common,
+        "-n",
+        "300",
+        "--eval-freq",
+        "150",
+        "--eval-episodes",
+        "2",
+        "-params",
+        "learning_starts:100",
+        "policy_kwargs:dict(net_arch=[16])",
+        *(["normalize:True"] if normalize else []),
+    )
     assert "MaskedTest-v0 has action masks: training with them" in out.stdout
     statistics = tmp_path / "logs" / "intsac" / "MaskedTest-v0_1" / "MaskedTest-v0" / "vecnormalize.pkl"
     assert statistics.exists() == normalize
@@ -392,10 +410,15 @@ def test_a_mask_that_is_not_boolean_or_0_and_1_is_refused_everywhere(bad, shown)
     assert check_mask(np.array([0, 1, 1, 1, 0, 1, 1], np.float32), NVEC, "now").dtype == bool  # 0/1 floats are fine
 
 
-@pytest.mark.parametrize("observations, masks, message", [(3, 2, "3 observations and 2 masks"),
-                                                           (3, 1, "3 observations and 1 masks"),
-                                                           (3, None, "3 observations and 1 masks"),
-                                                           (None, 2, "1 observations and 2 masks")])
+@pytest.mark.parametrize(
+    "observations, masks, message",
+    [
+        (3, 2, "3 observations and 2 masks"),
+        (3, 1, "3 observations and 1 masks"),
+        (3, None, "3 observations and 1 masks"),
+        (None, 2, "1 observations and 2 masks"),
+    ],
+)
 def test_predict_wants_one_mask_per_observation(observations, masks, message):
     model = IntegerSAC("MlpPolicy", MaskedBandit(), **TINY)
     observation = np.ones((observations, 2) if observations else (2,), np.float32)

@@ -1,6 +1,5 @@
 """Mixed integer and continuous actions: the Tuple/Dict wrapper, the mixed policy, IntegerSAC, PowerGym _cbat."""
 
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -56,11 +55,15 @@ class MixedTargetEnv(gym.Env):
 
 
 MIXED_SPACES = {
-    "tuple-multidiscrete-box": spaces.Tuple((spaces.MultiDiscrete([2, 33, 5], start=[0, -16, 1]),
-                                             spaces.Box(-1, 1, (2,), np.float32))),
+    "tuple-multidiscrete-box": spaces.Tuple(
+        (spaces.MultiDiscrete([2, 33, 5], start=[0, -16, 1]), spaces.Box(-1, 1, (2,), np.float32))
+    ),
     "tuple-discrete-box": spaces.Tuple((spaces.Discrete(3, start=-1), spaces.Box(0, 10, (1,), np.float32))),
-    "dict": spaces.Dict(power=spaces.Box(np.array([-5, 0], np.float32), np.array([5, 1], np.float32)),
-                        switch=spaces.Discrete(2), taps=spaces.MultiDiscrete([17, 3])),
+    "dict": spaces.Dict(
+        power=spaces.Box(np.array([-5, 0], np.float32), np.array([5, 1], np.float32)),
+        switch=spaces.Discrete(2),
+        taps=spaces.MultiDiscrete([17, 3]),
+    ),
 }
 
 
@@ -128,11 +131,16 @@ def test_mixed_box_samples_and_contains():
         MixedBox([2], [-3e38], [3e38])
 
 
-@pytest.mark.parametrize("bad, match", [(np.array([0.5, 0, 0, 0, 0]), "integer grid"),
-                                        (np.array([0, 40, 0, 0, 0]), "integer grid"),
-                                        (np.array([0, 0, 0, 1.5, 0]), "outside"),
-                                        (np.array([0, 0, 0, np.nan, 0]), "outside"),
-                                        (np.array([0, 0, 0, 0]), "shape")])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.array([0.5, 0, 0, 0, 0]), "integer grid"),
+        (np.array([0, 40, 0, 0, 0]), "integer grid"),
+        (np.array([0, 0, 0, 1.5, 0]), "outside"),
+        (np.array([0, 0, 0, np.nan, 0]), "outside"),
+        (np.array([0, 0, 0, 0]), "shape"),
+    ],
+)
 def test_bad_actions_are_rejected(bad, match):
     env = MixedToBox(RecordActionEnv(MIXED_SPACES["tuple-multidiscrete-box"]))
     env.reset(seed=0)
@@ -153,14 +161,20 @@ def test_a_multibinary_entry_is_switches():
     space = spaces.Tuple((spaces.Discrete(2), spaces.MultiBinary(2), spaces.Box(-1, 1, (1,), np.float32)))
     env = MixedToBox(RecordActionEnv(space))
     assert env.action_space.nvec.tolist() == [2, 2, 2]
-    assert equal(env.action(np.array([1, 0, 1, 0.5], np.float32)),
-                 (np.int64(1), np.array([0, 1], np.int8), np.array([0.5], np.float32)))
+    assert equal(
+        env.action(np.array([1, 0, 1, 0.5], np.float32)), (np.int64(1), np.array([0, 1], np.int8), np.array([0.5], np.float32))
+    )
 
 
-@pytest.mark.parametrize("space", [spaces.Dict(a=spaces.Discrete(2), b=spaces.Tuple((spaces.Discrete(2),))),
-                                   spaces.Tuple((spaces.Box(-1, 1, (2,)),)),
-                                   spaces.Tuple((spaces.Discrete(2), spaces.Box(-np.inf, np.inf, (1,))))],
-                         ids=["nested", "no-integer", "infinite-box"])
+@pytest.mark.parametrize(
+    "space",
+    [
+        spaces.Dict(a=spaces.Discrete(2), b=spaces.Tuple((spaces.Discrete(2),))),
+        spaces.Tuple((spaces.Box(-1, 1, (2,)),)),
+        spaces.Tuple((spaces.Discrete(2), spaces.Box(-np.inf, np.inf, (1,)))),
+    ],
+    ids=["nested", "no-integer", "infinite-box"],
+)
 def test_unsupported_mixed_spaces(space):
     with pytest.raises((TypeError, ValueError), match="only hold|no integer entry|infinite"):
         MixedToBox(RecordActionEnv(space))
@@ -213,8 +227,9 @@ def test_auto_target_entropy_combines_both_parts():
 
 # ------------------------------------------------------------------------------------------------------ training
 def on_grid(actions, nvec):
-    return all(np.isin(actions[:, k], grid_value(np.arange(n, dtype=np.float32), np.float32(n))).all()
-               for k, n in enumerate(nvec))
+    return all(
+        np.isin(actions[:, k], grid_value(np.arange(n, dtype=np.float32), np.float32(n))).all() for k, n in enumerate(nvec)
+    )
 
 
 @pytest.mark.parametrize("kind", ["intsac", "sac"])
@@ -241,8 +256,9 @@ def test_vec_env_and_evaluate_policy():
     model = IntegerSAC("MlpPolicy", venv, **TINY)
     assert isinstance(model.get_env(), VecMixedToBox) or isinstance(model.get_env().venv, VecMixedToBox)
     model.learn(200)
-    returns, lengths = evaluate_policy(model, gym.wrappers.TimeLimit(MixedTargetEnv(), 10), n_eval_episodes=2,
-                                       warn=False, return_episode_rewards=True)
+    returns, lengths = evaluate_policy(
+        model, gym.wrappers.TimeLimit(MixedTargetEnv(), 10), n_eval_episodes=2, warn=False, return_episode_rewards=True
+    )
     # The raw Tuple env took 10 actions per episode; each step pays between -2 (worst) and 2 (the optimum)
     assert lengths == [10, 10] and all(-20 <= r <= 20 for r in returns)
 
@@ -250,8 +266,16 @@ def test_vec_env_and_evaluate_policy():
 @pytest.mark.slow
 def test_learns_both_parts():
     """The bandit's optimum needs the integer and the real target: after 1500 steps both are far from random."""
-    model = IntegerSAC("MlpPolicy", MixedTargetEnv(), learning_starts=100, batch_size=64, seed=0, gamma=0.0,
-                       learning_rate=3e-3, policy_kwargs=dict(net_arch=[64]))
+    model = IntegerSAC(
+        "MlpPolicy",
+        MixedTargetEnv(),
+        learning_starts=100,
+        batch_size=64,
+        seed=0,
+        gamma=0.0,
+        learning_rate=3e-3,
+        policy_kwargs=dict(net_arch=[64]),
+    )
     model.learn(1500)
     env = MixedTargetEnv()
     obs, _ = env.reset(seed=1)

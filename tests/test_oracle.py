@@ -78,8 +78,8 @@ def test_the_oracle_keeps_to_the_tap_rate_limit_and_masks(data_dir):
         np.testing.assert_array_equal(env.reg_tap_number, taps)  # the search left the env as it was
         offsets = mask_bounds(env.nvec)[:-1]
         assert mask[offsets + action].all(), "the oracle chose an integer its mask forbids"
-        assert np.abs(action[n_cap:n_cap + n_reg] - taps).max() <= 2
-        moved += int(np.abs(action[n_cap:n_cap + n_reg] - taps).sum())
+        assert np.abs(action[n_cap : n_cap + n_reg] - taps).max() <= 2
+        moved += int(np.abs(action[n_cap : n_cap + n_reg] - taps).sum())
         env.step(action)
     assert moved > 0  # from tap 32, where the day starts, the voltages call for lower taps
 
@@ -92,7 +92,7 @@ def test_the_oracle_commands_relative_moves(data_dir):
     for _ in range(3):
         mask, action = env.action_masks(), oracle.act()
         offsets = mask_bounds(env.nvec)[:-1]
-        assert mask[offsets + action].all() and (action[n_cap:n_cap + n_reg] <= 4).all()
+        assert mask[offsets + action].all() and (action[n_cap : n_cap + n_reg] <= 4).all()
         env.step(action)
     assert (env.reg_tap_number < 32).any()  # it lowered the taps from 32, a move of at most 2 an hour
     assert (env.reg_tap_number >= 32 - 2 * 3).all()
@@ -125,15 +125,42 @@ def test_the_runner_scores_the_oracle_beside_the_other_baselines(tmp_path, data_
 
     repo = Path(__file__).resolve().parent.parent
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "benchmarks.compare", "--preset", "quick", "--envs", "PowerGym-13Bus-v0",
-               "--algos", "oracle", "dss", "--seeds", "1", "--eval-episodes", "1", "--workers", "1", "--out", str(out),
-               "--checkpoint-dir", str(tmp_path / "checkpoints")]
-    result = subprocess.run(command, cwd=repo, capture_output=True, text=True, timeout=600,
-                            env={**os.environ, "SB3_INTSAC_POWERGYM_DATA": str(data_dir)})
+    command = [
+        sys.executable,
+        "-m",
+        "benchmarks.compare",
+        "--preset",
+        "quick",
+        "--envs",
+        "PowerGym-13Bus-v0",
+        "--algos",
+        "oracle",
+        "dss",
+        "--seeds",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--checkpoint-dir",
+        str(tmp_path / "checkpoints"),
+    ]
+    result = subprocess.run(
+        command,
+        cwd=repo,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "SB3_INTSAC_POWERGYM_DATA": str(data_dir)},
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "oracle seed 0: searching 1 days, about" in result.stdout
-    scores = {algo: json.loads((out / "PowerGym-13Bus-v0" / algo / "seed_0.json").read_text())["curve"][0]
-              for algo in ("oracle", "dss")}
+    scores = {
+        algo: json.loads((out / "PowerGym-13Bus-v0" / algo / "seed_0.json").read_text())["curve"][0]
+        for algo in ("oracle", "dss")
+    }
     assert scores["oracle"]["mean"] > scores["dss"]["mean"]  # the same day (the same seed draws it)
     assert "ctrl_reward" in scores["oracle"]["terms"]
 

@@ -66,8 +66,16 @@ def test_matches_reference_trace(data_dir, trace):
             obs, reward, terminated, truncated, info = env.step(action)
             np.testing.assert_allclose(obs, ref["obs"][k], rtol=0, atol=1e-5, err_msg=f"step {k}")
             assert reward == pytest.approx(ref["reward"][k], abs=1e-6)
-            for key in ("power_loss_ratio", "vol_reward", "ctrl_reward", "av_cap_err", "av_reg_err",
-                        "av_dis_err", "av_soc_err", "av_soc"):
+            for key in (
+                "power_loss_ratio",
+                "vol_reward",
+                "ctrl_reward",
+                "av_cap_err",
+                "av_reg_err",
+                "av_dis_err",
+                "av_soc_err",
+                "av_soc",
+            ):
                 assert info[key] == pytest.approx(ref[f"info_{key}"][k], abs=1e-6), (key, k)
             assert info["converged"]
             assert not terminated and truncated == (k == 23)
@@ -399,13 +407,15 @@ def test_a_stray_loadshape_file_is_not_read_and_verify_reports_it(data_dir, tmp_
     assert env.unwrapped.num_profiles == 73  # not 97: the copy is not a profile, so the days stay the same
     assert all("Copy" not in p.name for p in env.unwrapped.loadshape_files)
     np.testing.assert_array_equal(env.unwrapped.profiles, PowerGymEnv("13Bus", data_dir=data_dir).profiles)
-    verify = subprocess.run([sys.executable, "-m", "sb3_intsac.envs.powergym", "verify", str(copy)],
-                            capture_output=True, text=True, timeout=120)
+    verify = subprocess.run(
+        [sys.executable, "-m", "sb3_intsac.envs.powergym", "verify", str(copy)], capture_output=True, text=True, timeout=120
+    )
     assert verify.returncode == 1
     assert "systems/13Bus/loadshape/LoadShape1 - Copy.csv" in verify.stderr and "not in the manifest" in verify.stderr
     (loadshape / "LoadShape1 - Copy.csv").unlink()
-    verify = subprocess.run([sys.executable, "-m", "sb3_intsac.envs.powergym", "verify", str(copy)],
-                            capture_output=True, text=True, timeout=120)
+    verify = subprocess.run(
+        [sys.executable, "-m", "sb3_intsac.envs.powergym", "verify", str(copy)], capture_output=True, text=True, timeout=120
+    )
     assert verify.returncode == 0 and "all files match" in verify.stdout
 
 
@@ -565,8 +575,7 @@ def test_integer_sac_trains_on_13bus(data_dir, kind):
     from sb3_intsac import IntegerSAC, IntegerSACPolicy, MultiDiscreteToBox
 
     env = gym.make("PowerGym-13Bus-v0", data_dir=data_dir)
-    params = dict(learning_starts=100, batch_size=32, buffer_size=1000, train_freq=2, policy_kwargs={"net_arch": [32]},
-                  seed=0)
+    params = dict(learning_starts=100, batch_size=32, buffer_size=1000, train_freq=2, policy_kwargs={"net_arch": [32]}, seed=0)
     if kind == "IntegerSAC":
         model = IntegerSAC("MlpPolicy", env, **params)
     else:
@@ -610,15 +619,15 @@ def test_tap_rate_limit_masks_and_cuts_tap_moves(data_dir):
     env.reset(seed=0, options={"load_profile": 0})
     mask = check_mask(env.action_masks(), env.nvec, "at reset")
     n_cap, n_reg = env.n_cap, env.n_reg
-    assert mask[: 2 * n_cap].all() and mask[2 * n_cap + 33 * n_reg:].all()  # capacitors and batteries: free
+    assert mask[: 2 * n_cap].all() and mask[2 * n_cap + 33 * n_reg :].all()  # capacitors and batteries: free
     for r in range(n_reg):
-        block = mask[2 * n_cap + 33 * r: 2 * n_cap + 33 * (r + 1)]
+        block = mask[2 * n_cap + 33 * r : 2 * n_cap + 33 * (r + 1)]
         assert np.flatnonzero(block).tolist() == [30, 31, 32]  # taps start at 32 each day
     action = env.action_space.sample()
-    action[n_cap: n_cap + n_reg] = 0  # all the way down: cut to 30
+    action[n_cap : n_cap + n_reg] = 0  # all the way down: cut to 30
     env.step(action)
     assert env.device_state()["taps"].tolist() == [30] * n_reg
-    block = env.action_masks()[2 * n_cap: 2 * n_cap + 33]
+    block = env.action_masks()[2 * n_cap : 2 * n_cap + 33]
     assert np.flatnonzero(block).tolist() == [28, 29, 30, 31, 32]
     with pytest.raises(ValueError, match="max_tap_change"):
         PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=0)
@@ -645,28 +654,30 @@ def test_relative_tap_actions_move_from_the_current_tap(data_dir):
     assert env.nvec.tolist() == [2] * n_cap + [5] * n_reg + [33] * n_bat
     env.reset(seed=0, options={"load_profile": 0})
     mask = check_mask(env.action_masks(), env.nvec, "at reset")
-    blocks = mask[2 * n_cap: 2 * n_cap + 5 * n_reg].reshape(n_reg, 5)
+    blocks = mask[2 * n_cap : 2 * n_cap + 5 * n_reg].reshape(n_reg, 5)
     assert blocks.tolist() == [[True, True, True, False, False]] * n_reg  # at tap 32 only lower or stay
     hold = env.hold_action()
-    assert hold[n_cap:n_cap + n_reg].tolist() == [2] * n_reg and hold[n_cap + n_reg:].tolist() == [16] * n_bat
+    assert hold[n_cap : n_cap + n_reg].tolist() == [2] * n_reg and hold[n_cap + n_reg :].tolist() == [16] * n_bat
     action = hold.copy()
-    action[n_cap:n_cap + n_reg] = [0, 1, 2]  # down 2, down 1, stay
+    action[n_cap : n_cap + n_reg] = [0, 1, 2]  # down 2, down 1, stay
     _, _, _, _, info = env.step(action)
     assert env.device_state()["taps"].tolist() == [30, 31, 32]
     assert info["av_reg_err"] == pytest.approx(3 / n_reg)  # three taps moved, paid as such
-    action[n_cap:n_cap + n_reg] = 2  # holding is the middle integer
+    action[n_cap : n_cap + n_reg] = 2  # holding is the middle integer
     env.step(action)
     assert env.device_state()["taps"].tolist() == [30, 31, 32]
     # without masks a move past the end stops there
     unmasked = PowerGymEnv("13Bus", data_dir=data_dir, tap_moves=2, tap_masks=False)
     assert not hasattr(unmasked, "action_masks")
     unmasked.reset(seed=0, options={"load_profile": 0})
-    action[n_cap:n_cap + n_reg] = 4
+    action[n_cap : n_cap + n_reg] = 4
     unmasked.step(action)
     assert unmasked.device_state()["taps"].tolist() == [32] * n_reg
-    for bad, message in (({"tap_moves": 0}, "tap_moves must be a whole number between 1 and 32"),
-                         ({"tap_moves": 33}, "between 1 and 32"),
-                         ({"tap_moves": 2, "max_tap_change": 2}, "give one")):
+    for bad, message in (
+        ({"tap_moves": 0}, "tap_moves must be a whole number between 1 and 32"),
+        ({"tap_moves": 33}, "between 1 and 32"),
+        ({"tap_moves": 2, "max_tap_change": 2}, "give one"),
+    ):
         with pytest.raises(ValueError, match=message):
             PowerGymEnv("13Bus", data_dir=data_dir, **bad)
     env.close()
@@ -677,15 +688,16 @@ def test_integer_sac_trains_within_the_tap_rate_limit(data_dir):
     from sb3_intsac import IntegerSAC
 
     env = PowerGymEnv("13Bus", data_dir=data_dir, max_tap_change=1)
-    model = IntegerSAC("MlpPolicy", env, learning_starts=48, batch_size=32, buffer_size=200, seed=0,
-                       policy_kwargs=dict(net_arch=[32]))
+    model = IntegerSAC(
+        "MlpPolicy", env, learning_starts=48, batch_size=32, buffer_size=200, seed=0, policy_kwargs=dict(net_arch=[32])
+    )
     model.learn(96)  # four days: two of warm-up, two of the policy
     from sb3_intsac.spaces import grid_index
 
     observations = model.replay_buffer.observations["observation"][:96, 0]
     start = observations.shape[1] - 2 * env.n_bat - env.n_reg
-    current = np.rint((observations[:, start:start + env.n_reg] - 0.9) / (0.2 / 32))  # the tap at each state
-    chosen = grid_index(model.replay_buffer.actions[:96, 0], env.nvec)[:, env.n_cap:env.n_cap + env.n_reg]
+    current = np.rint((observations[:, start : start + env.n_reg] - 0.9) / (0.2 / 32))  # the tap at each state
+    chosen = grid_index(model.replay_buffer.actions[:96, 0], env.nvec)[:, env.n_cap : env.n_cap + env.n_reg]
     # warm-up and the policy only ever chose taps within reach (the env would cut the others)
     assert np.abs(chosen - current).max() <= 1 and (chosen != current).any()
     env.close()

@@ -36,7 +36,7 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
             self.end_headers()
             try:
                 for k in range(min(len(body), 200)):
-                    self.wfile.write(body[k:k + 1])
+                    self.wfile.write(body[k : k + 1])
                     self.wfile.flush()
                     time.sleep(0.05)
             except OSError:  # the client gave up
@@ -155,8 +155,10 @@ def test_sigterm_during_a_download_leaves_no_part_file(server, tmp_path):
     target = "systems/13Bus/IEEE13Nodeckt_daily.dss"
     server.trickle.add(target)
     dest = tmp_path / "cache"
-    code = (f"from sb3_intsac.envs.powergym import data\n"
-            f"data.fetch({str(dest)!r}, [{target!r}], base_url={server.url!r}, timeout=30, deadline=60)")
+    code = (
+        f"from sb3_intsac.envs.powergym import data\n"
+        f"data.fetch({str(dest)!r}, [{target!r}], base_url={server.url!r}, timeout=30, deadline=60)"
+    )
     process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
     while not list(dest.rglob("*.part")) and time.monotonic() < deadline and process.poll() is None:
@@ -177,8 +179,12 @@ def test_a_folder_that_cannot_be_written_is_not_called_offline(server, tmp_path)
 
 
 def test_download_cli_refuses_what_is_not_a_url(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "sb3_intsac.envs.powergym", "download", "--dest", str(tmp_path),
-                             "--url", "notaurl"], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_intsac.envs.powergym", "download", "--dest", str(tmp_path), "--url", "notaurl"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "argument --url: 'notaurl' is not a URL" in result.stderr
     with pytest.raises(ValueError, match="not a URL"):
@@ -224,7 +230,11 @@ def test_cli_downloads_everything(server, tmp_path):
     dest = tmp_path / "all"
     out = subprocess.run(
         [sys.executable, "-m", "sb3_intsac.envs.powergym", "download", "--dest", str(dest), "--url", server.url],
-        capture_output=True, text=True, timeout=300, cwd=tmp_path, check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        check=False,
     )
     assert out.returncode == 0, out.stderr
     assert "PowerGym data ready" in out.stdout

@@ -65,8 +65,9 @@ def test_train_on_grid(kind, env_name, ent_coef):
 
 
 def test_warm_up_is_uniform_on_grid():
-    model = IntegerSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(n_bins=5, net_arch=[8]), learning_starts=3000,
-                       buffer_size=3000, seed=0)
+    model = IntegerSAC(
+        "MlpPolicy", "Pendulum-v1", policy_kwargs=dict(n_bins=5, net_arch=[8]), learning_starts=3000, buffer_size=3000, seed=0
+    )
     model.learn(3000)
     actions = model.replay_buffer.actions[:3000, 0, 0]
     values, counts = np.unique(actions, return_counts=True)
@@ -84,8 +85,9 @@ def test_discrete_env_predict_answers_in_env_space(n_envs):
     single, _ = model.predict(np.zeros(4, np.float32))
     assert gym.spaces.Discrete(2).contains(int(single))
     # The raw env takes predict's actions: every step of every episode (CartPole pays 1 per step taken)
-    returns, lengths = evaluate_policy(model, gym.make("CartPole-v1"), n_eval_episodes=2, warn=False,
-                                       return_episode_rewards=True)
+    returns, lengths = evaluate_policy(
+        model, gym.make("CartPole-v1"), n_eval_episodes=2, warn=False, return_episode_rewards=True
+    )
     assert returns == [float(length) for length in lengths] and min(lengths) >= 8
 
 
@@ -117,8 +119,14 @@ def test_determinism():
 
 
 def test_image_and_dict_observations():
-    image = IntegerSAC("CnnPolicy", FakeImageEnv(action_dim=2, screen_height=36, screen_width=36, discrete=True),
-                       learning_starts=20, batch_size=8, buffer_size=200, seed=0)
+    image = IntegerSAC(
+        "CnnPolicy",
+        FakeImageEnv(action_dim=2, screen_height=36, screen_width=36, discrete=True),
+        learning_starts=20,
+        batch_size=8,
+        buffer_size=200,
+        seed=0,
+    )
     image.learn(40)
     assert image.action_space.nvec.tolist() == [2]
     multi = IntegerSAC("MultiInputPolicy", SimpleMultiObsEnv(), **TINY, seed=0)
@@ -157,8 +165,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="n >= 2"):
         IntegerSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(n_bins=1))
     with pytest.raises(ValueError, match="infinite"):
-        IntegerSAC("MlpPolicy", ActionSpaceEnv(spaces.Box(-np.inf, np.inf, (2,), np.float32)),
-                   policy_kwargs=dict(n_bins=5))
+        IntegerSAC("MlpPolicy", ActionSpaceEnv(spaces.Box(-np.inf, np.inf, (2,), np.float32)), policy_kwargs=dict(n_bins=5))
     with pytest.raises(ValueError, match="carries nvec"):
         IntegerSAC("MlpPolicy", identity_env(), policy_kwargs=dict(n_bins=4))
     with pytest.raises(ValueError, match="action_noise"):
@@ -177,10 +184,13 @@ def test_bad_input():
         IntegerSACPolicy(spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (2,)), lambda _: 1e-3, n_bins=3, log_std_init=-3)
 
 
-@pytest.mark.parametrize("broken, message", [
-    ("observation", "observation the env returned at step 3 has NaN"),
-    ("reward", "reward the env returned at step 3 has NaN"),
-])
+@pytest.mark.parametrize(
+    "broken, message",
+    [
+        ("observation", "observation the env returned at step 3 has NaN"),
+        ("reward", "reward the env returned at step 3 has NaN"),
+    ],
+)
 def test_a_nan_from_the_env_is_named_where_it_came_from(broken, message):
     class BrokenEnv(gym.Env):
         observation_space = spaces.Box(-1, 1, (2,), np.float32)

@@ -16,12 +16,17 @@ TINY = dict(learning_starts=50, batch_size=32, buffer_size=1000, seed=0)
 
 def build(kind: str):
     if kind == "sac-policy":
-        return SAC(IntegerSACPolicy, MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 9)),
-                   policy_kwargs=dict(net_arch=[32], gumbel_temperature=0.5), **TINY)
+        return SAC(
+            IntegerSACPolicy,
+            MultiDiscreteToBox(Discretize(gym.make("Pendulum-v1"), 9)),
+            policy_kwargs=dict(net_arch=[32], gumbel_temperature=0.5),
+            **TINY,
+        )
     if kind == "intsac-box":
         return IntegerSAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[32], n_bins=17), **TINY)
-    return IntegerSAC("MlpPolicy", IdentityEnvMultiDiscrete(dim=5, ep_length=20), ent_coef=0.05,
-                      policy_kwargs=dict(net_arch=[32]), **TINY)
+    return IntegerSAC(
+        "MlpPolicy", IdentityEnvMultiDiscrete(dim=5, ep_length=20), ent_coef=0.05, policy_kwargs=dict(net_arch=[32]), **TINY
+    )
 
 
 def observations(model, n=50):
@@ -62,8 +67,10 @@ def test_save_load_continue(kind, tmp_path):
         "m = cls.load(sys.argv[1])\n"
         "np.save(sys.argv[3], m.predict(np.load(sys.argv[2]), deterministic=True)[0])\n"
     )
-    subprocess.run([sys.executable, "-c", script, str(tmp_path / "model.zip"), str(tmp_path / "obs.npy"),
-                    str(tmp_path / "out.npy")], check=True)
+    subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "model.zip"), str(tmp_path / "obs.npy"), str(tmp_path / "out.npy")],
+        check=True,
+    )
     assert np.array_equal(np.load(tmp_path / "out.npy"), before)
 
 
@@ -83,8 +90,9 @@ def test_n_step_returns_survive_a_load_without_sb3s_warning(tmp_path, recwarn):
 
 def test_sb3s_warning_stays_where_n_steps_is_really_ignored():
     with pytest.warns(UserWarning, match=IGNORED):
-        IntegerSAC("MlpPolicy", "Pendulum-v1", n_steps=2, replay_buffer_class=ReplayBuffer,
-                   policy_kwargs=dict(n_bins=5), **TINY)
+        IntegerSAC(
+            "MlpPolicy", "Pendulum-v1", n_steps=2, replay_buffer_class=ReplayBuffer, policy_kwargs=dict(n_bins=5), **TINY
+        )
 
 
 def test_corrupt_file_gives_sb3_error(tmp_path):
@@ -121,8 +129,7 @@ def test_predict_follows_the_env_the_model_is_attached_to(attach, tmp_path):
 
     env_with = Env
 
-    model = IntegerSAC("MlpPolicy", env_with(spaces.MultiDiscrete([3, 3, 3])), policy_kwargs=dict(net_arch=[16]),
-                       **TINY)
+    model = IntegerSAC("MlpPolicy", env_with(spaces.MultiDiscrete([3, 3, 3])), policy_kwargs=dict(net_arch=[16]), **TINY)
     model.save(tmp_path / "model.zip")
     shifted = env_with(spaces.MultiDiscrete([3, 3, 3], start=[10, 10, 10]))
     if attach == "load":
@@ -147,13 +154,17 @@ def test_parameters_of_another_grid_or_algorithm_are_refused_by_name():
     from sb3_intsac import IntegerTQC
 
     def model(algorithm, n_bins):
-        return algorithm("MlpPolicy", Discretize(gym.make("Pendulum-v1"), n_bins=n_bins),
-                         policy_kwargs=dict(net_arch=[8]), seed=0)
+        return algorithm(
+            "MlpPolicy", Discretize(gym.make("Pendulum-v1"), n_bins=n_bins), policy_kwargs=dict(net_arch=[8]), seed=0
+        )
 
     nine = model(IntegerSAC, 9)
     for other in (model(IntegerSAC, 5), model(IntegerTQC, 9)):
-        with pytest.raises(ValueError, match=r"do not fit this IntegerSAC \(integer grid nvec=\[9\].*another "
-                                             "algorithm, grid or network"):
+        with pytest.raises(
+            ValueError,
+            match=r"do not fit this IntegerSAC \(integer grid nvec=\[9\].*another "
+            "algorithm, grid or network",
+        ):
             nine.set_parameters(other.get_parameters())
     nine.set_parameters(model(IntegerSAC, 9).get_parameters())  # the same kind of model: fine
 

@@ -28,8 +28,13 @@ class SignalAt(BaseCallback):
 def test_sigterm_stops_learn_at_the_next_step_and_the_handler_comes_back():
     import gymnasium as gym
 
-    model = IntegerSAC("MlpPolicy", Discretize(gym.make("Pendulum-v1"), n_bins=5), learning_starts=10,
-                       policy_kwargs=dict(net_arch=[16]), seed=0)
+    model = IntegerSAC(
+        "MlpPolicy",
+        Discretize(gym.make("Pendulum-v1"), n_bins=5),
+        learning_starts=10,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+    )
     before = signal.getsignal(signal.SIGTERM)
     with stop_on_signals(signal.SIGTERM) as request:
         model.learn(10_000, callback=[SignalAt(50, signal.SIGTERM), StopTrainingOnRequest(request)])
@@ -61,8 +66,9 @@ def test_sigterm_ends_a_baselines_evaluation_after_the_step_in_progress(monkeypa
             return super().predict(observation, state, episode_start, deterministic)
 
     monkeypatch.setattr(train, "RandomPolicy", SignalOnTenthAction)
-    (run,) = compare.make_runs(compare.parse_args(["--envs", "Pendulum-v1", "--algos", "random", "--seeds", "1",
-                                                   "--eval-episodes", "1000"]))
+    (run,) = compare.make_runs(
+        compare.parse_args(["--envs", "Pendulum-v1", "--algos", "random", "--seeds", "1", "--eval-episodes", "1000"])
+    )
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(TrainingStopped, match="stopped by SIGTERM during its evaluation; it is evaluated again"):
         train.run_one(run)

@@ -12,25 +12,34 @@ REPO = Path(__file__).resolve().parent.parent
 
 def test_the_readme_and_the_index_hold_the_table_the_result_files_give():
     readme, index = (REPO / "README.md").read_text(), (REPO / summary.INDEX).read_text()
-    assert summary.paste(readme, summary.table(REPO, "docs/benchmarks/"), "README.md") == readme, \
+    assert summary.paste(readme, summary.table(REPO, "docs/benchmarks/"), "README.md") == readme, (
         "README.md's summary is stale: run python -m benchmarks.summary"
-    assert summary.paste(index, summary.table(REPO), str(summary.INDEX)) == index, \
+    )
+    assert summary.paste(index, summary.table(REPO), str(summary.INDEX)) == index, (
         "docs/benchmarks/README.md's summary is stale: run python -m benchmarks.summary"
+    )
 
 
 def test_rows_give_the_verdict_of_the_interval(tmp_path, monkeypatch):
     results = tmp_path / summary.RESULTS
-    finals = {("A-v0", "intsac"): [10.0, 11.0, 12.0], ("A-v0", "sac"): [4.0, 5.0, 6.0],  # ahead, as a ratio
-              ("B-v0", "intsac"): [-6.0, -5.0, -4.0], ("B-v0", "ppo"): [-6.5, -5.0, -3.5],  # tied, a difference
-              ("C-v0", "intsac"): [1.0], ("C-v0", "sac"): [2.0, 3.0]}  # one seed: not measured yet
+    finals = {
+        ("A-v0", "intsac"): [10.0, 11.0, 12.0],
+        ("A-v0", "sac"): [4.0, 5.0, 6.0],  # ahead, as a ratio
+        ("B-v0", "intsac"): [-6.0, -5.0, -4.0],
+        ("B-v0", "ppo"): [-6.5, -5.0, -3.5],  # tied, a difference
+        ("C-v0", "intsac"): [1.0],
+        ("C-v0", "sac"): [2.0, 3.0],
+    }  # one seed: not measured yet
     finals |= {("B-v0", "random"): [-21.0, -20.0, -19.0], ("B-v0", "oracle"): [-2.5, -2.0, -1.5]}
     for (env, algo), values in finals.items():
         folder = results / {"ppo": "other", "random": "references", "oracle": "references"}.get(algo, "main")
         for seed, final in enumerate(values):
             fake_result(folder, env, algo, seed, final, timesteps=100_000)
-    claims = [summary.Claim("A", "A-v0", "intsac", "sac", ("main",), "a.md"),
-              summary.Claim("B", "B-v0", "intsac", "ppo", ("main", "other"), "../b.md#section", ("references",)),
-              summary.Claim("C", "C-v0", "intsac", "sac", ("main",), "c.md")]
+    claims = [
+        summary.Claim("A", "A-v0", "intsac", "sac", ("main",), "a.md"),
+        summary.Claim("B", "B-v0", "intsac", "ppo", ("main", "other"), "../b.md#section", ("references",)),
+        summary.Claim("C", "C-v0", "intsac", "sac", ("main",), "c.md"),
+    ]
     rows = [summary.claim_row(claim, tmp_path, "docs/benchmarks/") for claim in claims]
     assert rows[0]["verdict"] == "**ahead**" and rows[0]["integer vs baseline [95% CI]"].startswith("ratio 2.20")
     assert rows[0]["budget"] == "1e5" and rows[0]["seeds"] == "3 / 3" and rows[0]["integer's final return"] == "11 ± 1"

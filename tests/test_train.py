@@ -41,9 +41,7 @@ TIMEOUT = 240
 
 def run_module(module: str, *args: str, cwd: Path, python: str = sys.executable) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.run(
-        [python, "-m", module, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT
-    )
+    return subprocess.run([python, "-m", module, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT)
 
 
 def train(
@@ -80,12 +78,14 @@ def runs(tmp_path_factory) -> Path:
 
 
 def test_a_run_ends_on_its_last_evaluation(tmp_path: Path):
-    result = train("intsac", "Pendulum-v1", tmp_path / "logs", "--n-bins", "9", "--eval-freq", "100",
-                   "--eval-episodes", "2")
+    result = train("intsac", "Pendulum-v1", tmp_path / "logs", "--n-bins", "9", "--eval-freq", "100", "--eval-episodes", "2")
     assert_ok(result)
     line = next(line for line in result.stdout.splitlines() if line.startswith("Trained intsac"))
-    score = re.fullmatch(r"Trained intsac on Pendulum-v1 for 200 steps; last evaluation \(step 200, 2 episodes, "
-                         r"deterministic\): (-?[\d.]+) \+- ([\d.]+); the model goes to .*Pendulum-v1_1", line)
+    score = re.fullmatch(
+        r"Trained intsac on Pendulum-v1 for 200 steps; last evaluation \(step 200, 2 episodes, "
+        r"deterministic\): (-?[\d.]+) \+- ([\d.]+); the model goes to .*Pendulum-v1_1",
+        line,
+    )
     assert score is not None, line
     evaluations = np.load(run_dir(tmp_path / "logs", "intsac", "Pendulum-v1") / "evaluations.npz")
     assert float(score.group(1)) == pytest.approx(evaluations["results"][-1].mean(), abs=0.01)
@@ -165,8 +165,9 @@ def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path)
     assert_ok(train("intsac", "Pendulum-v1", first, "--n-bins", "9", "--save-replay-buffer", n_timesteps=200))
     trained_path = run_dir(first, "intsac", "Pendulum-v1") / "Pendulum-v1.zip"
     trained = IntegerSAC.load(trained_path, device="cpu")
-    result = train("intsac", "Pendulum-v1", continued, "-i", str(trained_path), "--n-bins", "9",
-                   "--save-replay-buffer", n_timesteps=350)
+    result = train(
+        "intsac", "Pendulum-v1", continued, "-i", str(trained_path), "--n-bins", "9", "--save-replay-buffer", n_timesteps=350
+    )
     assert_ok(result)
     assert "Loading replay buffer" in result.stdout and "Continuing training at step 200 of 350" in result.stdout
     folder = run_dir(continued, "intsac", "Pendulum-v1")
@@ -179,8 +180,7 @@ def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path)
     assert model.replay_buffer.size() == 350  # the saved transitions, then the new ones
 
     # A budget the model has already trained: said, and nothing trained
-    result = train("intsac", "Pendulum-v1", tmp_path / "again", "-i", str(trained_path), "--n-bins", "9",
-                   n_timesteps=150)
+    result = train("intsac", "Pendulum-v1", tmp_path / "again", "-i", str(trained_path), "--n-bins", "9", n_timesteps=150)
     assert_ok(result)
     assert "nothing to train" in result.stdout
     again = IntegerSAC.load(run_dir(tmp_path / "again", "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
@@ -190,12 +190,12 @@ def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path)
     alone = tmp_path / "alone"
     alone.mkdir()
     shutil.copy(trained_path, alone / "Pendulum-v1.zip")
-    result = train("intsac", "Pendulum-v1", tmp_path / "no_buffer", "-i", str(alone / "Pendulum-v1.zip"),
-                   "--n-bins", "9", n_timesteps=350)
+    result = train(
+        "intsac", "Pendulum-v1", tmp_path / "no_buffer", "-i", str(alone / "Pendulum-v1.zip"), "--n-bins", "9", n_timesteps=350
+    )
     assert_ok(result)
     assert result.stdout.count("a fresh warm-up of 100 steps") == 1
-    model = IntegerSAC.load(run_dir(tmp_path / "no_buffer", "intsac", "Pendulum-v1") / "Pendulum-v1.zip",
-                            device="cpu")
+    model = IntegerSAC.load(run_dir(tmp_path / "no_buffer", "intsac", "Pendulum-v1") / "Pendulum-v1.zip", device="cpu")
     assert model.num_timesteps == 350 and model._n_updates == trained._n_updates + 50  # steps 301 to 350
     assert model.learning_starts == 100  # the warm-up was this run's only
 
@@ -223,10 +223,13 @@ def test_categorical_flag(tmp_path: Path, flag: list[str], expected: tuple[int, 
     assert saved_config(log_folder, "intsac", "CartPole-v1").get("categorical") == (False if flag else None)
 
 
-@pytest.mark.parametrize("algo, flag, message", [
-    ("sac", ["--categorical", "all"], "--categorical: sac has no integer critic input"),
-    ("intsac", ["--categorical", "first"], "argument --categorical: expected all, none or dimension indices"),
-])
+@pytest.mark.parametrize(
+    "algo, flag, message",
+    [
+        ("sac", ["--categorical", "all"], "--categorical: sac has no integer critic input"),
+        ("intsac", ["--categorical", "first"], "argument --categorical: expected all, none or dimension indices"),
+    ],
+)
 def test_categorical_flag_errors(tmp_path: Path, algo: str, flag: list[str], message: str):
     result = train(algo, "Pendulum-v1", tmp_path / "logs", *flag, n_timesteps=150)
     assert result.returncode != 0 and message in result.stderr + result.stdout
@@ -234,12 +237,24 @@ def test_categorical_flag_errors(tmp_path: Path, algo: str, flag: list[str], mes
 
 @pytest.mark.parametrize("ent_coef_mode, gumbel_rao_samples, n_steps", [("fixed", 1, 1), ("auto", 8, 4)])
 def test_search_space_reaches_the_constructor(ent_coef_mode, gumbel_rao_samples, n_steps):
-    values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
-                  learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode=ent_coef_mode, gumbel_temperature=0.5,
-                  gumbel_rao_samples=gumbel_rao_samples, n_steps=n_steps, ent_coef=0.02, target_entropy_fraction=0.2)
+    values = dict(
+        one_minus_gamma=0.01,
+        learning_rate=3e-4,
+        batch_size_pow=6,
+        buffer_size=10_000,
+        train_freq=4,
+        learning_starts=500,
+        tau=0.01,
+        net_arch="small",
+        ent_coef_mode=ent_coef_mode,
+        gumbel_temperature=0.5,
+        gumbel_rao_samples=gumbel_rao_samples,
+        n_steps=n_steps,
+        ent_coef=0.02,
+        target_entropy_fraction=0.2,
+    )
     kwargs = samplers.sample_intsac_params(optuna.trial.FixedTrial(values), 1, 1, {})
-    assert kwargs["policy_kwargs"] == dict(net_arch=[64, 64], gumbel_temperature=0.5,
-                                           gumbel_rao_samples=gumbel_rao_samples)
+    assert kwargs["policy_kwargs"] == dict(net_arch=[64, 64], gumbel_temperature=0.5, gumbel_rao_samples=gumbel_rao_samples)
     assert kwargs["ent_coef"] == (0.02 if ent_coef_mode == "fixed" else "auto")
     assert kwargs.get("target_entropy_fraction") == (0.2 if ent_coef_mode == "auto" else None)
     kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
@@ -264,18 +279,39 @@ def test_the_sac_family_trains_enjoys_and_exports(tmp_path: Path, algo: str):
     assert_ok(result)
     assert "Mean reward" in result.stdout
     pytest.importorskip("onnxruntime")
-    result = run_module("sb3_intsac.export", str(run_dir(log_folder, algo, "Pendulum-v1")), "--onnx",
-                        str(tmp_path / "policy.onnx"), "--n-check", "200", cwd=tmp_path)
+    result = run_module(
+        "sb3_intsac.export",
+        str(run_dir(log_folder, algo, "Pendulum-v1")),
+        "--onnx",
+        str(tmp_path / "policy.onnx"),
+        "--n-check",
+        "200",
+        cwd=tmp_path,
+    )
     assert_ok(result)
     assert "onnxruntime matches PyTorch on 200 observations (integer mismatches: 0" in result.stdout
 
 
 @pytest.mark.parametrize("algo", ["inttqc", "intcrossq"])
 def test_the_families_search_spaces_reach_the_constructor(algo: str):
-    values = dict(one_minus_gamma=0.01, learning_rate=3e-4, batch_size_pow=6, buffer_size=10_000, train_freq=4,
-                  learning_starts=500, tau=0.01, net_arch="small", ent_coef_mode="auto", gumbel_temperature=0.5,
-                  gumbel_rao_samples=1, target_entropy_fraction=0.2, n_quantiles=10,
-                  top_quantiles_to_drop_per_net=3, policy_delay=1, n_steps=2)
+    values = dict(
+        one_minus_gamma=0.01,
+        learning_rate=3e-4,
+        batch_size_pow=6,
+        buffer_size=10_000,
+        train_freq=4,
+        learning_starts=500,
+        tau=0.01,
+        net_arch="small",
+        ent_coef_mode="auto",
+        gumbel_temperature=0.5,
+        gumbel_rao_samples=1,
+        target_entropy_fraction=0.2,
+        n_quantiles=10,
+        top_quantiles_to_drop_per_net=3,
+        policy_delay=1,
+        n_steps=2,
+    )
     kwargs = ALGORITHMS[algo].sampler(optuna.trial.FixedTrial(values), 1, 1, {})
     kwargs["policy_kwargs"]["n_bins"] = 5  # the launcher adds --n-bins
     model = ALGO_CLASSES[algo]("MlpPolicy", "Pendulum-v1", **kwargs)
@@ -295,8 +331,15 @@ def test_search_chooses_the_observation_normalization(tmp_path: Path, algo, norm
     from stable_baselines3.common.vec_env import VecNormalize
 
     zoo.register_algorithm()
-    manager = zoo.IntegerExperimentManager(argparse.Namespace(n_bins=5), algo, "Pendulum-v1", str(tmp_path),
-                                           n_timesteps=100, optimize_hyperparameters=True, verbose=0)
+    manager = zoo.IntegerExperimentManager(
+        argparse.Namespace(n_bins=5),
+        algo,
+        "Pendulum-v1",
+        str(tmp_path),
+        n_timesteps=100,
+        optimize_hyperparameters=True,
+        verbose=0,
+    )
     assert manager.setup_experiment() is None  # rl_zoo3 builds no model when optimizing
     rl_zoo3_sampler = zoo.HYPERPARAMS_SAMPLER[algo]
     trial = optuna.trial.FixedTrial({**_rl_zoo3_trial_values(rl_zoo3_sampler), "normalize": normalize})
@@ -319,8 +362,9 @@ def test_discount_range_is_searched_for_every_algorithm(tmp_path: Path, algo):
     """--discount-range moves the sampler's one_minus_gamma to [1 - HIGH, 1 - LOW], log-uniform as before."""
     zoo.register_algorithm()
     args = argparse.Namespace(n_bins=5, discount_range=(0.8, 0.9))
-    manager = zoo.IntegerExperimentManager(args, algo, "Pendulum-v1", str(tmp_path), n_timesteps=100,
-                                           optimize_hyperparameters=True, verbose=0)
+    manager = zoo.IntegerExperimentManager(
+        args, algo, "Pendulum-v1", str(tmp_path), n_timesteps=100, optimize_hyperparameters=True, verbose=0
+    )
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     extra = {"using_her_replay_buffer": False, "her_kwargs": {}}
     gammas = []
@@ -571,7 +615,8 @@ def test_tuned_powergym_entry_reaches_the_model(tmp_path: Path, powergym_data_en
     assert_ok(train(algo, "PowerGym-13Bus-v0", log_folder, n_timesteps=48, params=[]))
     entry = yaml.safe_load((zoo.HYPERPARAMS_DIR / f"{algo}.yml").read_text())["PowerGym-13Bus-v0"]
     model = (IntegerSAC if algo == "intsac" else PPO).load(
-        run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0.zip", device="cpu")
+        run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0.zip", device="cpu"
+    )
     policy_kwargs = zoo.evaluate_policy_kwargs(entry["policy_kwargs"])
     if algo == "intsac":
         assert model.actor.action_dist.gumbel_temperature == policy_kwargs["gumbel_temperature"]
@@ -652,13 +697,33 @@ def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
                             text=True, timeout=TIMEOUT)  # fmt: skip
     assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]
     assert "error: could not download PowerGym data" in result.stderr and "SB3_INTSAC_POWERGYM_DATA" in result.stderr
-    result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f", str(tmp_path / "none"),
-                        "--no-render", cwd=tmp_path)
+    result = run_module(
+        "sb3_intsac.enjoy",
+        "--algo",
+        "intsac",
+        "--env",
+        "Pendulum-v1",
+        "-f",
+        str(tmp_path / "none"),
+        "--no-render",
+        cwd=tmp_path,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
     assert "error: The " in result.stderr and "folder was not found" in result.stderr
     (tmp_path / "empty" / "intsac").mkdir(parents=True)
-    result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f", str(tmp_path / "empty"),
-                        "--no-render", "--exp-id", "3", cwd=tmp_path)
+    result = run_module(
+        "sb3_intsac.enjoy",
+        "--algo",
+        "intsac",
+        "--env",
+        "Pendulum-v1",
+        "-f",
+        str(tmp_path / "empty"),
+        "--no-render",
+        "--exp-id",
+        "3",
+        cwd=tmp_path,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "Pendulum-v1_3 folder was not found" in result.stderr
     # A missing or corrupt model file, for -i and for enjoy
@@ -670,25 +735,54 @@ def test_errors_end_in_one_error_line_not_a_traceback(tmp_path: Path):
         result = train("intsac", "Pendulum-v1", tmp_path / "logs", "-i", str(missing_or_corrupt))
         assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
         assert f"argument -i/--trained-agent: {missing_or_corrupt} {expected}" in result.stderr
-    result = run_module("sb3_intsac.enjoy", "--algo", "intsac", "--env", "Pendulum-v1", "-f",
-                        str(tmp_path / "corrupt"), "--no-render", cwd=tmp_path)
+    result = run_module(
+        "sb3_intsac.enjoy",
+        "--algo",
+        "intsac",
+        "--env",
+        "Pendulum-v1",
+        "-f",
+        str(tmp_path / "corrupt"),
+        "--no-render",
+        cwd=tmp_path,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-2000:]
     assert f"the model {corrupt} is not a model SB3 can load" in result.stderr
 
 
 @pytest.mark.parametrize("algo", ["intsac", "sac"])
 def test_launcher_warns_when_the_budget_never_leaves_warm_up(tmp_path: Path, algo: str):
-    result = train(algo, "Pendulum-v1", tmp_path / "logs", n_timesteps=100, params=["-params", "learning_starts:500",
-                                                                                  "policy_kwargs:dict(net_arch=[8])"])
+    result = train(
+        algo,
+        "Pendulum-v1",
+        tmp_path / "logs",
+        n_timesteps=100,
+        params=["-params", "learning_starts:500", "policy_kwargs:dict(net_arch=[8])"],
+    )
     assert_ok(result)
     assert "not past learning_starts=500: no gradient step will be taken" in result.stderr
 
 
 def test_intsac_with_vecnormalize_is_evaluated_on_an_env_wrapped_like_its_training_env(tmp_path: Path):
     """A Discrete env with VecNormalize: EvalCallback copies the statistics (it crashed before) and does not warn."""
-    result = train("intsac", "CartPole-v1", tmp_path / "logs", "--eval-freq", "100", "--eval-episodes", "2",
-                   n_timesteps=300, params=["-params", "learning_starts:100", "normalize:True", "train_freq:1",
-                                            "gradient_steps:1", "policy_kwargs:dict(net_arch=[8])"])
+    result = train(
+        "intsac",
+        "CartPole-v1",
+        tmp_path / "logs",
+        "--eval-freq",
+        "100",
+        "--eval-episodes",
+        "2",
+        n_timesteps=300,
+        params=[
+            "-params",
+            "learning_starts:100",
+            "normalize:True",
+            "train_freq:1",
+            "gradient_steps:1",
+            "policy_kwargs:dict(net_arch=[8])",
+        ],
+    )
     assert_ok(result)
     assert "not of the same type" not in result.stderr
     evaluations = np.load(run_dir(tmp_path / "logs", "intsac", "CartPole-v1") / "evaluations.npz")
@@ -696,8 +790,19 @@ def test_intsac_with_vecnormalize_is_evaluated_on_an_env_wrapped_like_its_traini
 
 
 def test_the_launcher_trains_with_one_torch_thread_unless_asked(tmp_path: Path):
-    args = ["--algo", "ppo", "--env", "CartPole-v1", "-n", "64", "-f", str(tmp_path / "logs"), "--eval-freq", "-1",
-            *TINY["ppo"]]
+    args = [
+        "--algo",
+        "ppo",
+        "--env",
+        "CartPole-v1",
+        "-n",
+        "64",
+        "-f",
+        str(tmp_path / "logs"),
+        "--eval-freq",
+        "-1",
+        *TINY["ppo"],
+    ]
     assert_ok(run_module("sb3_intsac.train", *args, cwd=tmp_path))
     assert run_args(tmp_path / "logs", "num_threads") == 1
     assert_ok(run_module("sb3_intsac.train", *args, "--num-threads", "2", cwd=tmp_path))

@@ -10,8 +10,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_intsac import Discretize, IntegerBox, MultiDiscreteToBox, VecMultiDiscreteToBox
 from sb3_intsac.spaces import as_integers, grid_index, grid_value
 
-INTEGER_SPACES = [spaces.Discrete(5), spaces.Discrete(3, start=-1), spaces.MultiDiscrete([2, 33, 5]),
-                  spaces.MultiDiscrete([4, 4], start=[1, -2])]
+INTEGER_SPACES = [
+    spaces.Discrete(5),
+    spaces.Discrete(3, start=-1),
+    spaces.MultiDiscrete([2, 33, 5]),
+    spaces.MultiDiscrete([4, 4], start=[1, -2]),
+]
 
 
 WRAPPED_ENVS = {
@@ -71,8 +75,17 @@ def test_integer_box_samples_uniformly_on_grid():
     assert box == IntegerBox([2, 5, 33]) and box != IntegerBox([2, 5, 32])
 
 
-@pytest.mark.parametrize("bad", [np.array([0.5, 3, 1]), np.array([2, 3, 1]), np.array([-1, 0, 0]),
-                                 np.array([np.nan, 0, 0]), np.array([0, 0]), np.array([[1, 2, 0]])])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.array([0.5, 3, 1]),
+        np.array([2, 3, 1]),
+        np.array([-1, 0, 0]),
+        np.array([np.nan, 0, 0]),
+        np.array([0, 0]),
+        np.array([[1, 2, 0]]),
+    ],
+)
 def test_off_grid_actions_are_rejected(bad):
     env = MultiDiscreteToBox(RecordActionEnv(spaces.MultiDiscrete([2, 33, 5])))
     env.reset(seed=0)
@@ -130,8 +143,9 @@ def test_discretize_per_dimension_bins_and_bad_input():
         Discretize(gym.make("CartPole-v1"), 5)
 
 
-@pytest.mark.parametrize("space", [spaces.MultiBinary([2, 2]), spaces.Box(-1, 1, (2,)),
-                                   spaces.MultiDiscrete([[2, 3], [4, 5]])], ids=str)
+@pytest.mark.parametrize(
+    "space", [spaces.MultiBinary([2, 2]), spaces.Box(-1, 1, (2,)), spaces.MultiDiscrete([[2, 3], [4, 5]])], ids=str
+)
 def test_multidiscrete_to_box_rejects_other_spaces(space):  # a flat MultiBinary is switches (test_critics.py)
     with pytest.raises(TypeError):
         MultiDiscreteToBox(RecordActionEnv(space))
@@ -191,11 +205,14 @@ def test_finite_horizon_needs_a_time_limit():
         FiniteHorizon(gym.make("Pendulum-v1").unwrapped)
 
 
-@pytest.mark.parametrize("space, own, box", [
-    (spaces.Discrete(3, start=1), 3, np.array([2.0])),
-    (spaces.MultiDiscrete([3, 2], start=[1, 0]), np.array([3, 1]), np.array([2.0, 1.0])),
-    (spaces.MultiBinary(3), np.array([1, 0, 1], np.int8), np.array([1.0, 0.0, 1.0])),
-])
+@pytest.mark.parametrize(
+    "space, own, box",
+    [
+        (spaces.Discrete(3, start=1), 3, np.array([2.0])),
+        (spaces.MultiDiscrete([3, 2], start=[1, 0]), np.array([3, 1]), np.array([2.0, 1.0])),
+        (spaces.MultiBinary(3), np.array([1, 0, 1], np.int8), np.array([1.0, 0.0, 1.0])),
+    ],
+)
 def test_multidiscrete_to_box_takes_the_envs_own_integer_actions(space, own, box):
     """An integer action is the env's own (IntegerSAC.predict's answer), a float one the IntegerBox's: both arrive
     as the same action, so evaluate_policy(model, model.get_env()) works."""

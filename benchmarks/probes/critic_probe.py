@@ -88,8 +88,9 @@ def discounted_returns(rewards: np.ndarray, gamma: float, terminals: np.ndarray 
     return returns
 
 
-def training_episodes(rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarray, first_step: int,
-                      window: int) -> list[dict[str, Any]]:
+def training_episodes(
+    rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarray, first_step: int, window: int
+) -> list[dict[str, Any]]:
     """
     The episodes of a buffer (in the order they were played), per window of ``window`` env steps by where they ended.
 
@@ -112,14 +113,22 @@ def training_episodes(rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarr
     rows = []
     for w in np.unique(windows):
         m = windows == w
-        rows.append(dict(steps=[int(w * window), int((w + 1) * window)], episodes=int(m.sum()),
-                         mean_return=float(returns[m].mean()), best_return=float(returns[m].max()),
-                         mean_length=float(lengths[m].mean()), time_limits=float(np.asarray(timeouts)[ends[m]].mean())))
+        rows.append(
+            dict(
+                steps=[int(w * window), int((w + 1) * window)],
+                episodes=int(m.sum()),
+                mean_return=float(returns[m].mean()),
+                best_return=float(returns[m].max()),
+                mean_length=float(lengths[m].mean()),
+                time_limits=float(np.asarray(timeouts)[ends[m]].mean()),
+            )
+        )
     return rows
 
 
-def integer_sweep(q: Callable[[Any, Any], Any], observations: Any, policy: np.ndarray,
-                  nvec: np.ndarray) -> list[dict[str, Any]]:
+def integer_sweep(
+    q: Callable[[Any, Any], Any], observations: Any, policy: np.ndarray, nvec: np.ndarray
+) -> list[dict[str, Any]]:
     """
     Per action dimension, on each given state: the critic's Q over the dimension's integers (the other dimensions
     at the policy's integers), and where the straight-through gradient at the policy's action points.
@@ -151,23 +160,35 @@ def integer_sweep(q: Callable[[Any, Any], Any], observations: Any, policy: np.nd
         held = np.repeat(policy[None].astype(np.float32), n, 0)  # (n, B, K)
         held[:, :, k] = np.arange(n, dtype=np.float32)[:, None]
         with th.no_grad():
-            values = q(observations.repeat(int(n), *[1] * (observations.dim() - 1)),
-                       grid_value(th.as_tensor(held.reshape(-1, len(nvec))), grid)).numpy().reshape(int(n), -1)
+            values = (
+                q(
+                    observations.repeat(int(n), *[1] * (observations.dim() - 1)),
+                    grid_value(th.as_tensor(held.reshape(-1, len(nvec))), grid),
+                )
+                .numpy()
+                .reshape(int(n), -1)
+            )
         best = values.argmax(0)
         off = best != policy[:, k]
         toward = np.sign(slope[off, k]) == np.sign(best[off] - policy[off, k])
-        rows.append(dict(
-            dimension=k, n=int(n), spread=float((values.max(0) - values.min(0)).mean()),
-            gain=float((values.max(0) - values[policy[:, k], states]).mean()), policy_is_best=float(1 - off.mean()),
-            best_at_an_end=float(np.isin(best, (0, n - 1)).mean()),
-            policy_at_an_end=float(np.isin(policy[:, k], (0, n - 1)).mean()),
-            slope_toward_best=float(toward.mean()) if off.any() else None,
-        ))
+        rows.append(
+            dict(
+                dimension=k,
+                n=int(n),
+                spread=float((values.max(0) - values.min(0)).mean()),
+                gain=float((values.max(0) - values[policy[:, k], states]).mean()),
+                policy_is_best=float(1 - off.mean()),
+                best_at_an_end=float(np.isin(best, (0, n - 1)).mean()),
+                policy_at_an_end=float(np.isin(policy[:, k], (0, n - 1)).mean()),
+                slope_toward_best=float(toward.mean()) if off.any() else None,
+            )
+        )
     return rows
 
 
-def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: Any, normalized: Any,
-                     reward_scale: float) -> dict[str, Any]:
+def probe_dimensions(
+    args: argparse.Namespace, result: dict[str, Any], model: Any, normalized: Any, reward_scale: float
+) -> dict[str, Any]:
     """
     PowerGym: per action dimension, the critic's Q and the true return of the first test day with the first hour's
     integer held at each of the dimension's values (:func:`probe_values`); prints the table.
@@ -179,8 +200,11 @@ def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: An
     run, nvec = result["run"], np.asarray(model.policy.nvec)
     env = evaluation_env(result)  # with the entry's env wrappers: the model's own observation
     if has_action_masks(env):
-        print(f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
-              "every integer, which a mask forbids", file=sys.stderr)
+        print(
+            f"error: {args.env} with {run['eval_env_kwargs']} has action masks; the probe holds a dimension at "
+            "every integer, which a mask forbids",
+            file=sys.stderr,
+        )
         sys.exit(2)
     day = int(profile_split(env.unwrapped.num_profiles, "test")[0])
 
@@ -200,8 +224,7 @@ def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: An
         return total, first[0], first[1]
 
     policy_return, first_obs, first_action = day_with({})
-    numbers: dict[str, Any] = dict(day=day, policy_return=policy_return, policy_action=first_action.tolist(),
-                                   dimensions=[])
+    numbers: dict[str, Any] = dict(day=day, policy_return=policy_return, policy_action=first_action.tolist(), dimensions=[])
     obs_tensor = th.as_tensor(normalized(first_obs[None]), dtype=th.float32)
     for k, n in enumerate(nvec):
         values = probe_values(int(n))
@@ -209,33 +232,48 @@ def probe_dimensions(args: argparse.Namespace, result: dict[str, Any], model: An
         held = np.repeat(first_action[None].astype(np.float32), len(values), 0)
         held[:, k] = values
         with th.no_grad():
-            critic = th.cat(model.critic(obs_tensor.repeat(len(values), 1),
-                                         th.as_tensor(grid_value(held, nvec.astype(np.float32)))), 1)
+            critic = th.cat(
+                model.critic(obs_tensor.repeat(len(values), 1), th.as_tensor(grid_value(held, nvec.astype(np.float32)))), 1
+            )
         critic_q = critic.min(1).values.numpy() * reward_scale
-        numbers["dimensions"].append(dict(
-            dimension=k, n=int(n), policy=int(first_action[k]), values=values,
-            true_returns=[round(t, 3) for t in true], critic_q=[round(float(c), 3) for c in critic_q],
-            true_best=values[int(np.argmax(true))], critic_best=values[int(np.argmax(critic_q))],
-            true_spread=float(max(true) - min(true)), critic_spread=float(critic_q.max() - critic_q.min()),
-        ))
+        numbers["dimensions"].append(
+            dict(
+                dimension=k,
+                n=int(n),
+                policy=int(first_action[k]),
+                values=values,
+                true_returns=[round(t, 3) for t in true],
+                critic_q=[round(float(c), 3) for c in critic_q],
+                true_best=values[int(np.argmax(true))],
+                critic_best=values[int(np.argmax(critic_q))],
+                true_spread=float(max(true) - min(true)),
+                critic_spread=float(critic_q.max() - critic_q.min()),
+            )
+        )
     env.close()
 
     print(f"test day {day}: policy return {policy_return:.2f}")
     print("| dimension | n | policy | true best | critic best | true spread | critic spread |")
     print("|---|---|---|---|---|---|---|")
     for row in numbers["dimensions"]:
-        print(f"| {row['dimension']} | {row['n']} | {row['policy']} | {row['true_best']} | {row['critic_best']} | "
-              f"{row['true_spread']:.1f} | {row['critic_spread']:.2f} |")
+        print(
+            f"| {row['dimension']} | {row['n']} | {row['policy']} | {row['true_best']} | {row['critic_best']} | "
+            f"{row['true_spread']:.1f} | {row['critic_spread']:.2f} |"
+        )
     return numbers
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.probes.critic_probe``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.critic_probe", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.probes.critic_probe",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_run_arguments(parser)
-    parser.add_argument("--window", type=int, default=10_000,
-                        help="env steps per row of the buffer's episodes (default: %(default)s)")
+    parser.add_argument(
+        "--window", type=int, default=10_000, help="env steps per row of the buffer's episodes (default: %(default)s)"
+    )
     parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
     args = parser.parse_args(argv)
 
@@ -259,8 +297,11 @@ def main(argv: list[str] | None = None) -> None:
 
     # The critic of a run that normalizes rewards learned returns in units of VecNormalize's return scale: its Q
     # in the env's units is Q times that scale (its statistics at the end of training, before clipping)
-    reward_scale = (float(np.sqrt(statistics.ret_rms.var + statistics.epsilon))
-                    if statistics is not None and statistics.norm_reward else 1.0)
+    reward_scale = (
+        float(np.sqrt(statistics.ret_rms.var + statistics.epsilon))
+        if statistics is not None and statistics.norm_reward
+        else 1.0
+    )
     model.load_replay_buffer(found.replay_buffer)
     nvec = np.asarray(model.policy.nvec)
     buffer = model.replay_buffer
@@ -281,39 +322,56 @@ def main(argv: list[str] | None = None) -> None:
         entropy = float(distribution.entropy().mean())
         per_dimension = distribution.entropy_per_dimension().mean(0).tolist()
         policy = distribution.logits.argmax(-1).numpy()
-    sweep = integer_sweep(lambda o, a: th.cat(model.critic(o, a), 1).min(1).values * reward_scale, observations,
-                          policy, nvec)
+    sweep = integer_sweep(lambda o, a: th.cat(model.critic(o, a), 1).min(1).values * reward_scale, observations, policy, nvec)
     maximal = float(np.log(nvec).sum())
     numbers: dict[str, Any] = dict(
-        env=args.env, algo=args.algo, seed=run["seed"], timesteps=found.num_timesteps, ent_coef=alpha,
+        env=args.env,
+        algo=args.algo,
+        seed=run["seed"],
+        timesteps=found.num_timesteps,
+        ent_coef=alpha,
         target_entropy=float(model.target_entropy) if model.log_ent_coef is not None else None,
-        maximal_entropy=maximal, policy_entropy=entropy, policy_entropy_per_dimension=per_dimension, gamma=model.gamma,
+        maximal_entropy=maximal,
+        policy_entropy=entropy,
+        policy_entropy_per_dimension=per_dimension,
+        gamma=model.gamma,
         soft_q=float(q.mean()),
         discounted_return=float(discounted_returns(rewards, model.gamma, terminals)[batch].mean()),
-        largest_entropy_bonus=alpha * maximal / (1 - model.gamma) * reward_scale, reward_scale=reward_scale,
-        training_episodes=training_episodes(rewards, dones, timeouts, found.num_timesteps // buffer.n_envs - size,
-                                            args.window),
+        largest_entropy_bonus=alpha * maximal / (1 - model.gamma) * reward_scale,
+        reward_scale=reward_scale,
+        training_episodes=training_episodes(
+            rewards, dones, timeouts, found.num_timesteps // buffer.n_envs - size, args.window
+        ),
         integer_sweep=sweep,
     )
 
-    print(f"{args.env} {args.algo} seed {run['seed']} at {found.num_timesteps} steps: ent_coef {alpha:.4g}, "
-          f"entropy {entropy:.2f} nats (target {numbers['target_entropy']}, maximal {maximal:.2f}; per dimension "
-          f"{', '.join(f'{h:.2f}' for h in per_dimension)} of {', '.join(f'{np.log(n):.2f}' for n in nvec)})")
-    print(f"soft Q on the buffer {numbers['soft_q']:.1f}; discounted return {numbers['discounted_return']:.1f}, "
-          f"at most {numbers['largest_entropy_bonus']:.1f} of entropy bonus on top")
+    print(
+        f"{args.env} {args.algo} seed {run['seed']} at {found.num_timesteps} steps: ent_coef {alpha:.4g}, "
+        f"entropy {entropy:.2f} nats (target {numbers['target_entropy']}, maximal {maximal:.2f}; per dimension "
+        f"{', '.join(f'{h:.2f}' for h in per_dimension)} of {', '.join(f'{np.log(n):.2f}' for n in nvec)})"
+    )
+    print(
+        f"soft Q on the buffer {numbers['soft_q']:.1f}; discounted return {numbers['discounted_return']:.1f}, "
+        f"at most {numbers['largest_entropy_bonus']:.1f} of entropy bonus on top"
+    )
     print("| env steps | episodes ended | mean return | best return | mean length | at a time limit |")
     print("|---|---|---|---|---|---|")
     for row in numbers["training_episodes"]:
-        print(f"| {row['steps'][0]}-{row['steps'][1]} | {row['episodes']} | {row['mean_return']:.1f} | "
-              f"{row['best_return']:.1f} | {row['mean_length']:.1f} | {row['time_limits']:.0%} |")
+        print(
+            f"| {row['steps'][0]}-{row['steps'][1]} | {row['episodes']} | {row['mean_return']:.1f} | "
+            f"{row['best_return']:.1f} | {row['mean_length']:.1f} | {row['time_limits']:.0%} |"
+        )
     print(f"the critic over each dimension's integers (the others at the policy's argmax), on {len(batch)} buffer states:")
-    print("| dimension | n | Q spread | best - policy | policy is best | best at an end | policy at an end | "
-          "slope toward best |")
+    print(
+        "| dimension | n | Q spread | best - policy | policy is best | best at an end | policy at an end | slope toward best |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for row in sweep:
         toward = "-" if row["slope_toward_best"] is None else f"{row['slope_toward_best']:.0%}"
-        print(f"| {row['dimension']} | {row['n']} | {row['spread']:.2f} | {row['gain']:.2f} | {row['policy_is_best']:.0%} | "
-              f"{row['best_at_an_end']:.0%} | {row['policy_at_an_end']:.0%} | {toward} |")
+        print(
+            f"| {row['dimension']} | {row['n']} | {row['spread']:.2f} | {row['gain']:.2f} | {row['policy_is_best']:.0%} | "
+            f"{row['best_at_an_end']:.0%} | {row['policy_at_an_end']:.0%} | {toward} |"
+        )
     if is_powergym(args.env):
         numbers.update(probe_dimensions(args, result, model, normalized, reward_scale))
     if args.out is not None:

@@ -76,13 +76,28 @@ def run_one(
         model.learn(eval_freq, reset_num_timesteps=False)
         mean, std, q_bias = evaluate_with_critic(model, eval_env, eval_episodes)
         stochastic, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=False)
-        curve.append(dict(timesteps=model.num_timesteps, mean=float(mean), std=float(std),
-                          mean_stochastic=float(stochastic), q_bias=q_bias, wall=time.time() - start))
-    return dict(setting=setting, n_bins=None if setting == "sac" else n_bins, seed=seed, net_arch=net_arch,
-                curve=curve,
-                gumbel_temperature=getattr(model.policy, "gumbel_temperature", None), learning_rate=model.learning_rate,
-                ent_coef_final=float(model.ent_coef_tensor)
-                if model.ent_coef_optimizer is None else float(model.log_ent_coef.exp().item()))
+        curve.append(
+            dict(
+                timesteps=model.num_timesteps,
+                mean=float(mean),
+                std=float(std),
+                mean_stochastic=float(stochastic),
+                q_bias=q_bias,
+                wall=time.time() - start,
+            )
+        )
+    return dict(
+        setting=setting,
+        n_bins=None if setting == "sac" else n_bins,
+        seed=seed,
+        net_arch=net_arch,
+        curve=curve,
+        gumbel_temperature=getattr(model.policy, "gumbel_temperature", None),
+        learning_rate=model.learning_rate,
+        ent_coef_final=float(model.ent_coef_tensor)
+        if model.ent_coef_optimizer is None
+        else float(model.log_ent_coef.exp().item()),
+    )
 
 
 def evaluate_with_critic(model, env, episodes: int, gamma: float = 0.99) -> tuple[float, float, float]:
@@ -133,12 +148,15 @@ def table(out: Path) -> str:
     for n_bins in sorted({r["n_bins"] for r in runs}, key=lambda n: -1 if n is None else n):
         steps = sorted({c["timesteps"] for r in runs if r["n_bins"] == n_bins for c in r["curve"]})
         title = "continuous SAC" if n_bins is None else f"{n_bins} bins"
-        lines += [f"\n**{title}** (mean +- std over seeds of the deterministic evaluation return; the final "
-                  f"stochastic return; seeds ending below {FALLBACK:g}; the critic's final bias, Q - discounted "
-                  "return, mean over seeds)\n",
-                  "| setting | seeds | " + " | ".join(f"{s} steps" for s in steps)
-                  + " | final, stochastic | fall back | final alpha | final Q bias | final - SAC's [95% CI] |",
-                  "|---|---|" + "---|" * len(steps) + "---|---|---|---|---|"]
+        lines += [
+            f"\n**{title}** (mean +- std over seeds of the deterministic evaluation return; the final "
+            f"stochastic return; seeds ending below {FALLBACK:g}; the critic's final bias, Q - discounted "
+            "return, mean over seeds)\n",
+            "| setting | seeds | "
+            + " | ".join(f"{s} steps" for s in steps)
+            + " | final, stochastic | fall back | final alpha | final Q bias | final - SAC's [95% CI] |",
+            "|---|---|" + "---|" * len(steps) + "---|---|---|---|---|",
+        ]
         for setting in SETTINGS:
             group = [r for r in runs if r["n_bins"] == n_bins and r["setting"] == setting]
             if not group:
@@ -149,8 +167,9 @@ def table(out: Path) -> str:
                 cells.append(f"{np.mean(values):.0f} +- {np.std(values):.0f}" if values else "")
             alpha = np.mean([r["ent_coef_final"] for r in group])
             stochastic = [r["curve"][-1].get("mean_stochastic") for r in group]
-            stochastic_cell = (f"{np.mean(stochastic):.0f} +- {np.std(stochastic):.0f}"
-                               if None not in stochastic else "-")  # runs made before it was recorded
+            stochastic_cell = (
+                f"{np.mean(stochastic):.0f} +- {np.std(stochastic):.0f}" if None not in stochastic else "-"
+            )  # runs made before it was recorded
             fallbacks = sum(r["curve"][-1]["mean"] < FALLBACK for r in group)
             bias = [r["curve"][-1].get("q_bias") for r in group]
             bias_cell = f"{np.mean(bias):.0f}" if None not in bias else "-"  # runs made before it was recorded
@@ -159,8 +178,11 @@ def table(out: Path) -> str:
                 finals = np.array([r["curve"][-1]["mean"] for r in group])
                 difference, low, high = bootstrap_ci(finals, sac_finals, "difference")
                 vs_sac = f"{difference:+.0f} [{low:+.0f}, {high:+.0f}]"
-            lines.append(f"| {setting} | {len(group)} | " + " | ".join(cells)
-                         + f" | {stochastic_cell} | {fallbacks}/{len(group)} | {alpha:.3g} | {bias_cell} | {vs_sac} |")
+            lines.append(
+                f"| {setting} | {len(group)} | "
+                + " | ".join(cells)
+                + f" | {stochastic_cell} | {fallbacks}/{len(group)} | {alpha:.3g} | {bias_cell} | {vs_sac} |"
+            )
     return "\n".join(lines)
 
 
@@ -192,8 +214,11 @@ def main() -> None:
             result = future.result()
             write_atomic(futures[future], result)
             elapsed = time.time() - start
-            print(f"[{done}/{len(todo)}] {futures[future].name}: final {result['curve'][-1]['mean']:.0f} "
-                  f"(ETA {elapsed / done * (len(todo) - done):.0f} s)", flush=True)
+            print(
+                f"[{done}/{len(todo)}] {futures[future].name}: final {result['curve'][-1]['mean']:.0f} "
+                f"(ETA {elapsed / done * (len(todo) - done):.0f} s)",
+                flush=True,
+            )
     text = table(args.out)
     write_text_atomic(args.out / "table.md", text + "\n")
     print(text)

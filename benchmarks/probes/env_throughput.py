@@ -91,20 +91,43 @@ def main(argv=None) -> None:
     parser.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = parser.parse_args(argv)
 
-    header = ("system", "steps/s", "upstream rec.", "x rec.", "CPU steps/s", "reset ms", "upstream rec.", "solve ms",
-              "upstream rec. solve", "make s")
+    header = (
+        "system",
+        "steps/s",
+        "upstream rec.",
+        "x rec.",
+        "CPU steps/s",
+        "reset ms",
+        "upstream rec.",
+        "solve ms",
+        "upstream rec. solve",
+        "make s",
+    )
     rows = []
     for system in args.systems:
         r = measure(system, args.data_dir)
         up_rate, up_reset, up_solve = UPSTREAM[system]
-        rows.append((
-            system, f"{r['steps_per_s']:.0f}", f"{up_rate:g}", f"{r['steps_per_s'] / up_rate:.1f}",
-            f"{r['cpu_steps_per_s']:.0f}",
-            f"{r['reset_ms']:.2f}", f"{up_reset:g}", f"{r['solve_ms']:.3f}", f"{up_solve:g}", f"{r['make_s']:.2f}",
-        ))
+        rows.append(
+            (
+                system,
+                f"{r['steps_per_s']:.0f}",
+                f"{up_rate:g}",
+                f"{r['steps_per_s'] / up_rate:.1f}",
+                f"{r['cpu_steps_per_s']:.0f}",
+                f"{r['reset_ms']:.2f}",
+                f"{up_reset:g}",
+                f"{r['solve_ms']:.3f}",
+                f"{up_solve:g}",
+                f"{r['make_s']:.2f}",
+            )
+        )
         if not args.markdown:
-            print("  ".join(f"{v:>14}" for v in rows[-1]) if len(rows) > 1 else
-                  "  ".join(f"{h:>14}" for h in header) + "\n" + "  ".join(f"{v:>14}" for v in rows[-1]), flush=True)
+            print(
+                "  ".join(f"{v:>14}" for v in rows[-1])
+                if len(rows) > 1
+                else "  ".join(f"{h:>14}" for h in header) + "\n" + "  ".join(f"{v:>14}" for v in rows[-1]),
+                flush=True,
+            )
     if args.markdown:
         print("| " + " | ".join(header) + " |")
         print("|" + "---|" * len(header))

@@ -42,8 +42,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--gradient-steps", type=int, default=20, help="updates per feeder per round")
     parser.add_argument("--env-steps", type=int, default=48, help="env steps per feeder per round")
-    parser.add_argument("--observations", nargs="+", default=list(OBSERVATIONS), choices=OBSERVATIONS,
-                        help="the env's observation setting(s) to time (default: both)")
+    parser.add_argument(
+        "--observations",
+        nargs="+",
+        default=list(OBSERVATIONS),
+        choices=OBSERVATIONS,
+        help="the env's observation setting(s) to time (default: both)",
+    )
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--out", type=Path, help="JSON file to write (the table goes beside it, .md)")
     args = parser.parse_args(argv)
@@ -55,8 +60,14 @@ def main(argv: list[str] | None = None) -> None:
     for key in keys:
         envs[key] = make(*key)
         envs[key].reset(seed=0)
-        models[key] = IntegerSAC("MlpPolicy", make(*key), buffer_size=4 * args.batch_size, seed=0,
-                                 batch_size=args.batch_size, learning_starts=args.batch_size)
+        models[key] = IntegerSAC(
+            "MlpPolicy",
+            make(*key),
+            buffer_size=4 * args.batch_size,
+            seed=0,
+            batch_size=args.batch_size,
+            learning_starts=args.batch_size,
+        )
         models[key].learn(args.batch_size + 1)  # fills the buffer past learning_starts: one update
         print(f"{key[0]} ({key[1]}): observation {envs[key].observation_space.shape[0]} numbers, ready", flush=True)
     gradient: dict[tuple[str, str], list[float]] = {key: [] for key in keys}
@@ -78,25 +89,39 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for key in keys:
         grad_s, env_s = float(np.median(gradient[key])), float(np.median(stepping[key]))
-        rows.append(dict(feeder=key[0], observation_kind=key[1], observation=int(envs[key].observation_space.shape[0]),
-                         actor_params=sum(p.numel() for p in models[key].actor.parameters()),
-                         gradient_step_ms=grad_s * 1e3, env_step_ms=env_s * 1e3,
-                         gradient_vs_first=grad_s / float(np.median(gradient[first])),
-                         run_1e5_hours=1e5 * (grad_s + env_s) / 3600))
-    lines = [f"| feeder | observation | numbers | actor params | gradient step (ms) | vs {first[0]} ({first[1]}) | "
-             "env step (ms) | 1e5 steps at UTD 1 (h) |", "|---" * 8 + "|"]
-    lines += [f"| {r['feeder']} | {r['observation_kind']} | {r['observation']} | {r['actor_params']} | "
-              f"{r['gradient_step_ms']:.1f} | {r['gradient_vs_first']:.1f} | {r['env_step_ms']:.2f} | "
-              f"{r['run_1e5_hours']:.2f} |" for r in rows]
-    text = (f"Integer SAC, [256, 256], batch {args.batch_size}, one PyTorch thread; medians over {args.rounds} rounds "
-            f"of {args.gradient_steps} updates and {args.env_steps} env steps per feeder and observation (`python -m "
-            "benchmarks.probes.feeder_cost`); the last column: 1e5 x (gradient step + env step), the learner's own "
-            "collection cost left out.\n\n" + "\n".join(lines) + "\n")
+        rows.append(
+            dict(
+                feeder=key[0],
+                observation_kind=key[1],
+                observation=int(envs[key].observation_space.shape[0]),
+                actor_params=sum(p.numel() for p in models[key].actor.parameters()),
+                gradient_step_ms=grad_s * 1e3,
+                env_step_ms=env_s * 1e3,
+                gradient_vs_first=grad_s / float(np.median(gradient[first])),
+                run_1e5_hours=1e5 * (grad_s + env_s) / 3600,
+            )
+        )
+    lines = [
+        f"| feeder | observation | numbers | actor params | gradient step (ms) | vs {first[0]} ({first[1]}) | "
+        "env step (ms) | 1e5 steps at UTD 1 (h) |",
+        "|---" * 8 + "|",
+    ]
+    lines += [
+        f"| {r['feeder']} | {r['observation_kind']} | {r['observation']} | {r['actor_params']} | "
+        f"{r['gradient_step_ms']:.1f} | {r['gradient_vs_first']:.1f} | {r['env_step_ms']:.2f} | "
+        f"{r['run_1e5_hours']:.2f} |"
+        for r in rows
+    ]
+    text = (
+        f"Integer SAC, [256, 256], batch {args.batch_size}, one PyTorch thread; medians over {args.rounds} rounds "
+        f"of {args.gradient_steps} updates and {args.env_steps} env steps per feeder and observation (`python -m "
+        "benchmarks.probes.feeder_cost`); the last column: 1e5 x (gradient step + env step), the learner's own "
+        "collection cost left out.\n\n" + "\n".join(lines) + "\n"
+    )
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(args.out, json.dumps(dict(config={**vars(args), "out": str(args.out)}, rows=rows), indent=1)
-                          + "\n")
+        write_text_atomic(args.out, json.dumps(dict(config={**vars(args), "out": str(args.out)}, rows=rows), indent=1) + "\n")
         write_text_atomic(args.out.with_suffix(".md"), text)
 
 

@@ -39,10 +39,20 @@ TASKS: dict[str, dict[str, Any]] = {
     "discrete": dict(env="IdentityEnv", kwargs=DISCRETE, steps=4000, maximum=100.0),
     "multidiscrete": dict(env="IdentityEnvMultiDiscrete", kwargs=DISCRETE, steps=4000, maximum=100.0),
     "multibinary": dict(env="IdentityEnvMultiBinary", kwargs=DISCRETE, steps=4000, maximum=100.0),
-    "box-d9": dict(env="IdentityEnvBox", n_bins=9, steps=700, maximum=100.0,
-                   kwargs=dict(gamma=0.95, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]))),
-    "box-d17": dict(env="IdentityEnvBox", n_bins=17, steps=700, maximum=100.0,
-                    kwargs=dict(gamma=0.95, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]))),
+    "box-d9": dict(
+        env="IdentityEnvBox",
+        n_bins=9,
+        steps=700,
+        maximum=100.0,
+        kwargs=dict(gamma=0.95, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64])),
+    ),
+    "box-d17": dict(
+        env="IdentityEnvBox",
+        n_bins=17,
+        steps=700,
+        maximum=100.0,
+        kwargs=dict(gamma=0.95, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64])),
+    ),
     "masked": dict(env="InvalidActionEnvDiscrete", kwargs=DISCRETE, steps=3000, maximum=50.0),
     "masked-multidiscrete": dict(env="InvalidActionEnvMultiDiscrete", kwargs=DISCRETE, steps=3000, maximum=50.0),
 }
@@ -165,8 +175,11 @@ def probe(model: Any, task: str, n_samples: int = 64) -> dict[str, float]:
         q = model.critic(obs, attach_one_hot(actions, dist.sampled_one_hot))[0].sum()
         gradient += th.autograd.grad(q, logits)[0]
     step = dist.block_logits(gradient).argmax(dim=-1)  # (S, K)
-    return dict(critic_right=float(th.stack(critic_right).float().mean()),
-                step_right=float((step == th.as_tensor(states)).float().mean()), p_right=float(p_right.mean()))
+    return dict(
+        critic_right=float(th.stack(critic_right).float().mean()),
+        step_right=float((step == th.as_tensor(states)).float().mean()),
+        p_right=float(p_right.mean()),
+    )
 
 
 def merge(task_kwargs: dict[str, Any], setting: dict[str, Any]) -> dict[str, Any]:
@@ -216,11 +229,22 @@ def run_one(task: str, setting: str, seed: int) -> dict[str, Any]:
     eval_env.seed(seed + 1000)
     rewards, _ = evaluate_policy(model, eval_env, n_eval_episodes=EVAL_EPISODES, return_episode_rewards=True)
     invalid = [getattr(e, "invalid", 0) for e in (env, raw_eval_env)]  # training, evaluation
-    return dict(task=task, setting=setting, seed=seed, steps=spec["steps"], kwargs=json.loads(json.dumps(kwargs)),
-                mean=float(np.mean(rewards)), rewards=[float(r) for r in rewards], maximum=spec["maximum"],
-                final_ent_coef=temperature(model), categorical=list(model.policy.categorical), curve=curve,
-                invalid_actions=dict(training=invalid[0], evaluation=invalid[1]),
-                probe=probe(model, task) if task in PROBE_TASKS else None, wall_time=wall_time)
+    return dict(
+        task=task,
+        setting=setting,
+        seed=seed,
+        steps=spec["steps"],
+        kwargs=json.loads(json.dumps(kwargs)),
+        mean=float(np.mean(rewards)),
+        rewards=[float(r) for r in rewards],
+        maximum=spec["maximum"],
+        final_ent_coef=temperature(model),
+        categorical=list(model.policy.categorical),
+        curve=curve,
+        invalid_actions=dict(training=invalid[0], evaluation=invalid[1]),
+        probe=probe(model, task) if task in PROBE_TASKS else None,
+        wall_time=wall_time,
+    )
 
 
 def _run_file(out: Path, task: str, setting: str, seed: int) -> Path:
@@ -235,10 +259,13 @@ def _work(out: Path, task: str, setting: str, seed: int) -> tuple[str, str, int,
 
 def table(out: Path, grid: dict[str, list[str]], seeds: int) -> str:
     """The markdown table of the finished runs under ``out``."""
-    lines = [f"Final mean reward over {EVAL_EPISODES} deterministic episodes (SB3's bar: 90% of the maximum); "
-             "per task and setting: mean over seeds [min, max], seeds at the bar, final temperature (median).", "",
-             "| task | budget | setting | seeds | mean [min, max] | at the bar | final ent_coef |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Final mean reward over {EVAL_EPISODES} deterministic episodes (SB3's bar: 90% of the maximum); "
+        "per task and setting: mean over seeds [min, max], seeds at the bar, final temperature (median).",
+        "",
+        "| task | budget | setting | seeds | mean [min, max] | at the bar | final ent_coef |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for task, settings in grid.items():
         for setting in settings:
             files = [_run_file(out, task, setting, seed) for seed in range(seeds)]
@@ -248,9 +275,11 @@ def table(out: Path, grid: dict[str, list[str]], seeds: int) -> str:
             means = np.array([run["mean"] for run in runs])
             bar = BAR / 100 * runs[0]["maximum"]
             coef = float(np.median([run["final_ent_coef"] for run in runs]))
-            lines.append(f"| {task} | {runs[0]['steps']} | {setting} | {len(runs)} | {means.mean():.1f} "
-                         f"[{means.min():.1f}, {means.max():.1f}] | {int((means >= bar).sum())}/{len(runs)} | "
-                         f"{coef:.3g} |")
+            lines.append(
+                f"| {task} | {runs[0]['steps']} | {setting} | {len(runs)} | {means.mean():.1f} "
+                f"[{means.min():.1f}, {means.max():.1f}] | {int((means >= bar).sum())}/{len(runs)} | "
+                f"{coef:.3g} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -262,11 +291,15 @@ def probe_table(out: Path, grid: dict[str, list[str]], seeds: int, steps: tuple[
     ``steps`` the temperature and the policy's probability of the right integer.
     """
     at = " | ".join(f"ent_coef / p_right at {step}" for step in steps)
-    lines = ["The probe after training (mean over seeds): `critic_right`, the fraction of (state, dimension) where "
-             "the critic ranks the right integer first; `step_right`, where the actor's straight-through step "
-             "favours it; then the temperature and the policy's mean probability of the right integer during "
-             "training.", "", f"| task | setting | seeds | critic_right | step_right | {at} |",
-             "|---|---|---|---|---|" + "---|" * len(steps)]
+    lines = [
+        "The probe after training (mean over seeds): `critic_right`, the fraction of (state, dimension) where "
+        "the critic ranks the right integer first; `step_right`, where the actor's straight-through step "
+        "favours it; then the temperature and the policy's mean probability of the right integer during "
+        "training.",
+        "",
+        f"| task | setting | seeds | critic_right | step_right | {at} |",
+        "|---|---|---|---|---|" + "---|" * len(steps),
+    ]
     for task, settings in grid.items():
         if task not in PROBE_TASKS:
             continue
@@ -281,8 +314,7 @@ def probe_table(out: Path, grid: dict[str, list[str]], seeds: int, steps: tuple[
             cells = []
             for when in steps:
                 points = [next(p for p in run["curve"] if p["step"] == when) for run in runs]
-                cells.append(f"{np.mean([p['ent_coef'] for p in points]):.3g} / "
-                             f"{np.mean([p['p_right'] for p in points]):.2f}")
+                cells.append(f"{np.mean([p['ent_coef'] for p in points]):.3g} / {np.mean([p['p_right'] for p in points]):.2f}")
             lines.append(f"| {task} | {setting} | {len(runs)} | {critic:.2f} | {step:.2f} | {' | '.join(cells)} |")
     return "\n".join(lines) + "\n"
 
@@ -290,8 +322,9 @@ def probe_table(out: Path, grid: dict[str, list[str]], seeds: int, steps: tuple[
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--settings", nargs="+", choices=list(SETTINGS),
-                        help="settings for every task (default: each task's own grid, GRID)")
+    parser.add_argument(
+        "--settings", nargs="+", choices=list(SETTINGS), help="settings for every task (default: each task's own grid, GRID)"
+    )
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=Path("results/identity"))
@@ -299,8 +332,13 @@ def main(argv: list[str] | None = None) -> None:
     if args.seeds < 1 or args.workers < 1:
         parser.error("--seeds and --workers must be at least 1")
     grid = {task: args.settings or GRID[task] for task in args.tasks}
-    todo = [(task, setting, seed) for seed in range(args.seeds) for task in args.tasks for setting in grid[task]
-            if not _run_file(args.out, task, setting, seed).exists()]
+    todo = [
+        (task, setting, seed)
+        for seed in range(args.seeds)
+        for task in args.tasks
+        for setting in grid[task]
+        if not _run_file(args.out, task, setting, seed).exists()
+    ]
     print(f"{len(todo)} runs to do under {args.out}", flush=True)
     with ProcessPoolExecutor(args.workers, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(_work, args.out, *job) for job in todo]

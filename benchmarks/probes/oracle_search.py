@@ -22,8 +22,12 @@ from sb3_intsac.envs.powergym import PowerGymEnv
 from sb3_intsac.envs.powergym.oracle import GreedyOracle
 
 #: (label, lookahead, common shift) of the searches compared
-SETTINGS = (("one-step", 1, True), ("lookahead 6, one device at a time", 6, False), ("lookahead 6 (default)", 6, True),
-            ("lookahead 24", 24, True))
+SETTINGS = (
+    ("one-step", 1, True),
+    ("lookahead 6, one device at a time", 6, False),
+    ("lookahead 6 (default)", 6, True),
+    ("lookahead 24", 24, True),
+)
 
 
 def day_return(env: PowerGymEnv, day: int, act) -> float:
@@ -44,8 +48,9 @@ def measure(system: str, days: list[int]) -> list[dict[str, Any]]:
     for day in days:
         rng = np.random.default_rng(day)
         controllers = [("dss", dss, lambda: None), ("random", env, lambda rng=rng: rng.integers(env.nvec))]
-        controllers += [(name, env, GreedyOracle(env, lookahead=lookahead, common_shift=shift).act)
-                        for name, lookahead, shift in SETTINGS]
+        controllers += [
+            (name, env, GreedyOracle(env, lookahead=lookahead, common_shift=shift).act) for name, lookahead, shift in SETTINGS
+        ]
         for name, on, act in controllers:
             start = time.perf_counter()
             value = day_return(on, day, act)
@@ -57,12 +62,17 @@ def measure(system: str, days: list[int]) -> list[dict[str, Any]]:
 def table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of :func:`measure`'s rows, with the mean over the days per controller."""
     days = sorted({r["day"] for r in rows})
-    lines = ["| controller | " + " | ".join(f"day {d}" for d in days) + " | mean | seconds a day |",
-             "|---" * (len(days) + 3) + "|"]
+    lines = [
+        "| controller | " + " | ".join(f"day {d}" for d in days) + " | mean | seconds a day |",
+        "|---" * (len(days) + 3) + "|",
+    ]
     for name in dict.fromkeys(r["controller"] for r in rows):
         own = [r for r in rows if r["controller"] == name]
-        lines.append(f"| {name} | " + " | ".join(f"{r['return']:.3f}" for r in own)
-                     + f" | {np.mean([r['return'] for r in own]):.3f} | {np.mean([r['seconds'] for r in own]):.1f} |")
+        lines.append(
+            f"| {name} | "
+            + " | ".join(f"{r['return']:.3f}" for r in own)
+            + f" | {np.mean([r['return'] for r in own]):.3f} | {np.mean([r['seconds'] for r in own]):.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -77,9 +87,11 @@ def main(argv: list[str] | None = None) -> None:
     pool = PowerGymEnv(args.system, load_profiles="test").profile_pool
     days = [int(d) for d in pool[: args.days]]
     rows = measure(args.system, days)
-    text = (f"### The oracle's search on {args.system}: the day's return per setting\n\n"
-            f"`python -m benchmarks.probes.oracle_search --system {args.system} --days {args.days}`; seconds: wall-clock "
-            "of one day's search on this machine.\n\n" + table(rows))
+    text = (
+        f"### The oracle's search on {args.system}: the day's return per setting\n\n"
+        f"`python -m benchmarks.probes.oracle_search --system {args.system} --days {args.days}`; seconds: wall-clock "
+        "of one day's search on this machine.\n\n" + table(rows)
+    )
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

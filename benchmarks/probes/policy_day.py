@@ -37,9 +37,11 @@ def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], pa
 
     hours = np.arange(1, len(policy) + 1)
     first = policy[0]
-    panels = [("regulator tap (0..32)", "taps", first["regulator_names"]),
-              ("capacitor", "capacitors", first["capacitor_names"]),
-              ("battery power kW (+ discharge)", "battery_kw", first["battery_names"])]
+    panels = [
+        ("regulator tap (0..32)", "taps", first["regulator_names"]),
+        ("capacitor", "capacitors", first["capacitor_names"]),
+        ("battery power kW (+ discharge)", "battery_kw", first["battery_names"]),
+    ]
     panels = [panel for panel in panels if panel[2]]
     figure, axes = plt.subplots(len(panels) + 1, 1, figsize=(8, 2.3 * (len(panels) + 1)), sharex=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -47,11 +49,23 @@ def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], pa
         for k, name in enumerate(names):
             colour = colours[k % len(colours)]
             offset = 0.04 * k if key == "capacitors" else 0.0  # capacitors side by side, not on top of each other
-            axis.step(hours, [s[key][k] + offset for s in policy], where="mid", color=colour,
-                      label=f"{name.split('.', 1)[-1]} (policy)")
+            axis.step(
+                hours,
+                [s[key][k] + offset for s in policy],
+                where="mid",
+                color=colour,
+                label=f"{name.split('.', 1)[-1]} (policy)",
+            )
             if key != "battery_kw":  # OpenDSS's controllers leave the batteries idle
-                axis.step(hours, [s[key][k] + offset for s in controllers], where="mid", color=colour,
-                          linestyle="--", alpha=0.8, label=f"{name.split('.', 1)[-1]} (OpenDSS)")
+                axis.step(
+                    hours,
+                    [s[key][k] + offset for s in controllers],
+                    where="mid",
+                    color=colour,
+                    linestyle="--",
+                    alpha=0.8,
+                    label=f"{name.split('.', 1)[-1]} (OpenDSS)",
+                )
         if key == "capacitors":  # both states on the axis, also when every capacitor stays in one all day
             axis.set_yticks([0, 1], ["open", "closed"])
             axis.set_ylim(-0.15, 1.15 + 0.04 * (len(names) - 1))
@@ -81,28 +95,49 @@ def plot_day(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], pa
 def write_csv(policy: list[dict[str, Any]], controllers: list[dict[str, Any]], path: Path) -> None:
     """One row per (controller, hour): taps, capacitors, battery kW, lowest and highest node voltage."""
     first = policy[0]
-    columns = ([f"tap {n}" for n in first["regulator_names"]] + [f"capacitor {n}" for n in first["capacitor_names"]]
-               + [f"battery kW {n}" for n in first["battery_names"]] + ["v min", "v max"])
+    columns = (
+        [f"tap {n}" for n in first["regulator_names"]]
+        + [f"capacitor {n}" for n in first["capacitor_names"]]
+        + [f"battery kW {n}" for n in first["battery_names"]]
+        + ["v min", "v max"]
+    )
     with atomic_path(path) as temporary, open(temporary, "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["controller", "hour", *columns])
         for name, states in (("policy", policy), ("opendss", controllers)):
             for s in states:
-                writer.writerow([name, s["hour"], *s["taps"].tolist(), *s["capacitors"].tolist(),
-                                 *[f"{v:.3f}" for v in s["battery_kw"]], f"{s['voltages'].min():.5f}",
-                                 f"{s['voltages'].max():.5f}"])
+                writer.writerow(
+                    [
+                        name,
+                        s["hour"],
+                        *s["taps"].tolist(),
+                        *s["capacitors"].tolist(),
+                        *[f"{v:.3f}" for v in s["battery_kw"]],
+                        f"{s['voltages'].min():.5f}",
+                        f"{s['voltages'].max():.5f}",
+                    ]
+                )
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.probes.policy_day``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.policy_day", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.probes.policy_day",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_run_arguments(parser)
     parser.add_argument("--day", type=int, help="the load profile (default: the first test day)")
-    parser.add_argument("--stochastic", action="store_true",
-                        help="sample the policy's actions (seeded by --seed's run) instead of taking its argmax")
-    parser.add_argument("--out", type=Path, help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV "
-                                                 "of the same name goes beside it")
+    parser.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="sample the policy's actions (seeded by --seed's run) instead of taking its argmax",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help="the PNG (default <results>/<env>/<algo>/day_<day>.png); a CSV of the same name goes beside it",
+    )
     args = parser.parse_args(argv)
 
     result, model, statistics = chosen_policy(args)
@@ -123,13 +158,25 @@ def main(argv: list[str] | None = None) -> None:
     run = result["run"]
     out = args.out or args.results / args.env / args.algo / f"day_{day}.png"
     settings = "".join(f", {key}={value}" for key, value in run.get("env_kwargs", {}).items())
-    title = (f"{args.env}{settings}, load profile {day}: {args.algo} seed {run['seed']} ({run['timesteps']} steps"
-             f"{', sampled actions' if args.stochastic else ''}) return {policy_return:.2f}, OpenDSS controllers "
-             f"{controllers_return:.2f}")
+    title = (
+        f"{args.env}{settings}, load profile {day}: {args.algo} seed {run['seed']} ({run['timesteps']} steps"
+        f"{', sampled actions' if args.stochastic else ''}) return {policy_return:.2f}, OpenDSS controllers "
+        f"{controllers_return:.2f}"
+    )
     plot_day(policy, controllers, out, title)
     write_csv(policy, controllers, out.with_suffix(".csv"))
-    print(json.dumps(dict(figure=str(out), day=day, policy_return=policy_return,
-                          opendss_return=controllers_return, seed=run["seed"], stochastic=args.stochastic)))
+    print(
+        json.dumps(
+            dict(
+                figure=str(out),
+                day=day,
+                policy_return=policy_return,
+                opendss_return=controllers_return,
+                seed=run["seed"],
+                stochastic=args.stochastic,
+            )
+        )
+    )
 
 
 if __name__ == "__main__":

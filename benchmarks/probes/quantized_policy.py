@@ -69,15 +69,27 @@ def play(env: Any, act: Any, episodes: int, first_seed: int) -> list[dict[str, A
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.probes.quantized_policy``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.quantized_policy", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.probes.quantized_policy",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_run_arguments(parser)
     parser.set_defaults(algo="sac")
-    parser.add_argument("--n-bins", type=int, nargs="+", default=[17, 9],
-                        help="the grids to snap to, points per dimension (default: %(default)s)")
+    parser.add_argument(
+        "--n-bins",
+        type=int,
+        nargs="+",
+        default=[17, 9],
+        help="the grids to snap to, points per dimension (default: %(default)s)",
+    )
     parser.add_argument("--episodes", type=int, default=10, help="episodes per setting (default: %(default)s)")
-    parser.add_argument("--env-seed", type=int, default=1000,
-                        help="the reset seed of the first episode, then +1 per episode (default: %(default)s)")
+    parser.add_argument(
+        "--env-seed",
+        type=int,
+        default=1000,
+        help="the reset seed of the first episode, then +1 per episode (default: %(default)s)",
+    )
     parser.add_argument("--out", type=Path, help="JSON file of the numbers (default: print only)")
     args = parser.parse_args(argv)
     if min(args.n_bins) < 2 or args.episodes < 1:
@@ -85,8 +97,7 @@ def main(argv: list[str] | None = None) -> None:
 
     result, model, statistics = chosen_policy(args)
     if isinstance(model, IntegerActionsMixin):
-        print(f"error: {args.algo} acts on an integer grid already; give a continuous run (sac, tqc, crossq)",
-              file=sys.stderr)
+        print(f"error: {args.algo} acts on an integer grid already; give a continuous run (sac, tqc, crossq)", file=sys.stderr)
         sys.exit(2)
     env = evaluation_env(result)
     low, high = env.action_space.low, env.action_space.high
@@ -111,26 +122,42 @@ def main(argv: list[str] | None = None) -> None:
         played = play(env, act, args.episodes, args.env_seed)
         returns = np.array([episode["return"] for episode in played])
         moved = np.concatenate(distances) if distances else np.zeros(1)
-        settings.append(dict(
-            n_bins=n, mean_return=float(returns.mean()), std_return=float(returns.std()),
-            mean_length=float(np.mean([episode["length"] for episode in played])),
-            time_limits=float(np.mean([episode["time_limit"] for episode in played])),
-            mean_distance=float(moved.mean()), largest_distance=float(moved.max()), episodes=played,
-        ))
+        settings.append(
+            dict(
+                n_bins=n,
+                mean_return=float(returns.mean()),
+                std_return=float(returns.std()),
+                mean_length=float(np.mean([episode["length"] for episode in played])),
+                time_limits=float(np.mean([episode["time_limit"] for episode in played])),
+                mean_distance=float(moved.mean()),
+                largest_distance=float(moved.max()),
+                episodes=played,
+            )
+        )
     env.close()
     run = result["run"]
-    print(f"{args.env} {args.algo} seed {run['seed']} ({result['curve'][-1]['timesteps']} steps), {args.episodes} "
-          f"episodes from reset seed {args.env_seed}, deterministic actions:")
+    print(
+        f"{args.env} {args.algo} seed {run['seed']} ({result['curve'][-1]['timesteps']} steps), {args.episodes} "
+        f"episodes from reset seed {args.env_seed}, deterministic actions:"
+    )
     print("| actions | mean return | std | mean length | at the time limit | distance to the grid (steps): mean | largest |")
     print("|---|---|---|---|---|---|---|")
     for row in settings:
         name = "continuous" if row["n_bins"] is None else f"snapped to {row['n_bins']} points"
-        print(f"| {name} | {row['mean_return']:.1f} | {row['std_return']:.1f} | {row['mean_length']:.0f} | "
-              f"{row['time_limits']:.0%} | {row['mean_distance']:.2f} | {row['largest_distance']:.2f} |")
+        print(
+            f"| {name} | {row['mean_return']:.1f} | {row['std_return']:.1f} | {row['mean_length']:.0f} | "
+            f"{row['time_limits']:.0%} | {row['mean_distance']:.2f} | {row['largest_distance']:.2f} |"
+        )
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        numbers = dict(env=args.env, algo=args.algo, seed=run["seed"], timesteps=result["curve"][-1]["timesteps"],
-                       env_seed=args.env_seed, settings=settings)
+        numbers = dict(
+            env=args.env,
+            algo=args.algo,
+            seed=run["seed"],
+            timesteps=result["curve"][-1]["timesteps"],
+            env_seed=args.env_seed,
+            settings=settings,
+        )
         write_text_atomic(args.out, json.dumps(numbers, indent=1) + "\n")
 
 

@@ -67,11 +67,17 @@ def main(argv: list[str] | None = None) -> None:
         for name in names:
             median = float(np.median(times[name]))
             rows.append(dict(distribution=name, backward=grad, us_per_call=median * 1e6, ratio=median / base))
-    lines = [f"{args.dims} dimensions, batch {args.batch_size}, {args.rounds} rounds x {args.calls} calls, 1 torch "
-             "thread; median time per call", "", "| distribution | backward | us per call | vs Gaussian |",
-             "|---|---|---|---|"]
-    lines += [f"| {r['distribution']} | {'yes' if r['backward'] else 'no'} | {r['us_per_call']:.0f} | {r['ratio']:.2f} |"
-              for r in rows]
+    lines = [
+        f"{args.dims} dimensions, batch {args.batch_size}, {args.rounds} rounds x {args.calls} calls, 1 torch "
+        "thread; median time per call",
+        "",
+        "| distribution | backward | us per call | vs Gaussian |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['distribution']} | {'yes' if r['backward'] else 'no'} | {r['us_per_call']:.0f} | {r['ratio']:.2f} |"
+        for r in rows
+    ]
     print("\n".join(lines))
     if args.out is not None:
         write_text_atomic(args.out, json.dumps(dict(config=vars(args) | {"out": str(args.out)}, rows=rows), indent=1))

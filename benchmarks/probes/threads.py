@@ -21,8 +21,20 @@ from typing import Any
 
 from benchmarks.runner.results import write_text_atomic
 
-MAIN_JOB = ["--algo", "intsac", "--env", "Pendulum-v1", "--n-bins", "9", "-n", "6000", "--eval-freq", "2000",
-            "--eval-episodes", "10"]
+MAIN_JOB = [
+    "--algo",
+    "intsac",
+    "--env",
+    "Pendulum-v1",
+    "--n-bins",
+    "9",
+    "-n",
+    "6000",
+    "--eval-freq",
+    "2000",
+    "--eval-episodes",
+    "10",
+]
 THREADS = {"1 thread": ["--num-threads", "1"], "default": ["--num-threads", "-1"]}
 BUSY_LOOP = "while True:\n    pass\n"
 
@@ -32,8 +44,14 @@ def time_job(job: list[str], threads: list[str]) -> float:
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_threads_") as folder:
         command = [sys.executable, "-m", "sb3_intsac.train", *job, *threads, "-f", folder, "--seed", "0"]
         start = time.perf_counter()
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=folder,
-                       env={key: value for key, value in os.environ.items() if key != "OMP_NUM_THREADS"})
+        subprocess.run(
+            command,
+            check=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            cwd=folder,
+            env={key: value for key, value in os.environ.items() if key != "OMP_NUM_THREADS"},
+        )
         return time.perf_counter() - start
 
 
@@ -59,19 +77,23 @@ def table(rows: list[dict[str, Any]]) -> str:
     lines = ["| condition | 1 thread | default threads | default / 1 thread |", "|---|---|---|---|"]
     for condition in dict.fromkeys(row["condition"] for row in rows):
         times = {row["threads"]: row["seconds"] for row in rows if row["condition"] == condition}
-        lines.append(f"| {condition} | {times['1 thread']:.0f} s | {times['default']:.0f} s | "
-                     f"{times['default'] / times['1 thread']:.2f} |")
+        lines.append(
+            f"| {condition} | {times['1 thread']:.0f} s | {times['default']:.0f} s | "
+            f"{times['default'] / times['1 thread']:.2f} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``python -m benchmarks.probes.threads``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.probes.threads", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.probes.threads", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--out", type=Path, help="a JSON file for the measurements (and the table beside it, .md)")
     parser.add_argument("--timesteps", type=int, default=6000, help="-n of the job (default: the README's 6000)")
-    parser.add_argument("--conditions", nargs="+", default=["alone", "beside a busy process"],
-                        choices=["alone", "beside a busy process"])
+    parser.add_argument(
+        "--conditions", nargs="+", default=["alone", "beside a busy process"], choices=["alone", "beside a busy process"]
+    )
     args = parser.parse_args(argv)
     job = [*MAIN_JOB]
     job[job.index("-n") + 1] = str(args.timesteps)
@@ -80,8 +102,9 @@ def main(argv: list[str] | None = None) -> None:
     print(text)
     if args.out is not None:
         command = ["python", "-m", "benchmarks.probes.threads", *(sys.argv[1:] if argv is None else argv)]
-        write_text_atomic(args.out, json.dumps(dict(command=command, job=job, cpu_count=os.cpu_count(), rows=rows),
-                                               indent=1) + "\n")
+        write_text_atomic(
+            args.out, json.dumps(dict(command=command, job=job, cpu_count=os.cpu_count(), rows=rows), indent=1) + "\n"
+        )
         write_text_atomic(args.out.with_suffix(".md"), f"```bash\n{' '.join(command)}\n```\n\n{text}\n")
 
 

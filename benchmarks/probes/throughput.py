@@ -33,8 +33,10 @@ from benchmarks.runner.results import write_text_atomic
 from sb3_intsac.family import ALGORITHMS
 
 # parent name -> (continuous class, integer class, the names in the table), from the family's table
-FAMILY = {spec.parent: (spec.parent_class, spec.algorithm, f"continuous {spec.parent_class.__name__}", spec.label)
-          for spec in ALGORITHMS.values()}
+FAMILY = {
+    spec.parent: (spec.parent_class, spec.algorithm, f"continuous {spec.parent_class.__name__}", spec.label)
+    for spec in ALGORITHMS.values()
+}
 
 
 def n_params(module: th.nn.Module) -> int:
@@ -50,12 +52,26 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--n-bins", type=int, nargs="+", default=[9, 17], help="grids of integer SAC (default 9 17)")
-    parser.add_argument("--gumbel-rao-samples", type=int, nargs="+", default=[], metavar="R",
-                        help="also time integer SAC with R Gumbel-Rao samples on each grid")
-    parser.add_argument("--categorical", action="store_true",
-                        help="also time each grid with every dimension categorical (one-hot critic input)")
-    parser.add_argument("--family", nargs="+", default=["sac"], choices=list(FAMILY),
-                        help="the continuous parents timed, each with its integer version (default sac)")
+    parser.add_argument(
+        "--gumbel-rao-samples",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="R",
+        help="also time integer SAC with R Gumbel-Rao samples on each grid",
+    )
+    parser.add_argument(
+        "--categorical",
+        action="store_true",
+        help="also time each grid with every dimension categorical (one-hot critic input)",
+    )
+    parser.add_argument(
+        "--family",
+        nargs="+",
+        default=["sac"],
+        choices=list(FAMILY),
+        help="the continuous parents timed, each with its integer version (default sac)",
+    )
     parser.add_argument("--out", type=Path, default=None, help="JSON file for the table")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -75,13 +91,13 @@ def main() -> None:
             parent_of[stgs] = base
             for samples in args.gumbel_rao_samples:
                 name = f"{stgs}, Gumbel-Rao R={samples}"
-                models[name] = integer("MlpPolicy", args.env, policy_kwargs=dict(n_bins=n_bins,
-                                                                                gumbel_rao_samples=samples), **common)
+                models[name] = integer(
+                    "MlpPolicy", args.env, policy_kwargs=dict(n_bins=n_bins, gumbel_rao_samples=samples), **common
+                )
                 stgs_twin[name], parent_of[name] = stgs, base
             if args.categorical:
                 name = f"{stgs}, categorical"
-                models[name] = integer("MlpPolicy", args.env, categorical=True, policy_kwargs=dict(n_bins=n_bins),
-                                       **common)
+                models[name] = integer("MlpPolicy", args.env, categorical=True, policy_kwargs=dict(n_bins=n_bins), **common)
                 stgs_twin[name], parent_of[name] = stgs, base
     env_time = dict.fromkeys(models, 0.0)
     grad_time = dict.fromkeys(models, 0.0)
@@ -114,18 +130,29 @@ def main() -> None:
         )
         if name in stgs_twin:
             rows[-1]["time_ratio_per_gradient_step_vs_stgs"] = grad_time[name] / grad_time[stgs_twin[name]]
-    header = ("| model | parent | env steps/s | gradient steps/s | time/env step vs parent | time/gradient step vs parent "
-              "| actor params | critic params |")
-    lines = [f"{args.env}, batch {args.batch_size}, {args.rounds} rounds x ({args.steps} env steps + "
-             f"{args.gradient_steps} updates), {args.threads} torch thread(s)", "", header, "|---" * 8 + "|"]
+    header = (
+        "| model | parent | env steps/s | gradient steps/s | time/env step vs parent | time/gradient step vs parent "
+        "| actor params | critic params |"
+    )
+    lines = [
+        f"{args.env}, batch {args.batch_size}, {args.rounds} rounds x ({args.steps} env steps + "
+        f"{args.gradient_steps} updates), {args.threads} torch thread(s)",
+        "",
+        header,
+        "|---" * 8 + "|",
+    ]
     for r in rows:
-        lines.append(f"| {r['model']} | {r['parent']} | {r['env_steps_per_s']:.1f} | {r['gradient_steps_per_s']:.1f} | "
-                     f"{r['time_ratio_per_env_step']:.3f} | {r['time_ratio_per_gradient_step']:.3f} | "
-                     f"{r['actor_params']} | {r['critic_params']} |")
+        lines.append(
+            f"| {r['model']} | {r['parent']} | {r['env_steps_per_s']:.1f} | {r['gradient_steps_per_s']:.1f} | "
+            f"{r['time_ratio_per_env_step']:.3f} | {r['time_ratio_per_gradient_step']:.3f} | "
+            f"{r['actor_params']} | {r['critic_params']} |"
+        )
     for r in rows:
         if r["model"] in stgs_twin:
-            lines.append(f"\n{r['model']} against {stgs_twin[r['model']]}: time per gradient step "
-                         f"{r['time_ratio_per_gradient_step_vs_stgs']:.3f}")
+            lines.append(
+                f"\n{r['model']} against {stgs_twin[r['model']]}: time per gradient step "
+                f"{r['time_ratio_per_gradient_step_vs_stgs']:.3f}"
+            )
     print("\n".join(lines))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -21,8 +21,10 @@ BASELINES = ("random", "dss", "oracle")
 POWERGYM_BASELINES = ("dss", "oracle")  # the baselines that exist for PowerGym only
 # the SAC family, integer and continuous: the algorithms whose update-to-data ratio --update-to-data sets
 SAC_ALGOS = (*INTEGER_ALGORITHMS, *CONTINUOUS_PARENT.values())
-_ALGO_PATTERN = re.compile(rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo|dqn)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?"
-                           r"(?:-(?P<input>cat|ord))?$")
+_ALGO_PATTERN = re.compile(
+    rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo|dqn)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?"
+    r"(?:-(?P<input>cat|ord))?$"
+)
 _GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)(?=(?:-cat|-ord)?$)")
 _INPUT_SUFFIX = re.compile(r"-(?P<input>cat|ord)$")
 
@@ -150,8 +152,10 @@ def env_settings(env_id: str, eval_days: str = "test") -> tuple[dict[str, Any], 
         raise ValueError(f"eval_days must be one of {', '.join(EVAL_DAYS)}, not {eval_days!r}")
     if not is_powergym(env_id):
         if eval_days != "test":
-            raise ValueError(f"--eval-days {eval_days} needs the load-profile splits of a PowerGym env; {env_id} "
-                             "has none (its runs are evaluated on the env itself)")
+            raise ValueError(
+                f"--eval-days {eval_days} needs the load-profile splits of a PowerGym env; {env_id} "
+                "has none (its runs are evaluated on the env itself)"
+            )
         return {}, {}
     env_kwargs = {"substitute_load_shape": True} if env_id == "PowerGym-8500Node-v0" else {}
     if eval_days == "validation":
@@ -184,14 +188,17 @@ def parse_algo(name: str) -> Algo:
         return Algo(None, None, None, None)
     match = _ALGO_PATTERN.match(name)
     if match is None or (match["zoo"] in (*CONTINUOUS_PARENT.values(), "dqn") and match["n_bins"]):
-        raise ValueError(f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, any "
-                         "of these with -cat or -ord (or the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, "
-                         "dqn, random, dss or oracle")
+        raise ValueError(
+            f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, any "
+            "of these with -cat or -ord (or the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, "
+            "dqn, random, dss or oracle"
+        )
     if match["rao"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
         raise ValueError(f"algorithm {name!r}: -gr<R> (Gumbel-Rao) is a setting of the integer algorithms only")
     if match["input"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
-        raise ValueError(f"algorithm {name!r}: -{match['input']} (the critic's input) is a setting of the integer "
-                         "algorithms only")
+        raise ValueError(
+            f"algorithm {name!r}: -{match['input']} (the critic's input) is a setting of the integer algorithms only"
+        )
     n_bins = None if match["n_bins"] is None else int(match["n_bins"])
     if n_bins is not None and n_bins < 2:
         raise ValueError(f"algorithm {name!r}: a grid needs at least 2 points")
@@ -210,7 +217,7 @@ def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
     :return: ``(name without "-gr<R>", R)`` for ``...-gr<R>``, else None
     """
     match = _GUMBEL_RAO_SUFFIX.search(name)
-    return None if match is None else (name[:match.start()] + name[match.end():], int(match["rao"]))
+    return None if match is None else (name[: match.start()] + name[match.end() :], int(match["rao"]))
 
 
 def critic_input_twin(name: str) -> tuple[str, str] | None:
@@ -224,4 +231,4 @@ def critic_input_twin(name: str) -> tuple[str, str] | None:
     match = _INPUT_SUFFIX.search(name)
     if match is None or match["input"] != "cat":
         return None
-    return name[:match.start()] + "-ord", name[:match.start()]
+    return name[: match.start()] + "-ord", name[: match.start()]

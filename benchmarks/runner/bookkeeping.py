@@ -48,13 +48,15 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
                 entries[entry] = entry_hyperparams(run)
             changed = changed_entry(result.get("hyperparams"), entries[entry])
             if changed:
-                mismatched.append(f"  {path}: made with another YAML entry (commit {result.get('git_commit')}): "
-                                  f"{changed}")
+                mismatched.append(f"  {path}: made with another YAML entry (commit {result.get('git_commit')}): {changed}")
                 continue
         if old == new:
             done += 1
-        elif ({**old, "timesteps": None} == {**new, "timesteps": None} and old["timesteps"] < new["timesteps"]
-              and run.algo not in BASELINES):
+        elif (
+            {**old, "timesteps": None} == {**new, "timesteps": None}
+            and old["timesteps"] < new["timesteps"]
+            and run.algo not in BASELINES
+        ):
             found = extension([old["timesteps"], new["timesteps"]], result.get("hyperparams") or {})
             caveat = f" ({found['note']})" if found and found["schedules"] else ""
             print(f"extending {path} from {old['timesteps']} to {new['timesteps']} steps{caveat}", flush=True)
@@ -62,8 +64,10 @@ def plan(runs: list[Run], results_dir: Path) -> tuple[list[Run], int]:
         else:
             mismatched.append(f"  {path}: {differences(spec_key(result['run']), spec_key(run), 'asked')}")
     if mismatched:
-        raise ValueError("finished runs were made with other settings; use another --out, or delete them to redo "
-                         "them:\n" + "\n".join(mismatched))
+        raise ValueError(
+            "finished runs were made with other settings; use another --out, or delete them to redo "
+            "them:\n" + "\n".join(mismatched)
+        )
     return todo, done
 
 
@@ -78,23 +82,27 @@ def finish(run: Run, output: dict[str, Any], results_dir: Path, command: list[st
     :return: the file's path
     """
     path = result_path(results_dir, run.env, run.algo, run.seed)
-    write_atomic(path, dict(
-        format=FORMAT,
-        status="done",
-        preset=run.preset,
-        run=run.as_dict(),
-        **output,
-        command=command,
-        git_commit=_git_commit(),
-        finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    ))
+    write_atomic(
+        path,
+        dict(
+            format=FORMAT,
+            status="done",
+            preset=run.preset,
+            run=run.as_dict(),
+            **output,
+            command=command,
+            git_commit=_git_commit(),
+            finished=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        ),
+    )
     return path
 
 
 def _git_commit() -> str | None:
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).parent).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=Path(__file__).parent
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
 

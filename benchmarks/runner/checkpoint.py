@@ -94,7 +94,7 @@ def private_folder(path: Path, levels: int) -> Path:
     :param levels: how many folders, from ``path`` upwards, are the checkpoints' own (made 0700 when created)
     :return: ``path``
     """
-    chain = [path, *list(path.parents)[:levels - 1]]
+    chain = [path, *list(path.parents)[: levels - 1]]
     for folder in reversed(chain):
         if not folder.exists():
             folder.mkdir(mode=0o700, parents=True, exist_ok=True)
@@ -122,7 +122,8 @@ def check_private(folder: Path) -> None:
             raise InvalidCheckpoint(
                 f"{path} belongs to user id {info.st_uid} with mode {oct(info.st_mode & 0o777)}: a checkpoint is "
                 f"code (pickles), so it is read only when its files and folders are this user's (id {user}) and "
-                "no one else can write them; it is not read")
+                "no one else can write them; it is not read"
+            )
 
 
 class RunInProgress(RuntimeError):
@@ -151,8 +152,9 @@ def claim(run_dir: Path) -> Iterator[None]:
         except BlockingIOError:
             handle.seek(0)
             holder = handle.read().strip() or "unknown"
-            raise RunInProgress(f"another process (pid {holder}) is training this run, from {run_dir}; "
-                                "it is left to that process") from None
+            raise RunInProgress(
+                f"another process (pid {holder}) is training this run, from {run_dir}; it is left to that process"
+            ) from None
         handle.seek(0)
         handle.truncate()
         handle.write(f"{os.getpid()}\n")
@@ -215,8 +217,13 @@ def rng_states(env: Any, eval_env: Any) -> dict[str, Any]:
     The random states a run depends on besides the model's: Python's, NumPy's and PyTorch's global generators,
     and the ``np_random`` generator of every env of the training and evaluation ``VecEnv``.
     """
-    return dict(python=random.getstate(), numpy=np.random.get_state(), torch=torch.get_rng_state(),
-                env=env.unwrapped.get_attr("np_random"), eval_env=eval_env.unwrapped.get_attr("np_random"))
+    return dict(
+        python=random.getstate(),
+        numpy=np.random.get_state(),
+        torch=torch.get_rng_state(),
+        env=env.unwrapped.get_attr("np_random"),
+        eval_env=eval_env.unwrapped.get_attr("np_random"),
+    )
 
 
 def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
@@ -237,8 +244,17 @@ def restore_rng_states(states: dict[str, Any], env: Any, eval_env: Any) -> None:
             vec_env.set_attr("np_random", generator, indices=index)
 
 
-def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: list[dict[str, Any]],
-         resumed_from: list[int], elapsed: float, hyperparams: dict[str, Any], budgets: list[int]) -> Path:
+def save(
+    run_dir: Path,
+    model: Any,
+    eval_env: Any,
+    run: dict[str, Any],
+    curve: list[dict[str, Any]],
+    resumed_from: list[int],
+    elapsed: float,
+    hyperparams: dict[str, Any],
+    budgets: list[int],
+) -> Path:
     """
     Write one checkpoint atomically and keep the :data:`KEEP` newest of those with at most its steps.
 
@@ -276,8 +292,16 @@ def save(run_dir: Path, model: Any, eval_env: Any, run: dict[str, Any], curve: l
         for path in temporary.iterdir():
             os.chmod(path, 0o600)
         files = {path.name: _sha256(path) for path in sorted(temporary.iterdir())}
-        state = dict(num_timesteps=steps, curve=curve, resumed_from=resumed_from, run=run, elapsed=elapsed,
-                     hyperparams=hyperparams, budgets=budgets, files=files)
+        state = dict(
+            num_timesteps=steps,
+            curve=curve,
+            resumed_from=resumed_from,
+            run=run,
+            elapsed=elapsed,
+            hyperparams=hyperparams,
+            budgets=budgets,
+            files=files,
+        )
         (temporary / STATE_FILE).write_text(json.dumps(state, indent=1, default=str))
         os.chmod(temporary / STATE_FILE, 0o600)
         _fsync_folder(temporary)
@@ -306,8 +330,7 @@ def checkpoints(run_dir: Path) -> list[Path]:
     """The run's checkpoint folders, newest (most steps) first; temporary folders are not listed."""
     if not run_dir.is_dir():
         return []
-    found = [path for path in run_dir.iterdir() if path.is_dir() and path.name.startswith("step_")
-             and path.name[5:].isdigit()]
+    found = [path for path in run_dir.iterdir() if path.is_dir() and path.name.startswith("step_") and path.name[5:].isdigit()]
     return sorted(found, key=lambda path: int(path.name[5:]), reverse=True)
 
 
@@ -338,9 +361,16 @@ def read(folder: Path, spec: dict[str, Any]) -> Checkpoint:
     if json.loads(json.dumps(saved, default=str)) != json.loads(json.dumps(spec, default=str)):
         raise InvalidCheckpoint(f"{folder}: made for another run ({saved} instead of {spec})")
     try:
-        return Checkpoint(folder, int(state["num_timesteps"]), list(state["curve"]), list(state["resumed_from"]),
-                          state["run"], float(state["elapsed"]), state.get("hyperparams"),
-                          [int(budget) for budget in state.get("budgets", [state["run"]["timesteps"]])])
+        return Checkpoint(
+            folder,
+            int(state["num_timesteps"]),
+            list(state["curve"]),
+            list(state["resumed_from"]),
+            state["run"],
+            float(state["elapsed"]),
+            state.get("hyperparams"),
+            [int(budget) for budget in state.get("budgets", [state["run"]["timesteps"]])],
+        )
     except (KeyError, TypeError, ValueError) as error:
         raise InvalidCheckpoint(f"{folder}: {STATE_FILE} lacks {error}") from error
 

@@ -32,23 +32,30 @@ def execute_local(todo: list[Run], workers: int) -> Iterator[Outcome]:
     """
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # a worker ends with the runner: a killed runner leaves no run training on (the re-run would train it twice)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=lifetime.start_worker,
-                               initargs=(os.getpid(),))
+    pool = ProcessPoolExecutor(
+        workers, mp_context=multiprocessing.get_context("spawn"), initializer=lifetime.start_worker, initargs=(os.getpid(),)
+    )
     stopping: list[str] = []
 
     def stop(signum: int, frame: Any) -> None:
         """SIGTERM or Ctrl-C: each run in progress saves its checkpoint and ends; no other run starts."""
         name = signal.Signals(signum).name
         if not stopping:
-            print(f"{name}: stopping; each run in progress saves its checkpoint and ends (again: at once)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"{name}: stopping; each run in progress saves its checkpoint and ends (again: at once)",
+                file=sys.stderr,
+                flush=True,
+            )
         stopping.append(name)
         for child in multiprocessing.active_children():
             with contextlib.suppress(ProcessLookupError):
                 os.kill(child.pid, signal.SIGTERM)  # type: ignore[arg-type]
 
-    previous = ({signum: signal.signal(signum, stop) for signum in (signal.SIGTERM, signal.SIGINT)}
-                if threading.current_thread() is threading.main_thread() else {})  # handlers: main thread only
+    previous = (
+        {signum: signal.signal(signum, stop) for signum in (signal.SIGTERM, signal.SIGINT)}
+        if threading.current_thread() is threading.main_thread()
+        else {}
+    )  # handlers: main thread only
     try:
         pending = {pool.submit(run_one, run): run for run in todo}
         while pending:

@@ -44,6 +44,7 @@ def exit_with_parent(parent_pid: int) -> None:
     :param parent_pid: the pid of the process that started this one (``os.getpid()`` there)
     """
     if not _set_parent_death_signal():
+
         def watch() -> None:
             while os.getppid() == parent_pid:
                 time.sleep(POLL_SECONDS)

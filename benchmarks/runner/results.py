@@ -73,9 +73,12 @@ def disk_full(error: OSError, path: Path, needed: int, kept: str) -> OSError:
     """
     folder = next((parent for parent in Path(path).parents if parent.exists()), Path("."))
     free = shutil.disk_usage(folder).free
-    return OSError(errno.ENOSPC, f"no space left on the device to write {path}: it needs about "
-                                 f"{needed / 2**20:.1f} MiB, {free / 2**20:.1f} MiB are free on {folder}'s file "
-                                 f"system; {kept}")
+    return OSError(
+        errno.ENOSPC,
+        f"no space left on the device to write {path}: it needs about "
+        f"{needed / 2**20:.1f} MiB, {free / 2**20:.1f} MiB are free on {folder}'s file "
+        f"system; {kept}",
+    )
 
 
 def _umask() -> int:

@@ -29,8 +29,11 @@ def spec_key(run: Run | dict[str, Any]) -> dict[str, Any]:
     """
     entries = run.as_dict() if isinstance(run, Run) else run
     # no ``params`` / ``entry`` is the same as none given (result files written before them have no such key)
-    return {key: value for key, value in entries.items()
-            if key not in ("preset", "checkpoint") and not (key in ("params", "entry") and not value)}
+    return {
+        key: value
+        for key, value in entries.items()
+        if key not in ("preset", "checkpoint") and not (key in ("params", "entry") and not value)
+    }
 
 
 def checkpoint_spec(run: Run) -> dict[str, Any]:
@@ -50,8 +53,10 @@ def entry_hyperparams(run: Run) -> dict[str, Any]:
     """
     if run.algo in BASELINES:
         return {}
-    with tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder, \
-            contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3 says where it reads the entry from
+    with (
+        tempfile.TemporaryDirectory(prefix="sb3_intsac_benchmark_") as log_folder,
+        contextlib.redirect_stdout(io.StringIO()),
+    ):  # rl_zoo3 says where it reads the entry from
         manager = experiment_manager(run, log_folder)
         _, saved_hyperparams = manager.read_hyperparameters()
     return recorded_hyperparams(manager, saved_hyperparams)
@@ -73,16 +78,16 @@ def changed_entry(recorded: dict[str, Any] | None, now: dict[str, Any]) -> str |
     """
     if recorded is None:
         return None
-    before, after = ({key: value for key, value in record.items() if key != "n_timesteps"}
-                     for record in (recorded, now))
+    before, after = ({key: value for key, value in record.items() if key != "n_timesteps"} for record in (recorded, now))
     return differences(before, after, "now") or None
 
 
 def differences(before: dict[str, Any], after: dict[str, Any], word: str) -> str:
     """The keys on which two records differ, as ``key <before> (<word> <after>)``."""
     keys = sorted(set(before) | set(after))
-    return ", ".join(f"{key} {before.get(key)!r} ({word} {after.get(key)!r})" for key in keys
-                     if before.get(key) != after.get(key))
+    return ", ".join(
+        f"{key} {before.get(key)!r} ({word} {after.get(key)!r})" for key in keys if before.get(key) != after.get(key)
+    )
 
 
 def extension(budgets: list[int], hyperparams: dict[str, Any]) -> dict[str, Any] | None:
@@ -104,8 +109,10 @@ def extension(budgets: list[int], hyperparams: dict[str, Any]) -> dict[str, Any]
     found = schedules(hyperparams)
     if found:
         named = ", ".join(f"{key} {value}" for key, value in found.items())
-        note = (f"extended, not one run of {budgets[-1]} steps: trained to {steps} steps, its schedules ({named}) "
-                "running over each budget in turn and jumping back up at each extension")
+        note = (
+            f"extended, not one run of {budgets[-1]} steps: trained to {steps} steps, its schedules ({named}) "
+            "running over each budget in turn and jumping back up at each extension"
+        )
     else:
         note = f"extended: trained to {steps} steps; it has no schedule, so it is as one run of {budgets[-1]} steps"
     return dict(budgets=budgets, schedules=found, note=note)

@@ -49,7 +49,7 @@ def interquartile_mean(values: np.ndarray) -> float:
     """
     values = np.sort(np.asarray(values, dtype=float))
     cut = len(values) // 4
-    return float(values[cut:len(values) - cut].mean())
+    return float(values[cut : len(values) - cut].mean())
 
 
 def bootstrap_ci(
@@ -81,8 +81,9 @@ def bootstrap_ci(
     return float(estimate), float(low), float(high)
 
 
-def normalized_ci(values: np.ndarray, floor: np.ndarray, ceiling: np.ndarray, n_samples: int = BOOTSTRAP_SAMPLES,
-                  seed: int = 0) -> tuple[float, float, float]:
+def normalized_ci(
+    values: np.ndarray, floor: np.ndarray, ceiling: np.ndarray, n_samples: int = BOOTSTRAP_SAMPLES, seed: int = 0
+) -> tuple[float, float, float]:
     """
     The normalized score ``(mean(values) - mean(floor)) / (mean(ceiling) - mean(floor))`` with a 95% percentile
     bootstrap interval, the three groups' seeds resampled independently.
@@ -111,8 +112,9 @@ def mean_curve(group: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.
 
     :return: ``(timesteps, mean, half-width)``
     """
-    curves = [(np.array([p["timesteps"] for p in r["curve"]], float), np.array([p["mean"] for p in r["curve"]]))
-              for r in group]
+    curves = [
+        (np.array([p["timesteps"] for p in r["curve"]], float), np.array([p["mean"] for p in r["curve"]])) for r in group
+    ]
     steps = curves[0][0]
     if not all(len(x) == len(steps) and np.array_equal(x, steps) for x, _ in curves):
         steps = steps[steps <= min(x[-1] for x, _ in curves)]

@@ -33,10 +33,15 @@ STYLE = {  # algorithm: (colour, line style)
 }
 
 
-LABELS = {"random": "uniform random", "dss": "OpenDSS controllers", "oracle": "oracle (search, sees the hour ahead)",
-          "ppo": "PPO", "dqn": "DQN",
-          **{name: spec.label for name, spec in ALGORITHMS.items()},
-          **{spec.parent: spec.parent_label for spec in ALGORITHMS.values()}}
+LABELS = {
+    "random": "uniform random",
+    "dss": "OpenDSS controllers",
+    "oracle": "oracle (search, sees the hour ahead)",
+    "ppo": "PPO",
+    "dqn": "DQN",
+    **{name: spec.label for name, spec in ALGORITHMS.items()},
+    **{spec.parent: spec.parent_label for spec in ALGORITHMS.values()},
+}
 
 
 def label(algo: str) -> str:
@@ -76,9 +81,10 @@ def group_results(results: list[dict[str, Any]]) -> dict[str, dict[str, dict[str
         known = [env for group in PRESETS[preset].groups for env in group.envs] if preset in PRESETS else []
         return lambda item: (known.index(item[0]) if item[0] in known else len(known), item[0])
 
-    return {preset: {env: dict(sorted(algos.items(), key=algo_key))
-                     for env, algos in sorted(envs.items(), key=env_key(preset))}
-            for preset, envs in grouped.items()}
+    return {
+        preset: {env: dict(sorted(algos.items(), key=algo_key)) for env, algos in sorted(envs.items(), key=env_key(preset))}
+        for preset, envs in grouped.items()
+    }
 
 
 def read_folders(results_dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], list[str]]:
@@ -99,8 +105,10 @@ def read_folders(results_dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], li
             key = (run["env"], run["algo"], run["seed"])
             path = result_path(results_dir, *key)
             if key in where:
-                raise ValueError(f"{where[key]} and {path} are the same run ({key[0]} {key[1]} seed {key[2]}): "
-                                 "report the folders apart, or move one of the two out")
+                raise ValueError(
+                    f"{where[key]} and {path} are the same run ({key[0]} {key[1]} seed {key[2]}): "
+                    "report the folders apart, or move one of the two out"
+                )
             where[key] = path
             results.append(result)
     return results, problems

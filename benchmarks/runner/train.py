@@ -78,9 +78,7 @@ def _run_one(run: Run) -> dict[str, Any]:
     )
 
 
-def _train(
-    run: Run, start: float, label: str
-) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float, list[int]]:
+def _train(run: Run, start: float, label: str) -> tuple[list[dict[str, Any]], dict[str, Any], list[int], float, list[int]]:
     """
     Train one run, from its last checkpoint where there is one, and evaluate it along the way.
 
@@ -100,17 +98,23 @@ def _train(
         eval_env = manager.create_envs(manager.n_eval_envs, eval_env=True)
         run_dir = Path(checkpointing["run_dir"]) if checkpointing else None
         if run_dir is not None:
-            found = checkpoint.latest(run_dir, checkpoint_spec(run), run.timesteps,
-                                       log=lambda message: print(f"  {label}: {message}", flush=True))
+            found = checkpoint.latest(
+                run_dir, checkpoint_spec(run), run.timesteps, log=lambda message: print(f"  {label}: {message}", flush=True)
+            )
             if found is not None:
                 changed = changed_entry(found.hyperparams, hyperparams)
                 if changed:
-                    raise EntryChanged(f"the checkpoints in {run_dir} were trained with another YAML entry: {changed}; "
-                                       "delete them to train this run from step 0 with the entry it has now, or "
-                                       "use another --checkpoint-dir")
+                    raise EntryChanged(
+                        f"the checkpoints in {run_dir} were trained with another YAML entry: {changed}; "
+                        "delete them to train this run from step 0 with the entry it has now, or "
+                        "use another --checkpoint-dir"
+                    )
                 if found.hyperparams is None:
-                    print(f"  {label}: {found.folder} records no hyperparameters (an older version made it): "
-                          "resumed without checking them against the entry", flush=True)
+                    print(
+                        f"  {label}: {found.folder} records no hyperparameters (an older version made it): "
+                        "resumed without checking them against the entry",
+                        flush=True,
+                    )
                 model = _resume(model, found, eval_env)
                 curve, resumed_from = found.curve, [*found.resumed_from, found.num_timesteps]
                 budgets = list(found.budgets or [found.run["timesteps"]])
@@ -118,21 +122,22 @@ def _train(
                     budgets.append(run.timesteps)
                 earlier = found.elapsed
                 start -= earlier  # the curve's wall-clock times go on from the checkpoint's
-                print(f"  {label}: resuming at {found.num_timesteps}/{run.timesteps} steps from {found.folder}",
-                      flush=True)
+                print(f"  {label}: resuming at {found.num_timesteps}/{run.timesteps} steps from {found.folder}", flush=True)
 
         def save_checkpoint() -> None:
             assert run_dir is not None
-            checkpoint.save(run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start,
-                             hyperparams, budgets)
+            checkpoint.save(
+                run_dir, model, eval_env, run.as_dict(), curve, resumed_from, time.time() - start, hyperparams, budgets
+            )
 
         class Record(BaseCallback):
             """After each evaluation: append it to the curve and print a progress line."""
 
             def _on_step(self) -> bool:
                 evaluation = self.parent
-                curve.append(_point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start,
-                                    evaluation.terms.take()))
+                curve.append(
+                    _point(evaluation.num_timesteps, evaluation.evaluations_results[-1], start, evaluation.terms.take())
+                )
                 _print_point(label, curve[-1], run.timesteps)
                 return True
 
@@ -152,8 +157,11 @@ def _train(
         # SIGTERM (from the runner, which forwards its SIGTERM and Ctrl-C) ends training at the next step
         with stop_on_signals(signal.SIGTERM, request=lifetime.WORKER_STOP) as request:
             if model.num_timesteps < run.timesteps:
-                model.learn(run.timesteps - model.num_timesteps, callback=[*callbacks, StopTrainingOnRequest(request)],
-                            reset_num_timesteps=not resumed_from)
+                model.learn(
+                    run.timesteps - model.num_timesteps,
+                    callback=[*callbacks, StopTrainingOnRequest(request)],
+                    reset_num_timesteps=not resumed_from,
+                )
             if request:
                 where = ""
                 if run_dir is not None:
@@ -220,12 +228,15 @@ def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any
         def step_done(locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
             terms(locals_, globals_)
             if request:
-                raise TrainingStopped(f"stopped by {request.signal} during its evaluation; it is evaluated again "
-                                      "from its start when the same command is re-run")
+                raise TrainingStopped(
+                    f"stopped by {request.signal} during its evaluation; it is evaluated again "
+                    "from its start when the same command is re-run"
+                )
 
         try:
-            returns, _ = evaluate_policy(policy, eval_env, n_eval_episodes=run.eval_episodes,
-                                         return_episode_rewards=True, callback=step_done)
+            returns, _ = evaluate_policy(
+                policy, eval_env, n_eval_episodes=run.eval_episodes, return_episode_rewards=True, callback=step_done
+            )
         finally:
             eval_env.close()
     point = _point(0, returns, start, terms.take())
@@ -252,8 +263,14 @@ class RandomPolicy:
 
 def _point(timesteps: int, returns: Iterable[float], start: float, terms: dict[str, float]) -> dict[str, Any]:
     returns = [float(value) for value in returns]
-    return dict(timesteps=int(timesteps), mean=float(np.mean(returns)), std=float(np.std(returns)),
-                wall=time.time() - start, returns=returns, terms=terms)
+    return dict(
+        timesteps=int(timesteps),
+        mean=float(np.mean(returns)),
+        std=float(np.std(returns)),
+        wall=time.time() - start,
+        returns=returns,
+        terms=terms,
+    )
 
 
 def _print_point(label: str, point: dict[str, Any], timesteps: int) -> None:
@@ -264,8 +281,18 @@ def _print_point(label: str, point: dict[str, Any], timesteps: int) -> None:
 def versions() -> dict[str, str]:
     """Versions of Python and of the packages a run depends on (those installed)."""
     found = {"python": platform.python_version()}
-    for package in ("sb3-intsac", "stable-baselines3", "rl_zoo3", "torch", "gymnasium", "numpy", "dss-python",
-                    "pybullet", "pybullet_envs_gymnasium", "ray"):
+    for package in (
+        "sb3-intsac",
+        "stable-baselines3",
+        "rl_zoo3",
+        "torch",
+        "gymnasium",
+        "numpy",
+        "dss-python",
+        "pybullet",
+        "pybullet_envs_gymnasium",
+        "ray",
+    ):
         try:
             found[package] = importlib.metadata.version(package)
         except importlib.metadata.PackageNotFoundError:

@@ -28,8 +28,11 @@ def best_run(results_dir: Path, env_id: str, algo: str, seed: int | None = None)
     :raise ValueError: no such finished run in the folder
     """
     results, _ = read_results(results_dir)
-    found = [r for r in results if r["run"]["env"] == env_id and r["run"]["algo"] == algo
-             and (seed is None or r["run"]["seed"] == seed)]
+    found = [
+        r
+        for r in results
+        if r["run"]["env"] == env_id and r["run"]["algo"] == algo and (seed is None or r["run"]["seed"] == seed)
+    ]
     if not found:
         which = f"{algo} seed {seed}" if seed is not None else algo
         raise ValueError(f"no finished run of {which} on {env_id} in {results_dir}")
@@ -42,8 +45,12 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, help="an env id of that folder")
     parser.add_argument("--algo", default="intsac", help="the integer learner (default intsac)")
     parser.add_argument("--seed", type=int, help="the run (default: the seed with the best final return)")
-    parser.add_argument("--checkpoint-dir", type=Path, default=checkpoint.default_checkpoint_dir(),
-                        help="where the runs' checkpoints are (benchmarks.compare's --checkpoint-dir)")
+    parser.add_argument(
+        "--checkpoint-dir",
+        type=Path,
+        default=checkpoint.default_checkpoint_dir(),
+        help="where the runs' checkpoints are (benchmarks.compare's --checkpoint-dir)",
+    )
 
 
 def final_checkpoint(result: dict[str, Any], checkpoint_dir: Path) -> tuple[checkpoint.Checkpoint, Any]:
@@ -57,8 +64,10 @@ def final_checkpoint(result: dict[str, Any], checkpoint_dir: Path) -> tuple[chec
     run_dir = checkpoint.run_checkpoint_dir(checkpoint_dir, checkpoint_spec(run))
     found = checkpoint.latest(run_dir, checkpoint_spec(run), run["timesteps"], log=print)
     if found is None or found.num_timesteps < result["curve"][-1]["timesteps"]:
-        raise ValueError(f"no final checkpoint of {run['env']} {run['algo']} seed {run['seed']} in {run_dir} "
-                         "(re-run its benchmarks.compare command with checkpoints to make one)")
+        raise ValueError(
+            f"no final checkpoint of {run['env']} {run['algo']} seed {run['seed']} in {run_dir} "
+            "(re-run its benchmarks.compare command with checkpoints to make one)"
+        )
     return found, ALGOS[parse_algo(run["algo"]).zoo].load(found.model, device="cpu")
 
 

@@ -67,9 +67,7 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
     :raise ValueError: ``gumbel_rao_samples`` for an algorithm that is not integer
     """
 
-    def __init__(
-        self, *args, update_to_data: float | None = None, gumbel_rao_samples: int | None = None, **kwargs
-    ) -> None:
+    def __init__(self, *args, update_to_data: float | None = None, gumbel_rao_samples: int | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         if gumbel_rao_samples is not None and self.algo not in INTEGER_ALGORITHMS:
             raise ValueError(f"gumbel_rao_samples is a setting of the integer algorithms, not of {self.algo!r}")
@@ -90,8 +88,10 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
             self.record["update_to_data"] = update_to_data(train_freq, gradient_steps)
         if self.gumbel_rao_samples is not None:
             # the entry's policy_kwargs, a string (as rl_zoo3 reads it) or a dict (the launcher's grid evaluated it)
-            policy_kwargs = {**evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {})),
-                             "gumbel_rao_samples": self.gumbel_rao_samples}
+            policy_kwargs = {
+                **evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {})),
+                "gumbel_rao_samples": self.gumbel_rao_samples,
+            }
             hyperparams["policy_kwargs"], saved_hyperparams["policy_kwargs"] = policy_kwargs, str(policy_kwargs)
             self.record["gumbel_rao_samples"] = self.gumbel_rao_samples
         return hyperparams, saved_hyperparams
@@ -169,7 +169,6 @@ def experiment_manager(run: Run, log_folder: str) -> Any:
     algo = parse_algo(run.algo)
     config = None
     if run.entry is not None:  # rl_zoo3's -conf: a file of {env id: entry}, in the run's own (temporary) folder
-
         config = os.path.join(log_folder, "entry.yml")
         with open(config, "w") as file:
             yaml.safe_dump({run.env: run.entry}, file, sort_keys=False)

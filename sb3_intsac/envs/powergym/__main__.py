@@ -41,8 +41,11 @@ def main(argv=None) -> int:
             print(f"{root}: all files match the manifest" + (f"; absent optional files: {absent}" if absent else ""))
             unlisted = data.unlisted_files(root)
             if unlisted:
-                print(f"error: {len(unlisted)} file(s) under {root / 'systems'} are not in the manifest (the envs "
-                      f"do not read them; remove them for a clean copy): {', '.join(unlisted)}", file=sys.stderr)
+                print(
+                    f"error: {len(unlisted)} file(s) under {root / 'systems'} are not in the manifest (the envs "
+                    f"do not read them; remove them for a clean copy): {', '.join(unlisted)}",
+                    file=sys.stderr,
+                )
                 return 1
     except (data.PowerGymDataError, data.PowerGymDownloadError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -50,9 +50,7 @@ _REDIRECT_LOADSHAPE = re.compile(r"^\s*redirect\s+loadshape\.dss\b", re.IGNORECA
 def new_context():
     """A fresh, independent OpenDSS engine that never changes the process's working directory."""
     if _DSS_ROOT is None:
-        raise ImportError(
-            "the PowerGym environments need dss-python: pip install 'sb3-intsac[powergym]'"
-        )
+        raise ImportError("the PowerGym environments need dss-python: pip install 'sb3-intsac[powergym]'")
     ctx = _DSS_ROOT.NewContext()
     ctx.AllowChangeDir = False
     ctx.AllowForms = False
@@ -83,9 +81,7 @@ def master_commands(master_path: Path, load_names: Sequence[str]) -> list[str]:
             # the multipliers must be allocated here (OpenDSS reads them when loads are enabled);
             # the profile's values are written through the API before any solve
             ones = " ".join(["1"] * 24)
-            commands.extend(
-                f"New Loadshape.loadshape_{name} npts=24 sinterval=3600 mult=({ones})" for name in load_names
-            )
+            commands.extend(f"New Loadshape.loadshape_{name} npts=24 sinterval=3600 mult=({ones})" for name in load_names)
             continue
         commands.append(line)
     if not found_redirect:

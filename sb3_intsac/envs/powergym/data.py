@@ -116,8 +116,7 @@ def verify_file(root: Path, entry: ManifestEntry) -> None:
     digest = git_blob_sha1(path.read_bytes())
     if digest != entry.sha1:
         raise PowerGymDataError(
-            f"PowerGym data file corrupt: {path} has git blob SHA-1 {digest}, the manifest says {entry.sha1}. "
-            f"{HOW_TO_GET}"
+            f"PowerGym data file corrupt: {path} has git blob SHA-1 {digest}, the manifest says {entry.sha1}. {HOW_TO_GET}"
         )
     _verified[key] = True
 
@@ -145,7 +144,7 @@ def verify_system(root: str | Path, system_folder: str) -> list[str]:
 def folder_files(folder: str) -> list[str]:
     """The names of the manifest's files directly in ``folder`` (a path relative to the data folder)."""
     prefix = folder.rstrip("/") + "/"
-    return sorted(p[len(prefix):] for p in load_manifest() if p.startswith(prefix) and "/" not in p[len(prefix):])
+    return sorted(p[len(prefix) :] for p in load_manifest() if p.startswith(prefix) and "/" not in p[len(prefix) :])
 
 
 def unlisted_files(root: str | Path) -> list[str]:
@@ -335,8 +334,9 @@ def fetch(
     return root
 
 
-def _fetch_files(root: Path, manifest: dict[str, ManifestEntry], wanted: list[str], base_url: str, timeout: float,
-                 deadline: float) -> None:
+def _fetch_files(
+    root: Path, manifest: dict[str, ManifestEntry], wanted: list[str], base_url: str, timeout: float, deadline: float
+) -> None:
     for p in wanted:
         entry = manifest[p]
         try:
@@ -349,8 +349,7 @@ def _fetch_files(root: Path, manifest: dict[str, ManifestEntry], wanted: list[st
             _download_one(url, root / p, entry, timeout, deadline)
         except urllib.error.HTTPError as exc:
             if p in OPTIONAL_FILES:
-                warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped",
-                              stacklevel=3)
+                warnings.warn(f"optional PowerGym file {p} is not available ({url}: HTTP {exc.code}); skipped", stacklevel=3)
                 continue
             raise PowerGymDownloadError(f"could not download {url}: HTTP {exc.code} {exc.reason}. {HOW_TO_GET}") from None
         except PowerGymDownloadError:

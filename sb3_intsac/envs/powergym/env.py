@@ -59,8 +59,16 @@ class EnvSnapshot:
     arrays: dict[str, np.ndarray]
 
 
-_STEP_STATE = ("cap_status", "reg_tap_number", "reg_tap", "bat_kwh", "bat_soc", "bat_state", "bat_cmd_kw",
-               "bat_actual_kw")  # the env's attributes a step rewrites
+_STEP_STATE = (
+    "cap_status",
+    "reg_tap_number",
+    "reg_tap",
+    "bat_kwh",
+    "bat_soc",
+    "bat_state",
+    "bat_cmd_kw",
+    "bat_actual_kw",
+)  # the env's attributes a step rewrites
 
 
 @dataclass(frozen=True)
@@ -140,7 +148,7 @@ def upstream_scale(name: str) -> float | None:
     m = re.match(r".*(_s)([0-9]*[.])?[0-9]+?", name)
     if m is None or not m.group(0).endswith(tuple("0123456789")):
         return None
-    return float(m.group(0)[m.end(1):])
+    return float(m.group(0)[m.end(1) :])
 
 
 PROFILE_SPLITS = ("train", "test", "fit", "validation", "all")
@@ -161,8 +169,9 @@ def profile_split(num_profiles: int, name: str) -> np.ndarray:
     :raise ValueError: another name
     """
     if name not in PROFILE_SPLITS:
-        raise ValueError(f"load_profiles must be one of {', '.join(map(repr, PROFILE_SPLITS))} or a list of "
-                         f"indices, not {name!r}")
+        raise ValueError(
+            f"load_profiles must be one of {', '.join(map(repr, PROFILE_SPLITS))} or a list of indices, not {name!r}"
+        )
     every = np.arange(num_profiles, dtype=np.int64)
     if name == "all" or num_profiles == 1:
         return every
@@ -251,13 +260,16 @@ class PowerGymEnv(gym.Env):
             raise ValueError(f"observation must be one of {OBSERVATIONS}, not {observation!r}")
         self.observation = observation
         for name, value, top in (("max_tap_change", max_tap_change, None), ("tap_moves", tap_moves, REG_NUM_TAPS)):
-            if value is not None and not (isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-                                          and 1 <= value <= (top or value)):
+            if value is not None and not (
+                isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 1 <= value <= (top or value)
+            ):
                 bound = f"between 1 and {top}" if top else ">= 1"
                 raise ValueError(f"{name} must be a whole number {bound} (or None), not {value!r}")
         if max_tap_change is not None and tap_moves is not None:
-            raise ValueError("max_tap_change and tap_moves are two forms of the rate limit: give one (tap_moves=k "
-                             "limits each move to k taps by its action space)")
+            raise ValueError(
+                "max_tap_change and tap_moves are two forms of the rate limit: give one (tap_moves=k "
+                "limits each move to k taps by its action space)"
+            )
         if not isinstance(tap_masks, (bool, np.bool_)):
             raise ValueError(f"tap_masks must be True or False, not {tap_masks!r}")
         if not tap_masks and max_tap_change is None and tap_moves is None:
@@ -365,20 +377,29 @@ class PowerGymEnv(gym.Env):
         n_stats = 0
         if self.observation == "devices":
             buses = sorted({b for kind in c.device_buses().values() for b in kind if b is not None})
-            self._obs_nodes = np.concatenate(
-                [np.arange(c.bus_nnodes[b]) + c.bus_first_node[b] for b in buses]).astype(np.intp)
+            self._obs_nodes = np.concatenate([np.arange(c.bus_nnodes[b]) + c.bus_first_node[b] for b in buses]).astype(np.intp)
             n_stats = len(VOLTAGE_STATISTICS)
         n = c.num_nodes if self._obs_nodes is None else len(self._obs_nodes)
         # the statistics: two voltages, then two mean violations, each at most the largest voltage's
         stats_low = [OBS_V_BOUNDS[0]] * 2 + [0.0] * 2
         stats_high = [OBS_V_BOUNDS[1]] * 4
         low = np.concatenate(
-            [np.full(n, OBS_V_BOUNDS[0]), stats_low[:n_stats], np.zeros(self.n_cap), np.full(self.n_reg, REG_MIN_TAP),
-             np.tile([0.0, OBS_DIS_BOUNDS[0]], self.n_bat)]
+            [
+                np.full(n, OBS_V_BOUNDS[0]),
+                stats_low[:n_stats],
+                np.zeros(self.n_cap),
+                np.full(self.n_reg, REG_MIN_TAP),
+                np.tile([0.0, OBS_DIS_BOUNDS[0]], self.n_bat),
+            ]
         ).astype(np.float32)
         high = np.concatenate(
-            [np.full(n, OBS_V_BOUNDS[1]), stats_high[:n_stats], np.ones(self.n_cap), np.full(self.n_reg, REG_MAX_TAP),
-             np.tile([1.0, OBS_DIS_BOUNDS[1]], self.n_bat)]
+            [
+                np.full(n, OBS_V_BOUNDS[1]),
+                stats_high[:n_stats],
+                np.ones(self.n_cap),
+                np.full(self.n_reg, REG_MAX_TAP),
+                np.tile([1.0, OBS_DIS_BOUNDS[1]], self.n_bat),
+            ]
         ).astype(np.float32)
         n += n_stats
         # the tap ratio is computed in float64 and may round above 1.1 in float32; widen by one ulp
@@ -611,8 +632,9 @@ class PowerGymEnv(gym.Env):
         if self.load_profile is None or self.circuit is None:
             raise RuntimeError("call reset() first" if self.circuit is not None else "the env is closed")
         if self.dss_control:
-            raise RuntimeError("snapshot() needs the agent's actions: with dss_control OpenDSS's controllers keep "
-                               "state of their own")
+            raise RuntimeError(
+                "snapshot() needs the agent's actions: with dss_control OpenDSS's controllers keep state of their own"
+            )
         arrays = {name: np.array(getattr(self, name), copy=True) for name in _STEP_STATE}
         return EnvSnapshot(self.t, self.load_profile, self.circuit.clock(), self._needs_compile, arrays)
 
@@ -626,8 +648,10 @@ class PowerGymEnv(gym.Env):
         if self.circuit is None:
             raise RuntimeError("the env is closed")
         if snapshot.load_profile != self.load_profile:
-            raise ValueError(f"the snapshot is of load profile {snapshot.load_profile}, the env is on "
-                             f"{self.load_profile}: restore() works within one episode")
+            raise ValueError(
+                f"the snapshot is of load profile {snapshot.load_profile}, the env is on "
+                f"{self.load_profile}: restore() works within one episode"
+            )
         self.t = snapshot.t
         self._needs_compile = snapshot.needs_compile
         for name, value in snapshot.arrays.items():
@@ -679,7 +703,7 @@ class PowerGymEnv(gym.Env):
             else:
                 assert self.max_tap_change is not None
                 allowed = np.abs(integers - current) <= self.max_tap_change
-            mask[start:start + width] = allowed
+            mask[start : start + width] = allowed
         return mask
 
     def device_state(self) -> dict[str, Any]:
@@ -695,11 +719,16 @@ class PowerGymEnv(gym.Env):
         if self.load_profile is None or self.circuit is None:
             raise RuntimeError("call reset() first" if self.circuit is not None else "the env is closed")
         return dict(
-            hour=int(self.t), load_profile=int(self.load_profile),
-            capacitors=np.array(self.cap_status, dtype=np.int64), taps=np.array(self.reg_tap_number, dtype=np.int64),
-            battery_kw=np.array(self.bat_cmd_kw, dtype=np.float64), battery_soc=np.array(self.bat_soc, dtype=np.float64),
+            hour=int(self.t),
+            load_profile=int(self.load_profile),
+            capacitors=np.array(self.cap_status, dtype=np.int64),
+            taps=np.array(self.reg_tap_number, dtype=np.int64),
+            battery_kw=np.array(self.bat_cmd_kw, dtype=np.float64),
+            battery_soc=np.array(self.bat_soc, dtype=np.float64),
             voltages=np.array(self.circuit.node_voltages_pu(), dtype=np.float64),
-            capacitor_names=list(self.cap_names), regulator_names=list(self.reg_names), battery_names=list(self.bat_names),
+            capacitor_names=list(self.cap_names),
+            regulator_names=list(self.reg_names),
+            battery_names=list(self.bat_names),
         )
 
     def close(self):
@@ -742,8 +771,10 @@ class PowerGymEnv(gym.Env):
     def _integers(self, action, size: int, nvec: np.ndarray) -> np.ndarray:
         a = np.asarray(action)
         if a.shape != (size,):
-            raise ValueError(f"{self.system} action must have shape ({size},) (one entry per device: "
-                             f"{self._device_list(size)}), got shape {a.shape}")
+            raise ValueError(
+                f"{self.system} action must have shape ({size},) (one entry per device: "
+                f"{self._device_list(size)}), got shape {a.shape}"
+            )
         if a.dtype.kind not in "iufb":
             raise ValueError(f"{self.system} action must be integers, got dtype {a.dtype}")
         if a.dtype.kind == "f":
@@ -769,8 +800,9 @@ class PowerGymEnv(gym.Env):
         kw, dis_err = [], []
         duration = self.bat_duration
         if self.continuous_battery:
-            for x, kwh, max_kw, max_kwh in zip(bat.tolist(), self.bat_kwh.tolist(), self._bat_max_kw_list,
-                                               self._bat_max_kwh_list):
+            for x, kwh, max_kw, max_kwh in zip(
+                bat.tolist(), self.bat_kwh.tolist(), self._bat_max_kw_list, self._bat_max_kwh_list
+            ):
                 p = min(max(x, -1.0), 1.0) * max_kw
                 p = min(kwh / duration, p) if p > 0 else max((kwh - max_kwh) / duration, p)
                 kw.append(p)
@@ -779,8 +811,12 @@ class PowerGymEnv(gym.Env):
             return kw, dis_err
         states = []
         for i, kwh, max_kw, max_kwh, delta, avail in zip(
-            bat.tolist(), self.bat_kwh.tolist(), self._bat_max_kw_list, self._bat_max_kwh_list,
-            self._bat_delta_list, self._bat_avail_list,
+            bat.tolist(),
+            self.bat_kwh.tolist(),
+            self._bat_max_kw_list,
+            self._bat_max_kwh_list,
+            self._bat_delta_list,
+            self._bat_avail_list,
         ):
             i = min(max(i, 0), BAT_ACT_NUM - 1)
             if i > BAT_MODE_NUM and avail[i] > kwh / duration:

@@ -66,8 +66,9 @@ def loadshape_files(folder: Path, names: list[str]) -> list[Path]:
     manifest's files of that folder) that are load shapes and exist. Any other file in the folder (a stray copy
     such as ``LoadShape1 - Copy.csv``) is not read: it would change the profiles and so the train/test days.
     """
-    return sorted((folder / name for name in names if is_loadshape_csv(name) and (folder / name).is_file()),
-                  key=lambda p: p.name)
+    return sorted(
+        (folder / name for name in names if is_loadshape_csv(name) and (folder / name).is_file()), key=lambda p: p.name
+    )
 
 
 @functools.lru_cache(maxsize=16)

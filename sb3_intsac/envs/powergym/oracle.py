@@ -87,8 +87,12 @@ class GreedyOracle:
         # began is a local optimum the descent does not leave
         n_cap, n_reg = env.n_cap, env.n_reg
         regulators = list(range(n_cap, n_cap + n_reg))
-        self.blocks = ([regulators] if n_reg > 1 and common_shift else []) + [[k] for k in regulators] \
-            + [[k] for k in range(n_cap + n_reg, len(env.nvec))] + [[k] for k in range(n_cap)]
+        self.blocks = (
+            ([regulators] if n_reg > 1 and common_shift else [])
+            + [[k] for k in regulators]
+            + [[k] for k in range(n_cap + n_reg, len(env.nvec))]
+            + [[k] for k in range(n_cap)]
+        )
         self._chosen: dict[tuple, np.ndarray] = {}  # the answer for (day, hour, device state) already searched
         self.steps_tried = 0  # power flows run by the search, over its life
         self.sweeps = 0  # sweeps over the devices, over its life
@@ -188,8 +192,9 @@ class GreedyOracle:
         self._chosen[key] = best.copy()
         return best
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """SB3's ``predict`` for a vectorized env of this one env: the batch of one :meth:`act` (the observation
         is not read: the oracle reads the env's state)."""
         n = len(observation) if not isinstance(observation, dict) else len(next(iter(observation.values())))
@@ -221,5 +226,6 @@ class GreedyOracle:
                 f"the oracle on {env.system} would take about {estimate / 3600:.2g} h for {days} days "
                 f"(about {self.power_flows_per_day()} power flows of {step_s * 1e3:.1f} ms a day, lookahead "
                 f"{self.lookahead}), more than the {limit_s / 3600:.2g} h allowed; give it fewer days, a shorter "
-                "lookahead or a larger limit")
+                "lookahead or a larger limit"
+            )
         return estimate

@@ -91,8 +91,7 @@ def feeder_layout(circuit: Circuit) -> FeederLayout:
     s = min(w / span[0], h / span[1])
     px = MARGIN + (xy[:, 0] - lo[0]) * s + (w - span[0] * s) / 2
     py = MARGIN + 30 + h - ((xy[:, 1] - lo[1]) * s + (h - span[1] * s) / 2)
-    return FeederLayout(np.stack([px, py], axis=1), list(edges), circuit.device_buses(),
-                        np.asarray(circuit.bus_first_node))
+    return FeederLayout(np.stack([px, py], axis=1), list(edges), circuit.device_buses(), np.asarray(circuit.bus_first_node))
 
 
 def render_feeder(state: dict[str, Any], layout: FeederLayout, system: str) -> np.ndarray:
@@ -163,13 +162,23 @@ def render_feeder(state: dict[str, Any], layout: FeederLayout, system: str) -> n
         width = 2 if v in (0.95, 1.05) else 1
         draw.line([(bx0 - 3, tick), (bx0 + 19, tick)], fill=TEXT, width=width)
         draw.text((bx0 + 22, tick - 6), f"{v:.2f}", fill=TEXT)
-    draw.rectangle([bx0, by0 + (V_MAX - 1.05) / (V_MAX - V_MIN) * (by1 - by0),
-                    bx0 + 16, by0 + (V_MAX - 0.95) / (V_MAX - V_MIN) * (by1 - by0)], outline=TEXT, width=2)
+    draw.rectangle(
+        [
+            bx0,
+            by0 + (V_MAX - 1.05) / (V_MAX - V_MIN) * (by1 - by0),
+            bx0 + 16,
+            by0 + (V_MAX - 0.95) / (V_MAX - V_MIN) * (by1 - by0),
+        ],
+        outline=TEXT,
+        width=2,
+    )
     draw.text((bx0 - 6, by0 - 16), "V (pu)", fill=TEXT)
 
     in_band = np.mean((vmax <= 1.05) & (vmin >= 0.95))
-    title = (f"PowerGym {system}  hour {state['hour']}  profile {state['load_profile']}  "
-             f"buses in 0.95-1.05 pu: {100 * in_band:.0f}%")
+    title = (
+        f"PowerGym {system}  hour {state['hour']}  profile {state['load_profile']}  "
+        f"buses in 0.95-1.05 pu: {100 * in_band:.0f}%"
+    )
     draw.text((MARGIN, 10), title, fill=TEXT)
     legend = "square: capacitor (filled = closed)   triangle: regulator (tap 0-32)   diamond: battery (SOC)"
     draw.text((MARGIN, HEIGHT - 16), legend, fill=TEXT)
