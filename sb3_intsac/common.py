@@ -2,6 +2,7 @@
 their parent (SB3's SAC, sb3-contrib's TQC and CrossQ): aliases, env wrapping, on-grid warm-up, entropy target,
 guards, and ``predict`` in the env's own action space."""
 
+import inspect
 import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
@@ -142,6 +143,32 @@ class IntegerActionsMixin:
     num_timesteps: int
     _last_obs: Any
     target_entropy: Any
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """
+        The algorithm's signature, as ``help()``, ``inspect.signature`` and the launcher's entry check read it: the
+        integer parameters, then every parameter of the continuous parent (keyword-only: they reach it through
+        ``**kwargs``), with the parent's defaults and annotations.
+        """
+        super().__init_subclass__(**kwargs)
+        parent = next(
+            (
+                klass
+                for klass in cls.__mro__[1:]
+                if issubclass(klass, BaseAlgorithm) and not issubclass(klass, IntegerActionsMixin)
+            ),
+            None,
+        )
+        if parent is None:  # a mixin of mixins: no algorithm to take the parameters from
+            return
+        own = [p for p in inspect.signature(IntegerActionsMixin.__init__).parameters.values() if p.kind != p.VAR_KEYWORD]
+        names = {p.name for p in own}
+        inherited = [
+            p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
+            for p in inspect.signature(parent.__init__).parameters.values()
+            if p.name not in names and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        ]
+        cls.__signature__ = inspect.Signature([*own[1:], *inherited])  # type: ignore[attr-defined]  # without self
 
     def __init__(
         self,

@@ -133,16 +133,10 @@ def register_algorithm() -> None:
 
 
 def _constructor_parameters(algo_class: type) -> set[str]:
-    """Names accepted by ``algo_class.__init__``, following ``**kwargs`` up the class hierarchy."""
-    names: set[str] = set()
-    for klass in algo_class.__mro__:
-        if "__init__" not in vars(klass):
-            continue
-        parameters = inspect.signature(vars(klass)["__init__"]).parameters.values()
-        names |= {p.name for p in parameters if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
-        if not any(p.kind == p.VAR_KEYWORD for p in parameters):
-            break
-    return names - {"self"}
+    """Names accepted by ``algo_class``'s constructor, as ``inspect.signature`` gives them (an integer algorithm's
+    signature lists its parent's parameters too, :meth:`~sb3_intsac.common.IntegerActionsMixin.__init_subclass__`)."""
+    parameters = inspect.signature(algo_class).parameters.values()
+    return {p.name for p in parameters if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
 
 
 def evaluate_policy_kwargs(value: Any) -> dict[str, Any]:

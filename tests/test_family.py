@@ -95,6 +95,27 @@ def test_the_family_is_one_piece():
     assert algorithm_for_policy(SAC("MlpPolicy", "Pendulum-v1").policy_class) is None
 
 
+@pytest.mark.parametrize("name", FAMILY)
+def test_the_table_and_the_signature_name_the_parent(name):
+    """One table (family.ALGORITHMS) and a signature that lists the integer parameters, then the parent's."""
+    import inspect
+
+    from sb3_intsac.family import ALGORITHMS
+
+    algorithm, parent, policy = FAMILY[name]
+    spec = ALGORITHMS[name]
+    assert (spec.algorithm, spec.parent_class, spec.parent) == (algorithm, parent, parent.__name__.lower())
+    assert spec.hyperparams_file.is_file() and spec.policy_aliases["MlpPolicy"] is policy
+    parameters = inspect.signature(algorithm).parameters
+    assert list(parameters)[:4] == ["policy", "env", "target_entropy_fraction", "categorical"]
+    for parent_parameter in list(inspect.signature(parent).parameters.values())[2:]:
+        ours = parameters[parent_parameter.name]  # every parameter of the parent, its default kept
+        assert ours.kind is inspect.Parameter.KEYWORD_ONLY and ours.default == parent_parameter.default
+    assert set(parameters) - set(inspect.signature(parent).parameters) == {"target_entropy_fraction", "categorical"}
+    with pytest.raises(TypeError):  # positionally, the third argument is the integer one, never the parent's
+        inspect.signature(algorithm).bind("MlpPolicy", None, 0.5, None, 3e-4)
+
+
 @pytest.mark.parametrize("stock", [False, True])
 @pytest.mark.parametrize("name", FAMILY)
 def test_trains_on_the_grid_and_the_critic_sees_k_inputs(name, stock):
