@@ -59,3 +59,76 @@ def test_a_broken_link_or_heading_is_found(tmp_path):
         "# Top\n[gone](missing.md) [bad](other.md#nowhere)\n```\n[in code](not-checked.md)\n```\n"
     )
     assert broken_links(page) == ["missing.md (no such file)", "other.md#nowhere (no such heading in other.md)"]
+
+
+# ---- the commands of the docs' shell blocks: each names a module that exists and parses its arguments
+
+TEMPLATE = re.compile(r"<|\.\.\.|\$|\[|RESULTS_DIR")  # a synopsis or a line with placeholders: not a command
+
+
+def shell_blocks(markdown: str) -> list[str]:
+    """The bodies of a page's fenced blocks tagged ``bash`` or ``sh``, or untagged, fences read in order."""
+    blocks, body, language = [], None, ""
+    for line in markdown.splitlines():
+        if line.startswith("```"):
+            if body is None:
+                body, language = [], line[3:].strip()
+            else:
+                if language in ("", "bash", "sh"):
+                    blocks.append("\n".join(body) + "\n")
+                body = None
+        elif body is not None:
+            body.append(line)
+    return blocks
+
+
+def documented_commands() -> list[tuple[str, str, str]]:
+    """``(page, module, arguments)`` of every ``python -m MODULE ...`` line of a shell block (continuations
+    joined, comments dropped), placeholders left out."""
+    found = []
+    for page in PAGES:
+        for body in shell_blocks(page.read_text()):
+            for line in re.sub(r"\\\n\s*", " ", body).splitlines():
+                match = re.search(r"python -m ([\w.]+)(.*)", re.split(r"\s#\s", line)[0])
+                if match and not TEMPLATE.search(match.group(2)) and not match.group(1).endswith("."):
+                    found.append((str(page.relative_to(REPO)), match.group(1), match.group(2).strip()))
+    return found
+
+
+class Parsed(Exception):
+    """Raised by the patched parser once the command line is parsed: nothing runs."""
+
+
+COMMANDS = documented_commands()
+
+
+@pytest.mark.parametrize(
+    "page, module, arguments", COMMANDS, ids=[f"{page}:{module}:{k}" for k, (page, module, _) in enumerate(COMMANDS)]
+)
+def test_every_documented_command_parses(page, module, arguments, monkeypatch):
+    """The module exists and its own parser takes the arguments (a renamed module or option fails here); the
+    command itself does not run (its budget is a campaign's)."""
+    import argparse
+    import runpy
+    import shlex
+    import sys
+
+    def parse(self, args=None, namespace=None):
+        raise Parsed(original(self, args, namespace))
+
+    original = argparse.ArgumentParser.parse_args
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", parse)
+    monkeypatch.setattr(sys, "argv", [module, *shlex.split(arguments)])
+    monkeypatch.syspath_prepend(str(REPO))
+    with pytest.raises(Parsed):
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+
+
+def test_the_documented_commands_are_found_and_a_stale_one_fails(monkeypatch):
+    modules = {module for _, module, _ in COMMANDS}
+    assert {"benchmarks.compare", "benchmarks.report", "sb3_intsac.train", "benchmarks.probes.feeder_cost"} <= modules
+    assert len(COMMANDS) > 80
+    with pytest.raises(ImportError):  # a module that moved
+        test_every_documented_command_parses("x.md", "benchmarks.feeder_cost", "--out x.json", monkeypatch)
+    with pytest.raises(SystemExit):  # an option that does not exist
+        test_every_documented_command_parses("x.md", "benchmarks.report", "--no-such-option", monkeypatch)
