@@ -37,7 +37,7 @@ from benchmarks.report import markdown_table
 from benchmarks.runner.algos import BASELINES, parse_algo
 from benchmarks.runner.results import atomic_path, write_text_atomic
 from benchmarks.runner.statistics import seed_std
-from benchmarks.runner.tables import group_results, label, read_folders, style
+from benchmarks.runner.tables import add_results_arguments, group_results, label, read_folders, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 LAST_EVALUATIONS = 3  # a run's final score: the mean of its last evaluations (one evaluation swings too much)
@@ -438,14 +438,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.aggregate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument(
-        "results_dirs",
-        type=Path,
-        nargs="+",
-        metavar="RESULTS_DIR",
-        help="a folder written by benchmarks.compare, or several read as one",
-    )
-    parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR; several folders need it)")
+    add_results_arguments(parser)
     parser.add_argument("--envs", nargs="+", help="the tasks to aggregate over (default: all the folders hold)")
     parser.add_argument(
         "--reps", type=int, default=BOOTSTRAP_REPS, help=f"bootstrap resamples of every interval (default {BOOTSTRAP_REPS})"

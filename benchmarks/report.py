@@ -60,7 +60,7 @@ from benchmarks.runner.statistics import (
     normalized_ci,
     seed_std,
 )
-from benchmarks.runner.tables import group_results, label, read_folders, style
+from benchmarks.runner.tables import add_results_arguments, group_results, label, read_folders, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 COLUMNS = (
@@ -505,14 +505,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument(
-        "results_dirs",
-        type=Path,
-        nargs="+",
-        metavar="RESULTS_DIR",
-        help="a folder written by benchmarks.compare, or several read as one",
-    )
-    parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR; several folders need it)")
+    add_results_arguments(parser)
     args = parser.parse_args(argv)
     try:
         print(write_report(args.results_dirs, args.dest))

@@ -3,6 +3,7 @@ Result files as the tables and figures show them: read from one or several folde
 algorithm in a stable order, and each algorithm's legend name and line style.
 """
 
+import argparse
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -112,3 +113,15 @@ def read_folders(results_dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], li
             where[key] = path
             results.append(result)
     return results, problems
+
+
+def add_results_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of a tool that reads results folders and writes beside them: ``RESULTS_DIR ...`` and ``--dest``."""
+    parser.add_argument(
+        "results_dirs",
+        type=Path,
+        nargs="+",
+        metavar="RESULTS_DIR",
+        help="a folder written by benchmarks.compare, or several read as one",
+    )
+    parser.add_argument("--dest", type=Path, help="where to write (default: RESULTS_DIR; several folders need it)")
