@@ -143,6 +143,7 @@ class IntegerActionsMixin:
     num_timesteps: int
     _last_obs: Any
     target_entropy: Any
+    __signature__: ClassVar[inspect.Signature]  # set for each algorithm by __init_subclass__
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """
@@ -168,7 +169,7 @@ class IntegerActionsMixin:
             for p in inspect.signature(parent.__init__).parameters.values()
             if p.name not in names and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
         ]
-        cls.__signature__ = inspect.Signature([*own[1:], *inherited])  # type: ignore[attr-defined]  # without self
+        cls.__signature__ = inspect.Signature([*own[1:], *inherited])  # without self
 
     def __init__(
         self,

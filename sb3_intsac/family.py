@@ -54,7 +54,7 @@ class AlgorithmSpec:
     @property
     def policy_aliases(self) -> dict[str, type]:
         """The policy names the algorithm takes (``"MlpPolicy"``, ...), as SB3's ``policy_aliases``."""
-        return dict(self.algorithm.policy_aliases)  # type: ignore[attr-defined]
+        return dict(self.algorithm.policy_aliases)
 
 
 #: Every integer algorithm, by name
