@@ -100,6 +100,10 @@ CLAIMS = [
         "powergym.md#8500node-at-2e4-steps",
     ),
     Claim("Pendulum, d17", "Pendulum-v1", "intsac-d17", "sac", ("family",), "sac-family.md"),
+    *(
+        Claim(f"{env.split('-')[0]}, Discrete, categorical input", env, "intsac-cat", "ppo", ("classic",), "classic.md")
+        for env in ("CartPole-v1", "Acrobot-v1", "LunarLander-v3")
+    ),
 ]
 COLUMNS = (
     "task",
