@@ -134,8 +134,11 @@ def test_enjoy_evaluates_a_run(runs: Path, algo: str):
         cwd=runs.parent,
     )  # fmt: skip
     assert_ok(result)
-    assert "2 Episodes" in result.stdout
-    assert "Mean reward" in result.stdout
+    # 400 steps of Pendulum's 200-step episodes: two whole episodes, each within Pendulum's reward range
+    episodes = re.search(r"^(\d+) Episodes$", result.stdout, re.M)
+    mean = re.search(r"^Mean reward: (-?\d+\.\d+) \+/- (\d+\.\d+)$", result.stdout, re.M)
+    assert episodes and int(episodes.group(1)) == 2, result.stdout[-2000:]
+    assert mean and -16.3 * 200 <= float(mean.group(1)) <= 0 and float(mean.group(2)) >= 0, result.stdout[-2000:]
 
 
 def test_enjoy_loads_without_a_replay_buffer(runs: Path):
