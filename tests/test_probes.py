@@ -415,3 +415,20 @@ def test_threads_table_gives_the_ratio_per_condition():
     assert lines[2] == "| alone | 100 s | 150 s | 1.50 |"
     assert lines[3] == "| beside a busy process | 120 s | 600 s | 5.00 |"
     assert threads.THREADS["1 thread"] == ["--num-threads", "1"]  # rl_zoo3's flag; -1 is torch's default
+
+
+def test_throughput_times_each_integer_algorithm_against_its_parent(tmp_path, monkeypatch):
+    """One round at a tiny budget: every model of the family's table is timed, each against its own parent."""
+    from benchmarks.probes import throughput
+
+    out = tmp_path / "throughput.json"
+    monkeypatch.setattr(sys, "argv", ["throughput", "--env", "Pendulum-v1", "--rounds", "1", "--steps", "20",
+                                      "--gradient-steps", "2", "--batch-size", "16", "--family", "sac", "crossq",
+                                      "--n-bins", "3", "--out", str(out)])  # fmt: skip
+    throughput.main()
+    rows = {row["model"]: row for row in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"continuous SAC", "integer SAC d3", "continuous CrossQ", "integer CrossQ d3"}
+    assert rows["integer CrossQ d3"]["parent"] == "continuous CrossQ" and rows["integer SAC d3"]["parent"] == "continuous SAC"
+    assert rows["continuous SAC"]["time_ratio_per_gradient_step"] == 1.0
+    assert rows["integer SAC d3"]["gradient_steps_per_s"] > 0 and rows["integer SAC d3"]["time_ratio_per_env_step"] > 0
+    assert "| integer CrossQ d3 | continuous CrossQ |" in out.with_suffix(".md").read_text()
