@@ -47,8 +47,8 @@ class DictNStepReplayBuffer(NStepReplayBuffer, DictReplayBuffer):
     :param kwargs: ``DictReplayBuffer``'s
     """
 
-    observations: KeyedRows  # type: ignore[assignment]
-    next_observations: KeyedRows  # type: ignore[assignment]
+    observations: KeyedRows
+    next_observations: KeyedRows
 
     def __init__(self, *args: Any, n_steps: int = 3, gamma: float = 0.99, **kwargs: Any):
         super().__init__(*args, n_steps=n_steps, gamma=gamma, **kwargs)  # NStepReplayBuffer's, on DictReplayBuffer

@@ -5,7 +5,7 @@ guards, and ``predict`` in the env's own action space."""
 import inspect
 import warnings
 from collections.abc import Sequence
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -13,6 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
@@ -87,7 +88,13 @@ def own_action_space(space: spaces.Space | None) -> spaces.Space | None:
     return space if isinstance(space, IntegerSpace | MixedSpace) else None
 
 
-class IntegerActionsMixin:
+if TYPE_CHECKING:  # for the type checker, the mixin is the off-policy algorithm it is combined with
+    _ParentAlgorithm = OffPolicyAlgorithm
+else:
+    _ParentAlgorithm = object
+
+
+class IntegerActionsMixin(_ParentAlgorithm):
     """
     The integer extras of an algorithm of the SAC family; combine it with the parent, first:
     ``class IntegerSAC(IntegerActionsMixin, SAC)``. Everything is the parent's except:
@@ -217,7 +224,8 @@ class IntegerActionsMixin:
             and (isinstance(space, MixedBox) or (isinstance(space, MixedSpace) and MixedLayout(space).n_continuous))
         ):
             policy = self.mixed_policy_aliases[policy]
-        super().__init__(policy, env, **kwargs)  # type: ignore[call-arg]
+        # the parent's own parameters are in kwargs; SB3's load gives env=None
+        super().__init__(policy, env, **kwargs)  # type: ignore[arg-type]
 
     @classmethod
     def wrap_eval_env(cls, env: GymEnv) -> VecEnv:
@@ -233,7 +241,7 @@ class IntegerActionsMixin:
         """
         if not isinstance(env, VecEnv):  # vectorized first, so that the integer wrapper is the VecEnv one
             if needs_mask_observation(env):
-                env = ActionMaskObservation(env)  # type: ignore[arg-type]
+                env = ActionMaskObservation(env)
             gym_env = env
             env = DummyVecEnv([lambda: gym_env])
         return cls._wrap_env(env, monitor_wrapper=False)
@@ -247,7 +255,7 @@ class IntegerActionsMixin:
                     "before vectorizing (e.g. make_vec_env(..., wrapper_class=ActionMaskObservation)), so that the "
                     "final observation of an episode carries its own mask"
                 )
-            env = ActionMaskObservation(env)  # type: ignore[arg-type]
+            env = ActionMaskObservation(env)
         space = env.action_space
         if isinstance(space, IntegerSpace):
             env = VecMultiDiscreteToBox(env) if isinstance(env, VecEnv) else MultiDiscreteToBox(env)
@@ -269,7 +277,7 @@ class IntegerActionsMixin:
         :raise ValueError: the new env's integers are not the model's (SB3's check of the spaces)
         """
         space = own_action_space(env.action_space)
-        super().set_env(env, force_reset)  # type: ignore[misc]  # SB3 refuses another grid (the IntegerBoxes differ)
+        super().set_env(env, force_reset)  # SB3 refuses another grid (the IntegerBoxes differ)
         if space is not None:
             self.env_action_space = space
 
@@ -281,7 +289,7 @@ class IntegerActionsMixin:
         :raise ValueError: the env's integers are not the model's (SB3's check of the spaces)
         """
         categorical = kwargs.pop("categorical", None)
-        model = super().load(path, env, *args, **kwargs)  # type: ignore[misc]  # SB3 refuses another grid (the IntegerBoxes differ)
+        model = super().load(path, env, *args, **kwargs)  # SB3 refuses another grid (the IntegerBoxes differ)
         if categorical is not None:  # SB3 would only set an attribute: the critic's input is the saved one
             actor = model.policy.actor
             wanted = resolve_categorical(categorical, len(model.policy.nvec), int(actor.n_continuous))
@@ -302,14 +310,14 @@ class IntegerActionsMixin:
         so, not PyTorch's list of tensor sizes.
         """
         try:
-            super().set_parameters(load_path_or_dict, exact_match, device)  # type: ignore[misc]
+            super().set_parameters(load_path_or_dict, exact_match, device)
         except RuntimeError as error:
             if "Error(s) in loading state_dict" not in str(error):
                 raise
             detail = str(error).strip().splitlines()
             raise ValueError(
                 f"these parameters do not fit this {type(self).__name__} (integer grid nvec="
-                f"{self.policy.nvec.tolist()}, categorical dimensions {list(self.policy.categorical)}, "  # type: ignore[attr-defined]
+                f"{self.policy.nvec.tolist()}, categorical dimensions {list(self.policy.categorical)}, "
                 f"{type(self.policy).__name__}): they come from a model of another algorithm, grid or network "
                 f"({detail[1].strip() if len(detail) > 1 else detail[0]})"
             ) from error
@@ -335,7 +343,7 @@ class IntegerActionsMixin:
             # and on every load (the saved class is SB3's NStepReplayBuffer): true only if the kwargs lack n_steps
             if n_steps > 1 and self.replay_buffer_kwargs.get("n_steps") == n_steps:
                 warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
-            super()._setup_model()  # type: ignore[misc]
+            super()._setup_model()
         if auto_target:  # the integer part's positive target, and SB3's -1 per continuous dimension of a mixed action
             n_continuous = int(self.policy.actor.n_continuous)
             max_entropy = float(self.policy.actor.action_dist.max_entropy)
@@ -406,7 +414,7 @@ class IntegerActionsMixin:
         for info in infos:
             if "terminal_observation" in info:
                 check_finite(info["terminal_observation"], f"final observation of the episode ending {step}")
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def learn(
         self: SelfIntegerAlgorithm,
@@ -419,7 +427,7 @@ class IntegerActionsMixin:
     ) -> SelfIntegerAlgorithm:
         """The parent's ``learn`` (``tb_log_name`` defaults to the class name), warning when it takes no gradient step."""
         warn_if_no_gradient_step(self, total_timesteps, reset_num_timesteps)
-        return super().learn(  # type: ignore[misc]
+        return super().learn(
             total_timesteps, callback, log_interval, tb_log_name or type(self).__name__, reset_num_timesteps, progress_bar
         )
 
@@ -455,7 +463,7 @@ class IntegerActionsMixin:
                     "action_masks()) or the masked observation of its env"
                 )
             check_mask(observation[MASK_KEY], self.policy.nvec, "in the observation given to predict")
-        actions, state = super().predict(observation, state, episode_start, deterministic)  # type: ignore[misc]
+        actions, state = super().predict(observation, state, episode_start, deterministic)
         if isinstance(self.env_action_space, MixedSpace):
             layout = MixedLayout(self.env_action_space)
             if actions.ndim == 1:

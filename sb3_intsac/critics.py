@@ -23,7 +23,7 @@ SB3's ``ContinuousCritic``, sb3-contrib's TQC and CrossQ critics) into one that 
 """
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
@@ -108,16 +108,22 @@ class ActionEncoder:
         return th.cat(parts, dim=1)
 
 
-class CategoricalCriticMixin:
+if TYPE_CHECKING:  # for the type checker, the mixin is the critic it is combined with (SB3's, or TQC's alike)
+    from stable_baselines3.common.policies import ContinuousCritic as _ParentCritic
+else:
+    _ParentCritic = object
+
+
+class CategoricalCriticMixin(_ParentCritic):
     """A critic that encodes its action input with :attr:`action_encoder` before its parent's layers see it."""
 
     action_encoder: ActionEncoder
 
     def forward(self, obs: Any, actions: th.Tensor) -> Any:
-        return super().forward(obs, self.action_encoder(actions))  # type: ignore[misc]
+        return super().forward(obs, self.action_encoder(actions))
 
     def q1_forward(self, obs: Any, actions: th.Tensor) -> th.Tensor:
-        return super().q1_forward(obs, self.action_encoder(actions))  # type: ignore[misc]
+        return super().q1_forward(obs, self.action_encoder(actions))
 
 
 _CATEGORICAL_CLASSES: dict[type[nn.Module], type[nn.Module]] = {}  # one subclass per critic class

@@ -14,7 +14,7 @@ concatenates key by key, through PyTorch's ``__torch_function__`` protocol.
 
 from collections.abc import Callable, Sequence
 from functools import partial
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch as th
 from sb3_contrib import CrossQ
@@ -31,8 +31,13 @@ from sb3_intsac.common import IntegerActionsMixin
 from sb3_intsac.mixed import MixedActor, MixedPolicyMixin
 from sb3_intsac.policies import IntegerActor, IntegerPolicyMixin
 
+if TYPE_CHECKING:  # for the type checker, the mixin is the integer actor it is combined with
+    _ParentActor = IntegerActor
+else:
+    _ParentActor = object
 
-class BatchRenormTrunk:
+
+class BatchRenormTrunk(_ParentActor):
     """
     CrossQ's actor trunk for an integer actor: BatchRenorm before every linear layer and after the last
     activation (sb3-contrib's CrossQ ``Actor`` builds its Gaussian actor's trunk the same way).
@@ -77,7 +82,7 @@ class BatchRenormTrunk:
         return layers + [renorm(net_arch[-1])] if net_arch else layers
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data = super()._get_constructor_parameters()
         data.update(self.batch_norm_params)
         return data
 
@@ -87,7 +92,7 @@ class BatchRenormTrunk:
 
         :param mode: whether the layers update their running statistics
         """
-        for module in self.modules():  # type: ignore[attr-defined]
+        for module in self.modules():
             if isinstance(module, BatchRenorm1d):
                 module.train(mode)
 

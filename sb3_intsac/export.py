@@ -176,7 +176,7 @@ def load_model(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
     actor = getattr(model.policy, "actor", None)
     if not isinstance(getattr(actor, "action_dist", None), IntegerDistribution):
         raise TypeError(f"{path} is not an integer model (its actor is {type(actor).__name__})")
-    return model  # type: ignore[return-value]
+    return model
 
 
 def _env_action_space(model: BaseAlgorithm) -> spaces.Space:
@@ -260,7 +260,7 @@ class DeterministicPolicy(nn.Module):
         dist: IntegerDistribution = self.actor.action_dist
         if self.masked:
             assert action_mask is not None, "a masked model's graph takes the mask"
-            inputs = {OBSERVATION_KEY: obs, MASK_KEY: action_mask.float()}  # type: ignore[union-attr]
+            inputs = {OBSERVATION_KEY: obs, MASK_KEY: action_mask.float()}
             features = preprocess_obs(inputs, self.full_space, normalize_images=self.normalize_images)
         else:
             features = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)

@@ -17,7 +17,7 @@ env's ``[low, high]`` for a continuous one. ``target_entropy="auto"`` is the int
 """
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
@@ -116,7 +116,13 @@ class MixedActor(IntegerActor):
         return actions, log_prob_int + log_prob_cont
 
 
-class MixedPolicyMixin:
+if TYPE_CHECKING:  # for the type checker, the mixin is the integer policy it is combined with
+    _ParentPolicy = IntegerSACPolicy
+else:
+    _ParentPolicy = object
+
+
+class MixedPolicyMixin(_ParentPolicy):
     """
     What makes an integer policy (:class:`~sb3_intsac.policies.IntegerPolicyMixin`) mixed: the grid and the number
     of continuous dimensions come from the :class:`MixedBox`, and the actor is a :class:`MixedActor`.
@@ -137,7 +143,7 @@ class MixedPolicyMixin:
                 f"sb3_intsac.MixedToBox), got {action_space}"
             )
         self.n_continuous = action_space.n_continuous
-        super().__init__(observation_space, action_space, lr_schedule, **kwargs)  # type: ignore[call-arg]
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     @staticmethod
     def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
@@ -147,10 +153,10 @@ class MixedPolicyMixin:
         return action_space.nvec
 
     def integer_actor_kwargs(self) -> dict[str, Any]:
-        return {**super().integer_actor_kwargs(), "n_continuous": self.n_continuous}  # type: ignore[misc]
+        return {**super().integer_actor_kwargs(), "n_continuous": self.n_continuous}
 
 
-class MixedSACPolicy(MixedPolicyMixin, IntegerSACPolicy):  # type: ignore[misc]  # as IntegerSACPolicy
+class MixedSACPolicy(MixedPolicyMixin, IntegerSACPolicy):
     """
     SAC policy for a :class:`MixedBox` (what :class:`~sb3_intsac.wrappers.MixedToBox` exposes): a
     :class:`MixedActor` and SB3's ``ContinuousCritic``, whose action input is the flat ``K_int + K_cont`` vector.

@@ -1,7 +1,7 @@
 """Policies for integer-action SAC: SB3's ``SACPolicy`` with an integer actor, nothing else changed."""
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
@@ -173,7 +173,13 @@ class IntegerActor(BasePolicy):
         return self(observation, deterministic)
 
 
-class IntegerPolicyMixin:
+if TYPE_CHECKING:  # for the type checker, the mixin is the actor-critic policy it is combined with
+    _ParentPolicy = SACPolicy
+else:
+    _ParentPolicy = object
+
+
+class IntegerPolicyMixin(_ParentPolicy):
     """
     What makes an actor-critic policy of the SAC family integer: the grid, an integer actor, the refusal of gSDE.
 
@@ -241,7 +247,7 @@ class IntegerPolicyMixin:
         default = getattr(action_space, "categorical", ())
         self.categorical = resolve_categorical(categorical, len(self.nvec), n_continuous, default)
         self.action_encoder = ActionEncoder(self.nvec, self.categorical, n_continuous) if self.categorical else None
-        super().__init__(observation_space, action_space, lr_schedule, use_sde=False, **kwargs)  # type: ignore[call-arg]
+        super().__init__(observation_space, action_space, lr_schedule, use_sde=False, **kwargs)
 
     @staticmethod
     def _resolve_nvec(action_space: spaces.Space, n_bins: int | None, nvec: Sequence[int] | None) -> np.ndarray:
@@ -249,7 +255,7 @@ class IntegerPolicyMixin:
         return resolve_nvec(action_space, n_bins, nvec)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data = super()._get_constructor_parameters()
         for key in _GAUSSIAN_ACTOR_KEYS[1:]:
             data.pop(key, None)
         data.update(
@@ -262,14 +268,16 @@ class IntegerPolicyMixin:
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         check_finite(observation, "observation")  # not "training has diverged": the input is at fault
-        return super()._predict(observation, deterministic)  # type: ignore[misc]
+        return super()._predict(observation, deterministic)
 
     def integer_actor_kwargs(self) -> dict[str, Any]:
         """What :attr:`actor_class` takes beyond the parent's actor arguments (the hook, with :attr:`actor_class`)."""
         return dict(nvec=self.nvec, gumbel_temperature=self.gumbel_temperature, gumbel_rao_samples=self.gumbel_rao_samples)
 
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> IntegerActor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)  # type: ignore[attr-defined]
+    def make_actor(  # type: ignore[override]  # the integer actor, where SB3's policies build their Gaussian one
+        self, features_extractor: BaseFeaturesExtractor | None = None
+    ) -> IntegerActor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         for key in _GAUSSIAN_ACTOR_KEYS:
             actor_kwargs.pop(key, None)
         return self.actor_class(**actor_kwargs, **self.integer_actor_kwargs()).to(self.device)
@@ -277,17 +285,17 @@ class IntegerPolicyMixin:
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> Any:
         """The parent's critic; with categorical dimensions, sized for and fed their one-hots (:mod:`sb3_intsac.critics`)."""
         if self.action_encoder is None:  # the paper's ordinal input: the parent's critic, untouched
-            return super().make_critic(features_extractor)  # type: ignore[misc]
-        critic_kwargs = self.critic_kwargs  # type: ignore[has-type]
+            return super().make_critic(features_extractor)
+        critic_kwargs = self.critic_kwargs
         self.critic_kwargs = {**critic_kwargs, "action_space": self.action_encoder.critic_space()}
         try:
-            critic = super().make_critic(features_extractor)  # type: ignore[misc]
+            critic = super().make_critic(features_extractor)
         finally:
             self.critic_kwargs = critic_kwargs
         return categorical_critic(critic, self.action_encoder)
 
 
-class IntegerSACPolicy(IntegerPolicyMixin, SACPolicy):  # type: ignore[misc]  # make_actor returns the integer actor
+class IntegerSACPolicy(IntegerPolicyMixin, SACPolicy):
     """
     SAC policy with an :class:`IntegerActor`; the critics are SB3's ``ContinuousCritic``, unchanged.
 
@@ -316,11 +324,11 @@ class IntegerCnnPolicy(IntegerSACPolicy):
     """:class:`IntegerSACPolicy` with SB3's ``NatureCNN`` features extractor, for image observations."""
 
     def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)  # type: ignore[misc]
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
 
 
 class IntegerMultiInputPolicy(IntegerSACPolicy):
     """:class:`IntegerSACPolicy` with SB3's ``CombinedExtractor``, for ``Dict`` observations."""
 
     def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)  # type: ignore[misc]
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)

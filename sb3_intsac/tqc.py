@@ -55,7 +55,7 @@ class MixedTQCPolicy(MixedPolicyMixin, IntegerTQCPolicy):  # type: ignore[misc] 
     """TQC policy for a :class:`~sb3_intsac.spaces.MixedBox`: a :class:`~sb3_intsac.mixed.MixedActor` and TQC's
     quantile critics, whose action input is the flat ``K_int + K_cont`` vector."""
 
-    actor: MixedActor  # type: ignore[assignment]
+    actor: MixedActor
 
 
 class IntegerTQC(IntegerActionsMixin, TQC):

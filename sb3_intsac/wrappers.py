@@ -127,7 +127,7 @@ class VecMultiDiscreteToBox(VecEnvWrapper):
     def step_wait(self) -> VecEnvStepReturn:
         return self.venv.step_wait()
 
-    def reset(self):  # type: ignore[no-untyped-def]
+    def reset(self):
         return self.venv.reset()
 
 
@@ -187,7 +187,7 @@ class FiniteHorizon(TimeAwareObservation):
         gym.utils.RecordConstructorArgs.__init__(self)  # first: FiniteHorizon(env) rebuilds it, not the parent's args
         super().__init__(env, flatten=True, normalize_time=True)
 
-    def step(self, action):  # type: ignore[no-untyped-def]
+    def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
         if truncated and self.timesteps >= self.max_timesteps:
             terminated, truncated = True, False
@@ -239,7 +239,7 @@ class VecMixedToBox(VecEnvWrapper):
         if isinstance(actions, (list, tuple)) and actions and isinstance(actions[0], (tuple, dict)):
             if len(actions) != self.num_envs or not all(self.venv.action_space.contains(a) for a in actions):
                 raise ValueError(f"{actions} are not {self.num_envs} actions of the env's space {self.venv.action_space}")
-            self.venv.step_async(list(actions))  # type: ignore[arg-type]
+            self.venv.step_async(list(actions))
             return
         actions = np.asarray(actions).reshape(self.num_envs, -1)
         self.venv.step_async([self.layout.to_space(action) for action in actions])  # type: ignore[arg-type]
@@ -247,5 +247,5 @@ class VecMixedToBox(VecEnvWrapper):
     def step_wait(self) -> VecEnvStepReturn:
         return self.venv.step_wait()
 
-    def reset(self):  # type: ignore[no-untyped-def]
+    def reset(self):
         return self.venv.reset()

@@ -101,3 +101,14 @@ def test_runner_and_probes_import_only_the_runner_and_the_library(layer):
 def test_the_benchmark_folder_holds_only_the_tools_the_runner_and_the_probes():
     top = {module_name(path) for path in (REPO / "benchmarks").glob("*.py")} - {"benchmarks"}
     assert top == CLI, "a new module at the top of benchmarks/: a command-line tool (add it here), or runner/probes"
+
+
+def test_the_launcher_package_imports_in_one_direction():
+    """sb3_intsac/zoo/: registry, then entries (the YAML checks), then manager, then cli; each imports only those
+    before it (its package docstring says so)."""
+    order = ["registry", "entries", "manager", "cli"]
+    found = {name.rsplit(".", 1)[1]: imports_ for name, imports_ in modules("sb3_intsac/zoo").items() if name.count(".") == 2}
+    assert sorted(found) == sorted(order)
+    for position, name in enumerate(order):
+        inside = {i.split(".")[2] for i in found[name] if i.startswith("sb3_intsac.zoo.")}
+        assert inside <= set(order[:position]), (name, inside)

@@ -20,11 +20,12 @@ import optuna
 import pytest
 import yaml
 from gymnasium import spaces
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 from stable_baselines3 import PPO, SAC
 
 from sb3_intsac import IntegerCrossQ, IntegerSAC, IntegerTQC, samplers, zoo
 from sb3_intsac.common import DEFAULT_INITIAL_ENT_COEF
-from sb3_intsac.family import ALGORITHMS
+from sb3_intsac.family import ALGORITHMS, HYPERPARAMS_DIR
 
 REPO = Path(__file__).resolve().parent.parent
 ALGO_CLASSES = {"intsac": IntegerSAC, "sac": SAC, "ppo": PPO, "inttqc": IntegerTQC, "intcrossq": IntegerCrossQ}
@@ -206,7 +207,7 @@ def test_continue_training_goes_on_where_the_saved_model_stopped(tmp_path: Path)
 def test_env_without_entry_uses_default(tmp_path: Path):
     # MountainCar-v0 has no entry in intsac.yml (CartPole-v1 has one, for the classic benchmark), and a Discrete
     # action space (no n_bins)
-    assert "MountainCar-v0" not in yaml.safe_load((Path(zoo.__file__).parent / "hyperparams" / "intsac.yml").read_text())
+    assert "MountainCar-v0" not in yaml.safe_load((HYPERPARAMS_DIR / "intsac.yml").read_text())
     log_folder = tmp_path / "logs"
     result = train("intsac", "MountainCar-v0", log_folder, "--n-bins", "9", n_timesteps=150)
     assert_ok(result)
@@ -344,7 +345,7 @@ def test_search_chooses_the_observation_normalization(tmp_path: Path, algo, norm
         verbose=0,
     )
     assert manager.setup_experiment() is None  # rl_zoo3 builds no model when optimizing
-    rl_zoo3_sampler = zoo.HYPERPARAMS_SAMPLER[algo]
+    rl_zoo3_sampler = HYPERPARAMS_SAMPLER[algo]
     trial = optuna.trial.FixedTrial({**_rl_zoo3_trial_values(rl_zoo3_sampler), "normalize": normalize})
     sampled = manager._sampler()(trial, 1, 1, {"using_her_replay_buffer": False, "her_kwargs": {}})
     env, eval_env = manager.create_envs(1, no_log=True), manager.create_envs(1, eval_env=True)
@@ -536,7 +537,7 @@ def test_malformed_yaml_names_file_and_key(tmp_path: Path, content: str, expecte
 
 @pytest.mark.parametrize("algo", zoo.OWN_ALGOS)
 def test_shipped_hyperparams(algo: str):
-    path = zoo.HYPERPARAMS_DIR / f"{algo}.yml"
+    path = HYPERPARAMS_DIR / f"{algo}.yml"
     # The top-level hyperparams/ is the same file (a link), not a copy that can drift
     assert (REPO / "hyperparams" / f"{algo}.yml").resolve() == path.resolve()
     zoo.register_algorithm()
@@ -616,7 +617,7 @@ def test_tuned_powergym_entry_reaches_the_model(tmp_path: Path, powergym_data_en
 
     log_folder = tmp_path / "logs"
     assert_ok(train(algo, "PowerGym-13Bus-v0", log_folder, n_timesteps=48, params=[]))
-    entry = yaml.safe_load((zoo.HYPERPARAMS_DIR / f"{algo}.yml").read_text())["PowerGym-13Bus-v0"]
+    entry = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())["PowerGym-13Bus-v0"]
     model = (IntegerSAC if algo == "intsac" else PPO).load(
         run_dir(log_folder, algo, "PowerGym-13Bus-v0") / "PowerGym-13Bus-v0.zip", device="cpu"
     )

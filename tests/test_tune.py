@@ -5,6 +5,7 @@ import argparse
 
 import pytest
 import yaml
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 
 from sb3_intsac import samplers, zoo
 
@@ -126,7 +127,7 @@ def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_e
     for key, value in dict(policy="MlpPolicy", command=" ".join(command)).items():
         study.set_user_attr(key, value)  # as rl_zoo3 records them
     trial = study.ask()
-    zoo.HYPERPARAMS_SAMPLER["ppo"](trial, 1, 1, {})
+    HYPERPARAMS_SAMPLER["ppo"](trial, 1, 1, {})
     study.tell(trial, -7.0)
     entry = tune.tuned_entry(path, "ppo-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "ppo", args.params)
     assert entry["env_wrapper"] == "sb3_intsac.wrappers.FiniteHorizon" and entry["policy"] == "MlpPolicy"

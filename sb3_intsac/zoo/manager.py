@@ -1,31 +1,12 @@
 """
-The RL Zoo glue behind ``python -m sb3_intsac.train`` and ``python -m sb3_intsac.enjoy``.
-
-rl_zoo3 does the work (argument parsing, env creation, callbacks, saving, Optuna); this module only
-
-* registers ``intsac``, ``inttqc`` and ``intcrossq`` (:class:`~sb3_intsac.IntegerSAC`,
-  :class:`~sb3_intsac.IntegerTQC`, :class:`~sb3_intsac.IntegerCrossQ`) next to rl_zoo3's algorithms, with
-  Optuna samplers and a converter,
-* imports the env registrations (PyBullet, PowerGym) when they are installed,
-* points the integer algorithms, ``sac`` and ``ppo`` at the YAML files shipped in ``sb3_intsac/hyperparams``,
-* adds ``--n-bins`` (the grid of a Box action space, for the integer algorithms and the discretized ``ppo``
-  baseline),
-* checks ``--env`` and the YAML entry up front, so that a mistake names the env, the file and the key.
+rl_zoo3's ``ExperimentManager`` with the project's defaults (:class:`IntegerExperimentManager`): the shipped YAML
+files, the checked entry, ``--n-bins`` and ``--categorical``, masks, continued runs and the Optuna additions.
 """
 
 import argparse
-import contextlib
-import difflib
 import functools
-import importlib
-import inspect
-import io
-import os
 import signal
-import sys
-import types
-import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any, cast
 
 import gymnasium as gym
@@ -33,207 +14,27 @@ import numpy as np
 import optuna
 import yaml
 from gymnasium import spaces
-from rl_zoo3 import exp_manager as zoo_exp_manager
 from rl_zoo3.exp_manager import ExperimentManager
-from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-from rl_zoo3.utils import ALGOS, get_wrapper_class
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+from rl_zoo3.utils import get_wrapper_class
 from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_intsac.buffers import end_stored_episodes
 from sb3_intsac.common import IntegerActionsMixin, warn_if_no_gradient_step
-from sb3_intsac.family import ALGORITHMS, HYPERPARAMS_DIR, INTEGER_ALGORITHMS
+from sb3_intsac.family import HYPERPARAMS_DIR, INTEGER_ALGORITHMS
 from sb3_intsac.masks import is_masked_space, needs_mask_observation, unmasked_keys
-from sb3_intsac.samplers import NORMALIZE_CHOICES, convert_intsac_params
+from sb3_intsac.samplers import NORMALIZE_CHOICES
 from sb3_intsac.stopping import StopTrainingOnRequest, stop_on_signals
-
-# Algorithms whose default YAML is shipped with this package (the others keep rl_zoo3's)
-OWN_ALGOS = (*INTEGER_ALGORITHMS, "sac", "ppo")
-# Algorithms for which ``--n-bins`` discretizes a Box action space
-DISCRETIZING_ALGOS = (*INTEGER_ALGORITHMS, "ppo")
-DEFAULT_N_BINS = 17
-DISCRETIZE_WRAPPER = "sb3_intsac.wrappers.Discretize"
-MASK_WRAPPER = "sb3_intsac.masks.ActionMaskObservation"
-
-# Keys that rl_zoo3's ExperimentManager consumes itself, plus ours (``n_bins``)
-ZOO_KEYS = {
-    "n_timesteps",
-    "n_envs",
-    "normalize",
-    "env_wrapper",
-    "vec_env_wrapper",
-    "frame_stack",
-    "callback",
-    "env_kwargs",
-    "monitor_kwargs",
-    "noise_type",
-    "noise_std",
-    "n_bins",
-}
-# Constructor arguments that the launcher passes itself, from the command line
-COMMAND_LINE_KEYS = {
-    "env": "--env",
-    "seed": "--seed",
-    "verbose": "--verbose",
-    "device": "--device",
-    "tensorboard_log": "--tensorboard-log",
-}
-SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
-
-
-def schedules(hyperparams: dict[str, Any]) -> dict[str, str]:
-    """The entry's schedules (``learning_rate: lin_7.3e-4`` ...): rl_zoo3 runs each over the run's whole budget."""
-    return {key: value for key, value in hyperparams.items() if key in SCHEDULE_KEYS and isinstance(value, str)}
-
-
-# Numeric hyperparameters of SB3's algorithms: (kind, lowest, highest, lowest included); kind "int" or "float"
-NUMBER_KEYS: dict[str, tuple[str, float, float, bool]] = {
-    "batch_size": ("int", 1, float("inf"), True),
-    "buffer_size": ("int", 1, float("inf"), True),
-    "learning_starts": ("int", 0, float("inf"), True),
-    "n_steps": ("int", 1, float("inf"), True),
-    "n_epochs": ("int", 1, float("inf"), True),
-    "n_envs": ("int", 1, float("inf"), True),
-    "gamma": ("float", 0, 1, False),
-    "gae_lambda": ("float", 0, 1, True),
-    "tau": ("float", 0, 1, False),
-    "target_entropy_fraction": ("float", 0, 1, False),
-    "max_grad_norm": ("float", 0, float("inf"), False),
-    "vf_coef": ("float", 0, float("inf"), True),
-}
-
-
-class HyperparameterError(ValueError):
-    """A YAML file (or a ``-params`` override) that the launcher cannot use."""
-
-
-def import_env_packages() -> None:
-    """
-    Register the project's environments in gymnasium's registry.
-
-    PyBullet envs come from ``pybullet_envs_gymnasium`` (extra ``bullet``), the PowerGym envs from
-    ``sb3_intsac.envs.powergym`` (extra ``powergym``); either is skipped when it is not installed.
-    """
-    for module in ("pybullet_envs_gymnasium", "sb3_intsac.envs.powergym"):
-        try:
-            importlib.import_module(module)
-        except ImportError:
-            pass
-
-
-def register_algorithm() -> None:
-    """Add the integer algorithms to rl_zoo3's algorithms, samplers and converters (idempotent)."""
-    for name, spec in ALGORITHMS.items():
-        ALGOS[name] = spec.algorithm  # type: ignore[assignment]  # an IntegerActionsMixin with its parent
-        HYPERPARAMS_SAMPLER[name] = spec.sampler
-        HYPERPARAMS_CONVERTER[name] = convert_intsac_params
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# Checking a YAML entry
-
-
-def _constructor_parameters(algo_class: type) -> set[str]:
-    """Names accepted by ``algo_class``'s constructor, as ``inspect.signature`` gives them (an integer algorithm's
-    signature lists its parent's parameters too, :meth:`~sb3_intsac.common.IntegerActionsMixin.__init_subclass__`)."""
-    parameters = inspect.signature(algo_class).parameters.values()
-    return {p.name for p in parameters if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
-
-
-def evaluate_policy_kwargs(value: Any) -> dict[str, Any]:
-    """
-    Evaluate ``policy_kwargs`` the way rl_zoo3 does (a string is Python, with ``nn`` and ``th`` in scope).
-
-    :param value: the YAML value, a dict or a string such as ``"dict(net_arch=[64, 64])"``
-    :return: the keyword arguments as a dict
-    """
-    if isinstance(value, str):
-        value = eval(value, dict(vars(zoo_exp_manager)))
-    if not isinstance(value, dict):
-        raise TypeError(f"expected a dict, got {type(value).__name__}")
-    return value
-
-
-def _wrapper_names(value: Any) -> list[Any]:
-    """The class names listed in an ``env_wrapper`` / ``callback`` value (a name, a {name: kwargs}, or a list)."""
-    entries = value if isinstance(value, list) else [value]
-    return [next(iter(entry)) if isinstance(entry, dict) and len(entry) == 1 else entry for entry in entries]
-
-
-def check_entry(hyperparams: dict[str, Any], algo: str) -> None:
-    """
-    Check one YAML entry before rl_zoo3 uses it.
-
-    :param hyperparams: the entry (after ``-params`` overrides)
-    :param algo: the algorithm name (a key of ``ALGOS``)
-    :raise HyperparameterError: naming the key that is unknown, missing or has a value that cannot be used
-    """
-    accepted = ZOO_KEYS | _constructor_parameters(ALGOS[algo])
-    for key, value in hyperparams.items():
-        if key in COMMAND_LINE_KEYS:
-            raise HyperparameterError(f"key '{key}': set it on the command line ({COMMAND_LINE_KEYS[key]})")
-        if key not in accepted:
-            close = difflib.get_close_matches(key, sorted(accepted), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise HyperparameterError(f"key '{key}': not a hyperparameter of {ALGOS[algo].__name__}{hint}")
-        try:
-            _check_value(key, value)
-        except Exception as error:
-            raise HyperparameterError(f"key '{key}': invalid value {value!r}: {error}") from error
-    if "policy" not in hyperparams:
-        raise HyperparameterError("key 'policy': missing (e.g. policy: 'MlpPolicy')")
-    if "n_timesteps" not in hyperparams:
-        raise HyperparameterError("key 'n_timesteps': missing (-n overrides it, but rl_zoo3 needs it)")
-
-
-def _check_value(key: str, value: Any) -> None:
-    if key == "policy_kwargs":
-        evaluate_policy_kwargs(value)
-    elif key in SCHEDULE_KEYS and isinstance(value, str):
-        schedule, _, initial_value = value.partition("_")
-        if schedule != "lin":
-            raise ValueError("expected a number or a linear schedule lin_<initial value>")
-        float(initial_value)
-    elif key == "n_timesteps":
-        int(value)
-    elif key in NUMBER_KEYS:
-        _check_number(value, *NUMBER_KEYS[key])
-    elif key == "n_bins":
-        if not isinstance(value, int) or value < 2:
-            raise ValueError("expected an integer >= 2")
-    elif key == "categorical":
-        if not (
-            value is None
-            or isinstance(value, bool)
-            or (isinstance(value, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in value))
-        ):
-            raise ValueError("expected true (every integer dimension), false (none) or a list of dimension indices")
-    elif key in ("env_wrapper", "vec_env_wrapper", "callback") and value is not None:
-        for name in _wrapper_names(value):
-            if isinstance(name, str):
-                module, _, attribute = name.rpartition(".")
-                getattr(importlib.import_module(module), attribute)
-
-
-def _check_number(value: Any, kind: str, low: float, high: float, low_included: bool) -> None:
-    """A number of the right kind in ``[low, high]`` (``(low, high]`` unless ``low_included``)."""
-    integral = isinstance(value, int) or (isinstance(value, float) and value.is_integer() and kind == "int")
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind == "int" and not integral):
-        raise ValueError(f"expected {'an integer' if kind == 'int' else 'a number'}")
-    if not (low <= value <= high) or (value == low and not low_included):
-        bracket = "[" if low_included else "("
-        raise ValueError(f"expected a value in {bracket}{low:g}, {high:g}]")
-
-
-def select_entry(hyperparams_dict: dict[str, Any], env_id: str, is_atari: bool) -> tuple[str, dict[str, Any]]:
-    """The entry rl_zoo3 will pick: the env id, else ``atari`` for Atari games, else ``default``."""
-    for name in (env_id, "atari" if is_atari else None, "default"):
-        if name is not None and name in hyperparams_dict:
-            return name, hyperparams_dict[name]
-    raise HyperparameterError(f"no entry '{env_id}' and no 'default' entry")
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# The experiment manager
+from sb3_intsac.zoo.entries import (
+    HyperparameterError,
+    check_discount_range,
+    check_entry,
+    evaluate_policy_kwargs,
+    select_entry,
+    wrapper_names,
+)
+from sb3_intsac.zoo.registry import DEFAULT_N_BINS, DISCRETIZE_WRAPPER, MASK_WRAPPER, OWN_ALGOS, patched
 
 
 class IntegerExperimentManager(ExperimentManager):
@@ -306,7 +107,7 @@ class IntegerExperimentManager(ExperimentManager):
         """
         env_wrapper = hyperparams.get("env_wrapper")
         wrappers = [] if env_wrapper is None else list(env_wrapper) if isinstance(env_wrapper, list) else [env_wrapper]
-        if any(_wrapper_names(wrapper) == [MASK_WRAPPER] for wrapper in wrappers):
+        if any(wrapper_names(wrapper) == [MASK_WRAPPER] for wrapper in wrappers):
             return  # a reused config.yml lists it already
         env = self._probe_env(hyperparams)
         try:
@@ -497,7 +298,7 @@ class IntegerExperimentManager(ExperimentManager):
         # rl_zoo3 calls model.learn(self.n_timesteps, ...): for this call only, the remaining steps, not reset
         model.learn = functools.partial(type(model).learn, model, reset_num_timesteps=False)
         try:
-            with _patched(self, {"n_timesteps": self.n_timesteps - done}), _patched(model, warm_up):
+            with patched(self, {"n_timesteps": self.n_timesteps - done}), patched(model, warm_up):
                 return super().learn(model)
         finally:
             del model.learn  # the class's method again (and nothing extra in what rl_zoo3 saves next)
@@ -516,7 +317,7 @@ class IntegerExperimentManager(ExperimentManager):
           sampler's ``one_minus_gamma`` draws from ``[1 - HIGH, 1 - LOW]``, log-uniform as before
           (:class:`DiscountRangeTrial`). A task's horizon decides it: PowerGym's days are 24 steps long.
         """
-        with _patched(HYPERPARAMS_SAMPLER, {self.algo: self._sampler()}, item=True):
+        with patched(HYPERPARAMS_SAMPLER, {self.algo: self._sampler()}, item=True):
             return super().hyperparameters_optimization()
 
     def _sampler(self) -> Callable[..., dict[str, Any]]:
@@ -582,14 +383,6 @@ class DiscountRangeTrial:
         return getattr(self._trial, name)
 
 
-def check_discount_range(low: float, high: float) -> None:
-    """
-    :raise HyperparameterError: unless ``0 < low < high < 1``
-    """
-    if not 0 < low < high < 1:
-        raise HyperparameterError(f"--discount-range {low:g} {high:g}: expected 0 < LOW < HIGH < 1")
-
-
 def trained_n_bins(path: str, algo: str) -> int | None:
     """
     The grid of a saved model on a Box env: an integer algorithm's ``policy_kwargs["n_bins"]``, or the (uniform)
@@ -598,8 +391,6 @@ def trained_n_bins(path: str, algo: str) -> int | None:
     :param path: a model ``.zip``
     :param algo: an integer algorithm's name or ``ppo``
     """
-    from stable_baselines3.common.save_util import load_from_zip_file
-
     data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
     if algo in INTEGER_ALGORITHMS:
         return (data or {}).get("policy_kwargs", {}).get("n_bins")
@@ -611,196 +402,4 @@ def trained_n_bins(path: str, algo: str) -> int | None:
 def _without_discretize(env_wrapper: Any) -> list[Any]:
     """``env_wrapper`` as a list, without ``Discretize``."""
     wrappers = [] if env_wrapper is None else list(env_wrapper) if isinstance(env_wrapper, list) else [env_wrapper]
-    return [wrapper for wrapper in wrappers if _wrapper_names(wrapper) != [DISCRETIZE_WRAPPER]]
-
-
-# ---------------------------------------------------------------------------------------------------------------
-# The command line
-
-
-def _check_env(parser: argparse.ArgumentParser, env_id: str, gym_packages: list[str]) -> None:
-    for module in gym_packages:
-        importlib.import_module(module)
-    registered = sorted(gym.envs.registry.keys())
-    if env_id not in registered:
-        close = difflib.get_close_matches(env_id, registered, n=3)
-        hint = f" (did you mean {', '.join(close)}?)" if close else ""
-        parser.error(f"argument --env: unknown environment '{env_id}'{hint}\nRegistered environments: {', '.join(registered)}")
-
-
-def _check_run_exists(parser: argparse.ArgumentParser, parsed: argparse.Namespace) -> None:
-    """``enjoy`` needs a trained run: look it up as rl_zoo3's ``enjoy`` will, and say so plainly if there is none."""
-    from rl_zoo3.utils import get_model_path
-
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):  # "Loading latest experiment, id=..." comes again later
-            _, model_path, _ = get_model_path(
-                parsed.exp_id,
-                parsed.folder,
-                parsed.algo,
-                parsed.env,
-                parsed.load_best,
-                parsed.load_checkpoint,
-                parsed.load_last_checkpoint,
-            )
-    except (AssertionError, ValueError) as error:
-        if "rl-trained-agents" not in parsed.folder:  # rl_zoo3 downloads those from the hub
-            parser.error(f"{error} (train one with python -m sb3_intsac.train, or give -f / --exp-id)")
-        return
-    _check_model_file(parser, str(model_path), "the model")
-
-
-def _check_model_file(parser: argparse.ArgumentParser, path: str, what: str) -> None:
-    """A model file must exist and be a zip archive (what SB3 saves): else one error line, exit 2."""
-    if not os.path.isfile(path):
-        parser.error(f"{what} {path} does not exist")
-    if not path.endswith(".zip") or not zipfile.is_zipfile(path):
-        parser.error(
-            f"{what} {path} is not a model SB3 can load: not a zip archive (a truncated or corrupt file, or not a model)"
-        )
-
-
-def _parse_categorical(parser: argparse.ArgumentParser, values: list[str]) -> bool | list[int]:
-    """``--categorical all`` / ``none`` / ``K ...`` as the constructor's ``categorical``."""
-    if len(values) == 1 and values[0] in ("all", "none"):
-        return values[0] == "all"
-    try:
-        return [int(value) for value in values]
-    except ValueError:
-        parser.error(f"argument --categorical: expected all, none or dimension indices, got {' '.join(values)}")
-
-
-def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
-    """
-    An ``ArgumentParser`` for rl_zoo3's ``train()`` / ``enjoy()`` that knows the launcher's extras.
-
-    :param command: ``"train"`` (adds ``--n-bins``) or ``"enjoy"`` (looks for runs in ``logs`` by default)
-    :return: the parser class
-    """
-
-    class LauncherArgumentParser(argparse.ArgumentParser):
-        def parse_args(self, args=None, namespace=None):  # type: ignore[override]
-            if command == "train":
-                # One torch thread unless asked otherwise: as fast alone as PyTorch's one per core for SAC's small
-                # matrices, and several times faster beside any other process (docs/training.md, Threads)
-                self.set_defaults(num_threads=1)
-                self.add_argument(
-                    "--n-bins",
-                    type=int,
-                    default=None,
-                    help="Grid points per dimension of a Box action space for intsac, inttqc, intcrossq and ppo "
-                    f"(default: the entry's n_bins, else {DEFAULT_N_BINS})",
-                )
-                self.add_argument(
-                    "--categorical",
-                    nargs="+",
-                    metavar="all|none|K",
-                    default=None,
-                    help="For intsac, inttqc and intcrossq: the integer dimensions whose one-hot the critic sees "
-                    "(unordered choices): all, none, or their indices (default: the entry's categorical, else the "
-                    "action space's: categorical for Discrete, ordinal otherwise)",
-                )
-                self.add_argument(
-                    "--discount-range",
-                    type=float,
-                    nargs=2,
-                    metavar=("LOW", "HIGH"),
-                    default=None,
-                    help="With -optimize: search the discount gamma over [LOW, HIGH] (log-uniform in 1 - gamma) "
-                    "instead of the sampler's 0.97..0.9999, for every algorithm",
-                )
-            else:
-                self.set_defaults(folder="logs")
-            parsed = super().parse_args(args, namespace)
-            if command == "train" and parsed.n_bins is not None and parsed.n_bins < 2:
-                self.error("argument --n-bins: must be at least 2")
-            # rl_zoo3 reads any -n below 1 as "the entry's budget" (its default is -1): a 0 or -5 given by hand
-            # would silently train the entry's whole budget
-            if command == "train" and parsed.n_timesteps != -1 and parsed.n_timesteps < 1:
-                self.error(
-                    f"argument -n/--n-timesteps: must be at least 1, not {parsed.n_timesteps} (leave it out "
-                    "for the entry's n_timesteps)"
-                )
-            if command == "train" and parsed.categorical is not None:
-                parsed.categorical = _parse_categorical(self, parsed.categorical)
-            if command == "train" and parsed.discount_range is not None:
-                if not parsed.optimize_hyperparameters:
-                    self.error("argument --discount-range: only with -optimize (a run's discount is its gamma)")
-                try:
-                    check_discount_range(*parsed.discount_range)
-                except HyperparameterError as error:
-                    self.error(f"argument {error}")
-            _check_env(self, str(parsed.env), parsed.gym_packages)
-            if command == "train" and parsed.trained_agent:
-                _check_model_file(self, parsed.trained_agent, "argument -i/--trained-agent:")
-            if command == "enjoy":
-                _check_run_exists(self, parsed)
-            return parsed
-
-    return LauncherArgumentParser
-
-
-@contextlib.contextmanager
-def _patched(target: Any, values: dict[str, Any], item: bool = False) -> Iterator[None]:
-    """Temporarily set attributes (or items, with ``item=True``) of ``target``."""
-    get: Callable = target.__getitem__ if item else lambda name: getattr(target, name)
-    put: Callable = target.__setitem__ if item else lambda name, value: setattr(target, name, value)
-    old = {name: get(name) for name in values}
-    for name, value in values.items():
-        put(name, value)
-    try:
-        yield
-    finally:
-        for name, value in old.items():
-            put(name, value)
-
-
-class EnjoyLoader:
-    """What ``enjoy`` loads an integer algorithm with: its ``load`` without the memory of a replay buffer.
-
-    rl_zoo3's ``enjoy`` loads its own off-policy algorithms with ``buffer_size=1`` (evaluating needs no replay
-    buffer); its list of them is local to ``enjoy()``, so the integer algorithms get the same through this.
-
-    :param algorithm: the integer algorithm class
-    """
-
-    def __init__(self, algorithm: type[IntegerActionsMixin]):
-        self.algorithm = algorithm
-
-    def load(self, path: Any, *args: Any, **kwargs: Any) -> Any:
-        """The algorithm's ``load`` with ``buffer_size=1`` unless given; returns a model of that algorithm."""
-        kwargs.setdefault("buffer_size", 1)
-        return self.algorithm.load(path, *args, **kwargs)
-
-
-def run(command: str) -> None:
-    """
-    Run rl_zoo3's ``train()`` or ``enjoy()`` with the integer algorithms registered and the launcher's defaults.
-
-    :param command: ``"train"`` or ``"enjoy"``
-    """
-    register_algorithm()
-    import_env_packages()
-    module = importlib.import_module(f"rl_zoo3.{command}")
-    argparse_module = types.SimpleNamespace(**vars(argparse))
-    argparse_module.ArgumentParser = make_parser_class(command)
-    patches: dict[str, Any] = {"argparse": argparse_module}
-    if command == "train":
-        patches["ExperimentManager"] = IntegerExperimentManager
-    else:
-        patches["ALGOS"] = {**ALGOS, **{name: EnjoyLoader(algorithm) for name, algorithm in INTEGER_ALGORITHMS.items()}}
-    try:
-        from sb3_intsac.envs.powergym import PowerGymDataError, PowerGymDownloadError
-
-        data_errors: tuple[type[Exception], ...] = (PowerGymDataError, PowerGymDownloadError)
-    except ImportError:  # no powergym extra: no PowerGym env either
-        data_errors = ()
-    with _patched(module, patches):
-        try:
-            getattr(module, command)()
-        except HyperparameterError as error:
-            print(f"error: {error}", file=sys.stderr)
-            sys.exit(2)
-        except data_errors as error:  # the env's data: its own clear message, not a traceback before it
-            print(f"error: {error}", file=sys.stderr)
-            sys.exit(1)
+    return [wrapper for wrapper in wrappers if wrapper_names(wrapper) != [DISCRETIZE_WRAPPER]]
