@@ -245,10 +245,11 @@ def test_save_load_in_a_fresh_process(name, tmp_path):
 @pytest.mark.parametrize("name", ["inttqc", "intcrossq"])
 def test_pendulum_d9_learns(name):
     """Pendulum-v1 with 9 torques, Pendulum's rl-zoo settings (learning rate 1e-3; CrossQ policy_delay 2) on
-    [64, 64] networks and a fixed temperature: well above random (about -1200) within 4000 steps.
+    [64, 64] networks and a fixed temperature: a swing-up controller (random: about -1200) within 6000 steps.
 
-    Measured here before the threshold was set (the same settings, evaluated on 10 episodes at 4000 steps):
-    integer TQC -204 (seed 0), integer CrossQ -737 and -165 (seeds 0, 1); both near -200 at 6000 steps.
+    Measured here before the threshold was set (the same settings, evaluated on 10 episodes; seeds 0, 1, 2,
+    learning 4000 steps then 2000 more): at 6000 steps integer TQC -236, -159, -184 and integer CrossQ -168,
+    -156, -278; at 4000 steps CrossQ's seed 0 was still at -858, so the budget is 6000.
     """
     extra = dict(policy_delay=2) if name == "intcrossq" else {}
     model = INTEGER_ALGORITHMS[name](
@@ -260,11 +261,11 @@ def test_pendulum_d9_learns(name):
         policy_kwargs=dict(n_bins=9, net_arch=[64, 64]),
         **extra,
     )
-    model.learn(4000)
+    model.learn(6000)
     eval_env = gym.make("Pendulum-v1")
     eval_env.reset(seed=1234)
     mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=10, deterministic=True, warn=False)
-    assert mean >= -900, f"mean evaluation return {mean:.1f}"
+    assert mean >= -400, f"mean evaluation return {mean:.1f}"
 
 
 def test_stock_parents_take_the_integer_policies_on_a_discretized_box():
