@@ -55,7 +55,7 @@ from benchmarks.runner.lifetime import preexec_exit_with_parent
 from benchmarks.runner.results import atomic_path, write_text_atomic
 from benchmarks.runner.spec import env_kwarg
 from sb3_intsac.family import HYPERPARAMS_DIR
-from sb3_intsac.zoo import HyperparameterError, register_algorithm, select_entry
+from sb3_intsac.zoo import HyperparameterError, add_discount_range_argument, register_algorithm, select_entry
 
 DEFAULT_STORAGE_DIR = Path("logs") / "tuning"
 
@@ -377,14 +377,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--startup-trials", type=int, default=5, help="trials before TPE and pruning (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the Optuna sampler (default 0)")
     parser.add_argument("--workers", type=int, default=1, help="optimizing processes per study, one core each (default 1)")
-    parser.add_argument(
-        "--discount-range",
-        type=float,
-        nargs=2,
-        metavar=("LOW", "HIGH"),
-        default=None,
-        help="search the discount over [LOW, HIGH] for every algorithm (the launcher's "
-        "--discount-range; default: the samplers' 0.97..0.9999)",
+    add_discount_range_argument(
+        parser,
+        "search the discount over [LOW, HIGH] for every algorithm (the launcher's --discount-range; default: the "
+        "samplers' 0.97..0.9999)",
     )
     parser.add_argument(
         "--params",

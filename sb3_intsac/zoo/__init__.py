@@ -18,7 +18,7 @@ rl_zoo3 does the work (argument parsing, env creation, callbacks, saving, Optuna
 Each module imports only those listed before it.
 """
 
-from sb3_intsac.zoo.cli import EnjoyLoader, make_parser_class, run
+from sb3_intsac.zoo.cli import EnjoyLoader, add_discount_range_argument, make_parser_class, run
 from sb3_intsac.zoo.entries import (
     COMMAND_LINE_KEYS,
     NUMBER_KEYS,
@@ -53,6 +53,7 @@ __all__ = [
     "DiscountRangeTrial",
     "EnjoyLoader",
     "HyperparameterError",
+    "add_discount_range_argument",
     "IntegerExperimentManager",
     "check_discount_range",
     "check_entry",

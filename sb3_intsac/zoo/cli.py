@@ -75,6 +75,12 @@ def _parse_categorical(parser: argparse.ArgumentParser, values: list[str]) -> bo
         parser.error(f"argument --categorical: expected all, none or dimension indices, got {' '.join(values)}")
 
 
+def add_discount_range_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--discount-range LOW HIGH`` (:class:`~sb3_intsac.zoo.manager.DiscountRangeTrial`), as the launcher and
+    ``benchmarks.tune`` take it; checked with :func:`~sb3_intsac.zoo.entries.check_discount_range`."""
+    parser.add_argument("--discount-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None, help=help_text)
+
+
 def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
     """
     An ``ArgumentParser`` for rl_zoo3's ``train()`` / ``enjoy()`` that knows the launcher's extras.
@@ -105,13 +111,9 @@ def make_parser_class(command: str) -> type[argparse.ArgumentParser]:
                     "(unordered choices): all, none, or their indices (default: the entry's categorical, else the "
                     "action space's: categorical for Discrete, ordinal otherwise)",
                 )
-                self.add_argument(
-                    "--discount-range",
-                    type=float,
-                    nargs=2,
-                    metavar=("LOW", "HIGH"),
-                    default=None,
-                    help="With -optimize: search the discount gamma over [LOW, HIGH] (log-uniform in 1 - gamma) "
+                add_discount_range_argument(
+                    self,
+                    "With -optimize: search the discount gamma over [LOW, HIGH] (log-uniform in 1 - gamma) "
                     "instead of the sampler's 0.97..0.9999, for every algorithm",
                 )
             else:
