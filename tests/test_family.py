@@ -85,7 +85,9 @@ def critic_action_sizes(model) -> set[int]:
 def test_the_family_is_one_piece():
     for name, (algorithm, parent, policy) in FAMILY.items():
         assert INTEGER_ALGORITHMS[name] is algorithm
-        assert algorithm.__mro__[1:3] == (IntegerActionsMixin, parent)  # the mixin, then the parent: nothing copied
+        assert issubclass(algorithm, IntegerActionsMixin) and issubclass(algorithm, parent)
+        # the gradient step and the rollouts are the parent's own functions, not copies of them
+        assert algorithm.train is parent.train and algorithm.collect_rollouts is parent.collect_rollouts
         assert algorithm.integer_policy is policy and algorithm.policy_aliases["MlpPolicy"] is policy
         assert algorithm_for_policy(policy) is algorithm
     # The integer extras live in the mixin only: no algorithm redefines them
