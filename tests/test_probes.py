@@ -432,3 +432,50 @@ def test_throughput_times_each_integer_algorithm_against_its_parent(tmp_path, mo
     assert rows["continuous SAC"]["time_ratio_per_gradient_step"] == 1.0
     assert rows["integer SAC d3"]["gradient_steps_per_s"] > 0 and rows["integer SAC d3"]["time_ratio_per_env_step"] > 0
     assert "| integer CrossQ d3 | continuous CrossQ |" in out.with_suffix(".md").read_text()
+
+
+def test_exploration_probe_trains_the_run_again_and_traces_it(tmp_path, data_dir):
+    out = tmp_path / "runs"
+    assert_ok(
+        run_compare(out, data_dir, "--envs", "CartPole-v1", "--algos", "intsac-cat", "--seeds", "1", "--workers", "1", *TINY)
+    )
+    probe = tmp_path / "probe"
+    command = [
+        sys.executable,
+        "-m",
+        "benchmarks.probes.exploration",
+        "--results",
+        str(out),
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "intsac-cat",
+        "--seeds",
+        "0",
+        "--timesteps",
+        "200",
+        "--every",
+        "100",
+        "--out",
+        str(probe),
+    ]
+    result = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT)
+    assert_ok(result)
+    data = json.loads((probe / "CartPole-v1-intsac-cat-seed_0.json").read_text())
+    # the same run again: its evaluations at 100 and 200 steps are the result file's (whose run went on to 256, the
+    # end of its first rollout of 256 steps)
+    recorded = read_result(result_path(out, "CartPole-v1", "intsac-cat", 0))["curve"]
+    assert [p["timesteps"] for p in recorded] == [100, 200, 256]
+    assert data["reproduced"] and [r["evaluation"] for r in data["rows"]] == [p["mean"] for p in recorded[:2]]
+    assert [r["timesteps"] for r in data["rows"]] == [100, 200]
+    for row in data["rows"]:
+        assert 0 <= row["policy_entropy"] <= np.log(2) + 1e-5 and 0.5 <= row["top_probability"] <= 1
+        assert len(row["q_spread"]) == 1 and row["q_spread"][0] >= 0
+        # CartPole's episodes end by falling (a terminal state) long before its time limit of 500 steps
+        assert row["episodes"] > 0 and row["reached"] == row["episodes"]
+    assert data["rows"][-1]["reached_total"] == sum(r["reached"] for r in data["rows"])
+    assert "| 200 |" in (probe / "table.md").read_text()
+    # a second call finds the run traced and skips it
+    again = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT)
+    assert_ok(again)
+    assert "is done: skipped" in again.stdout
