@@ -471,6 +471,7 @@ def test_exploration_probe_trains_the_run_again_and_traces_it(tmp_path, data_dir
     for row in data["rows"]:
         assert 0 <= row["policy_entropy"] <= np.log(2) + 1e-5 and 0.5 <= row["top_probability"] <= 1
         assert len(row["q_spread"]) == 1 and row["q_spread"][0] >= 0
+        assert len(row["step_toward_best"]) == 1 and 0 <= row["step_toward_best"][0] <= 1
         # CartPole's episodes end by falling (a terminal state) long before its time limit of 500 steps
         assert row["episodes"] > 0 and row["reached"] == row["episodes"]
     assert data["rows"][-1]["reached_total"] == sum(r["reached"] for r in data["rows"])

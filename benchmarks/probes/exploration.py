@@ -11,8 +11,9 @@ specification (preset, env, algorithm, seed, YAML entry, evaluations), up to ``-
 * the policy's mean entropy (nats, over all dimensions; the maximum is ``sum_k log n_k``) and its mean
   probability of its own most likely integer;
 * the critic on those states (:func:`benchmarks.probes.critic_probe.integer_sweep`): ``min_i Q_i`` of the
-  actions taken, its spread over each dimension's integers (max - min), and how often the critic's best integer
-  is the policy's most likely one;
+  actions taken, its spread over each dimension's integers (max - min), how often the critic's best integer
+  is the policy's most likely one, and how often the actor's straight-through step (the critic's part of it, over
+  16 samples, :func:`benchmarks.probes.critic_probe.straight_through_step`) raises the critic's best integer most;
 * the training episodes that ended in the window, how many of them before the time limit, and how many did so
   since step 0;
 * the deterministic evaluation of the run at that step, where the run has one there.
@@ -41,7 +42,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from benchmarks.probes.critic_probe import integer_sweep
+from benchmarks.probes.critic_probe import integer_sweep, straight_through_step
 from benchmarks.runner.algos import Run
 from benchmarks.runner.results import read_result, result_path, write_atomic, write_text_atomic
 from benchmarks.runner.zoo import TermsEvalCallback, experiment_manager
@@ -97,7 +98,9 @@ class Trace(BaseCallback):
             top = float(probabilities.max(-1).values.mean())
             policy = distribution.logits.argmax(-1).numpy()
             q = float(soft_q(obs, actions).mean())
-        sweep = integer_sweep(soft_q, obs, policy, np.asarray(model.policy.nvec))
+        with th.random.fork_rng():  # the step's STGS samples leave the training's random numbers as they were
+            step = straight_through_step(soft_q, model, obs)
+        sweep = integer_sweep(soft_q, obs, policy, np.asarray(model.policy.nvec), step)
         alpha = float(th.exp(model.log_ent_coef).item()) if model.log_ent_coef is not None else float(model.ent_coef_tensor)
         self.reached_total += self.reached
         evaluation = self.evaluation
@@ -115,6 +118,7 @@ class Trace(BaseCallback):
             soft_q=q,
             q_spread=[d["spread"] for d in sweep],
             critic_best_is_policy=[d["policy_is_best"] for d in sweep],
+            step_toward_best=[d["step_toward_best"] for d in sweep],
             episodes=self.ended,
             reached=self.reached,
             reached_total=self.reached_total,
@@ -123,7 +127,9 @@ class Trace(BaseCallback):
         self.ended = self.reached = 0
         print(
             f"  {row['timesteps']}: ent_coef {alpha:.3g}, entropy {entropy:.3f}, top {top:.2f}, Q {q:.1f}, "
-            f"spread {', '.join(f'{s:.3f}' for s in row['q_spread'])}, episodes {row['episodes']} "
+            f"spread {', '.join(f'{s:.3f}' for s in row['q_spread'])}, critic's best = policy's "
+            f"{', '.join(f'{b:.0%}' for b in row['critic_best_is_policy'])}, step toward it "
+            f"{', '.join(f'{b:.0%}' for b in row['step_toward_best'])}, episodes {row['episodes']} "
             f"({row['reached']} before the limit, {self.reached_total} in all)"
             + ("" if evaluated is None else f", evaluation {evaluated:.1f}"),
             flush=True,
@@ -191,8 +197,8 @@ def table(traces: list[dict[str, Any]]) -> str:
             + ("equal the result file's (the same run)." if t["reproduced"] else "differ from the result file's."),
             "",
             "| env steps | ent_coef | target | entropy | top probability | Q | Q spread | critic's best = policy's | "
-            "episodes | before the limit | in all | evaluation | result file |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "step toward the critic's best | episodes | before the limit | in all | evaluation | result file |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         by_step = {p["timesteps"]: p["mean"] for p in t["curve"]}
         for r in t["rows"]:
@@ -202,7 +208,8 @@ def table(traces: list[dict[str, Any]]) -> str:
             lines.append(
                 f"| {r['timesteps']} | {r['ent_coef']:.3g} | {target} | {r['policy_entropy']:.3f} | "
                 f"{r['top_probability']:.2f} | {r['soft_q']:.1f} | {', '.join(f'{s:.3f}' for s in r['q_spread'])} | "
-                f"{', '.join(f'{b:.0%}' for b in r['critic_best_is_policy'])} | {r['episodes']} | {r['reached']} | "
+                f"{', '.join(f'{b:.0%}' for b in r['critic_best_is_policy'])} | "
+                f"{', '.join(f'{b:.0%}' for b in r['step_toward_best'])} | {r['episodes']} | {r['reached']} | "
                 f"{r['reached_total']} | {evaluated} | {recorded} |"
             )
         lines.append("")

@@ -146,7 +146,7 @@ def probe(model: Any, task: str, n_samples: int = 64) -> dict[str, float]:
 
     import torch as th
 
-    from sb3_intsac.critics import attach_one_hot
+    from benchmarks.probes.critic_probe import straight_through_step
     from sb3_intsac.spaces import grid_value
 
     nvec = model.policy.nvec
@@ -167,14 +167,9 @@ def probe(model: Any, task: str, n_samples: int = 64) -> dict[str, float]:
             critic_right.append(q_right > th.stack(q_wrong).max(dim=0).values)
         probability = th.softmax(model.actor.action_dist.block_logits(model.actor.get_logits(obs)), dim=-1)
     p_right = probability.gather(-1, th.as_tensor(states).unsqueeze(-1))
-    dist = model.actor.action_dist
-    gradient = th.zeros(len(states), int(nvec.sum()))
-    for _ in range(n_samples):
-        logits = model.actor.get_logits(obs).detach().requires_grad_(True)
-        actions, _ = dist.log_prob_from_params(logits)
-        q = model.critic(obs, attach_one_hot(actions, dist.sampled_one_hot))[0].sum()
-        gradient += th.autograd.grad(q, logits)[0]
-    step = dist.block_logits(gradient).argmax(dim=-1)  # (S, K)
+    step = th.as_tensor(
+        straight_through_step(lambda o, a: model.critic(o, a)[0][:, 0], model, obs, n_samples).argmax(-1)
+    )  # (S, K)
     return dict(
         critic_right=float(th.stack(critic_right).float().mean()),
         step_right=float((step == th.as_tensor(states)).float().mean()),
