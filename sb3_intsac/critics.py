@@ -18,6 +18,17 @@ the actor attaches to the action tensor it returns (:func:`attach_one_hot`), so 
 itself. For any other action (the replay buffer's, the target's next action) ``D_k`` is the one-hot of its
 integer, read off the grid value. The replay buffer keeps storing the grid values: nothing else changes.
 
+With ``expectation=True`` the actor's step on a categorical dimension is the exact expectation over its integers
+instead (the local expectation gradient, Titsias and Lazaro-Gredilla 2015; for one dimension, SAC-discrete's actor
+step, Christodoulou 2019). The critic's value of the actor's action is then the surrogate::
+
+    Q~(s, a) = Q(s, a) + sum_cat k [ E_k - stop_gradient(E_k) ],   E_k = sum_j p_kj stop_gradient(Q(s, a_{-k}, j))
+
+its forward value is exactly ``Q(s, a)`` of the sample (SB3's losses and targets are unchanged), and its gradient
+reaches the logits of dimension k as ``dE_k/dlogits_k = p_kj (Q(s, a_{-k}, j) - E_k)``: towards the integers the
+critic values above the policy's mean, at the critic's values on the one-hots it was trained on, not its slope
+between them. Cost: ``n_k`` more critic evaluations per categorical dimension for the actor's loss.
+
 :func:`categorical_critic` turns a critic of SB3's shape (``forward(obs, actions)``, ``q1_forward``:
 SB3's ``ContinuousCritic``, sb3-contrib's TQC and CrossQ critics) into one that encodes its action input first.
 """
@@ -30,19 +41,24 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
-# The attribute of an action tensor that carries the actor's straight-through one-hot, (batch, K_int, max n_k).
+# The attributes of an action tensor that carry the actor's straight-through one-hot and its log-probabilities,
+# both (batch, K_int, max n_k).
 _ONE_HOT_ATTRIBUTE = "integer_one_hot"
+_LOG_PROBABILITIES_ATTRIBUTE = "integer_log_softmax"
 
 
-def attach_one_hot(actions: th.Tensor, one_hot: th.Tensor) -> th.Tensor:
+def attach_one_hot(actions: th.Tensor, one_hot: th.Tensor, log_probabilities: th.Tensor | None = None) -> th.Tensor:
     """
     Attach the actor's straight-through one-hot to the action tensor it returns (for the categorical critic).
 
     :param actions: the actor's actions, shape ``(batch, K_int + K_cont)``
     :param one_hot: the sampled one-hot ``D``, shape ``(batch, K_int, max(n_k))``, with its gradient
+    :param log_probabilities: the policy's ``log_softmax(logits)`` of the same shape, with its gradient (what a
+        critic with ``expectation=True`` weighs each integer by); None: the straight-through step only
     :return: ``actions`` itself
     """
     setattr(actions, _ONE_HOT_ATTRIBUTE, one_hot)
+    setattr(actions, _LOG_PROBABILITIES_ATTRIBUTE, log_probabilities)
     return actions
 
 
@@ -55,9 +71,14 @@ class ActionEncoder:
     :param nvec: ``n_k`` of the integer dimensions, shape ``(K_int,)``
     :param categorical: indices of the categorical dimensions (:func:`~sb3_intsac.spaces.resolve_categorical`)
     :param n_continuous: continuous dimensions after the integer ones
+    :param expectation: the actor's step on a categorical dimension is the exact expectation over its integers
+        (the module's docstring), not the straight-through gradient
     """
 
-    def __init__(self, nvec: Sequence[int] | np.ndarray, categorical: Sequence[int], n_continuous: int = 0):
+    def __init__(
+        self, nvec: Sequence[int] | np.ndarray, categorical: Sequence[int], n_continuous: int = 0, expectation: bool = False
+    ):
+        self.expectation = bool(expectation)
         self.nvec = np.asarray(nvec, dtype=np.int64)
         self.categorical = tuple(int(k) for k in categorical)
         self.ordinal = tuple(k for k in range(len(self.nvec)) if k not in self.categorical)
@@ -115,15 +136,53 @@ else:
 
 
 class CategoricalCriticMixin(_ParentCritic):
-    """A critic that encodes its action input with :attr:`action_encoder` before its parent's layers see it."""
+    """
+    A critic that encodes its action input with :attr:`action_encoder` before its parent's layers see it; with the
+    encoder's ``expectation``, the actor's own action gets the surrogate of the module's docstring.
+    """
 
     action_encoder: ActionEncoder
 
     def forward(self, obs: Any, actions: th.Tensor) -> Any:
-        return super().forward(obs, self.action_encoder(actions))
+        encoder = self.action_encoder
+        log_probabilities = getattr(actions, _LOG_PROBABILITIES_ATTRIBUTE, None)
+        if not encoder.expectation or log_probabilities is None or not th.is_grad_enabled():
+            return super().forward(obs, encoder(actions))
+        one_hot = getattr(actions, _ONE_HOT_ATTRIBUTE).detach()  # the categorical dimensions' step is E_k's alone
+        values = super().forward(obs, encoder(attach_one_hot(actions.view_as(actions), one_hot)))
+        probabilities = log_probabilities.exp()
+        held = actions.detach()
+        for k in encoder.categorical:
+            expected: Any = None
+            for j in range(int(encoder.nvec[k])):
+                integer = one_hot.clone()
+                integer[:, k] = 0.0
+                integer[:, k, j] = 1.0
+                with th.no_grad():
+                    q = super().forward(obs, encoder(attach_one_hot(held.view_as(held), integer)))
+                weight = probabilities[:, k, j]
+                term = _map(lambda v, w=weight: _weigh(w, v), q)
+                expected = term if expected is None else _map2(th.add, expected, term)
+            values = _map2(lambda v, e: v + e - e.detach(), values, expected)
+        return values
 
     def q1_forward(self, obs: Any, actions: th.Tensor) -> th.Tensor:
         return super().q1_forward(obs, self.action_encoder(actions))
+
+
+def _weigh(p: th.Tensor, value: th.Tensor) -> th.Tensor:
+    """``p`` (batch,) times a critic's output of shape (batch, ...), broadcast over its other axes."""
+    return p.reshape(-1, *[1] * (value.dim() - 1)) * value
+
+
+def _map(function: Any, values: Any) -> Any:
+    """``function`` on a critic's output: one tensor (TQC's quantiles) or a tuple of them (SB3's critics)."""
+    return tuple(function(v) for v in values) if isinstance(values, tuple) else function(values)
+
+
+def _map2(function: Any, a: Any, b: Any) -> Any:
+    """``function`` on two critic outputs of the same structure, element by element."""
+    return tuple(function(x, y) for x, y in zip(a, b, strict=True)) if isinstance(a, tuple) else function(a, b)
 
 
 _CATEGORICAL_CLASSES: dict[type[nn.Module], type[nn.Module]] = {}  # one subclass per critic class

@@ -112,7 +112,9 @@ class MixedActor(IntegerActor):
         x_int, log_prob_int = self.action_dist.log_prob_from_params(logits, self.action_mask(obs))
         x_cont, log_prob_cont = self.continuous_dist.log_prob_from_params(mean, log_std)  # with the tanh correction
         assert self.action_dist.sampled_one_hot is not None
-        actions = attach_one_hot(th.cat([x_int, x_cont], dim=-1), self.action_dist.sampled_one_hot)
+        actions = attach_one_hot(
+            th.cat([x_int, x_cont], dim=-1), self.action_dist.sampled_one_hot, self.action_dist.log_softmax
+        )
         return actions, log_prob_int + log_prob_cont
 
 

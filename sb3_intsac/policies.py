@@ -166,8 +166,9 @@ class IntegerActor(BasePolicy):
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         actions, log_prob = self.action_dist.log_prob_from_params(self.get_logits(obs), self.action_mask(obs))
-        assert self.action_dist.sampled_one_hot is not None
-        return attach_one_hot(actions, self.action_dist.sampled_one_hot), log_prob  # for a categorical critic
+        dist = self.action_dist
+        assert dist.sampled_one_hot is not None
+        return attach_one_hot(actions, dist.sampled_one_hot, dist.log_softmax), log_prob  # for a categorical critic
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic)
@@ -200,6 +201,9 @@ class IntegerPolicyMixin(_ParentPolicy):
         their grid value (:mod:`sb3_intsac.critics`): ``True`` (all), ``False`` (none: the paper's ordinal
         input), a list of dimension indices, or ``None`` (default) for what the action space says (a
         ``Discrete`` env's one dimension, :func:`~sb3_intsac.spaces.integer_box`; else none)
+    :param categorical_expectation: the actor's step on each categorical dimension is the exact expectation over
+        its integers instead of the straight-through gradient (:mod:`sb3_intsac.critics`); needs a categorical
+        dimension
     :param kwargs: every other parameter of the parent policy
     """
 
@@ -218,6 +222,7 @@ class IntegerPolicyMixin(_ParentPolicy):
         gumbel_temperature: float = 1.0,
         gumbel_rao_samples: int = 1,
         categorical: bool | Sequence[int] | None = None,
+        categorical_expectation: bool = False,
         **kwargs: Any,
     ):
         if use_sde:
@@ -246,7 +251,17 @@ class IntegerPolicyMixin(_ParentPolicy):
         n_continuous = int(getattr(action_space, "n_continuous", 0))
         default = getattr(action_space, "categorical", ())
         self.categorical = resolve_categorical(categorical, len(self.nvec), n_continuous, default)
-        self.action_encoder = ActionEncoder(self.nvec, self.categorical, n_continuous) if self.categorical else None
+        if categorical_expectation and not self.categorical:
+            raise ValueError(
+                "categorical_expectation=True takes the expectation over the integers of the categorical dimensions, "
+                "and this policy has none: give categorical=True or the indices of the unordered dimensions"
+            )
+        self.categorical_expectation = bool(categorical_expectation)
+        self.action_encoder = (
+            ActionEncoder(self.nvec, self.categorical, n_continuous, expectation=self.categorical_expectation)
+            if self.categorical
+            else None
+        )
         super().__init__(observation_space, action_space, lr_schedule, use_sde=False, **kwargs)
 
     @staticmethod
@@ -263,6 +278,7 @@ class IntegerPolicyMixin(_ParentPolicy):
             gumbel_temperature=self.gumbel_temperature,
             gumbel_rao_samples=self.gumbel_rao_samples,
             categorical=list(self.categorical),
+            categorical_expectation=self.categorical_expectation,
         )
         return data
 

@@ -190,3 +190,61 @@ def test_load_with_another_categorical_choice_is_refused(tmp_path):
         r"dimensions \[1\]",
     ):
         IntegerSAC.load(tmp_path / "model.zip", categorical=True)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_expectation_step_keeps_the_value_and_takes_the_exact_gradient(algorithm):
+    """
+    With ``categorical_expectation``, the critic's value of the actor's action is Q of the sample, and its gradient
+    on a categorical dimension's logits is ``p_j (Q(s, a_{-k}, j) - sum_i p_i Q(s, a_{-k}, i))`` (per critic),
+    while the ordinal dimension's straight-through gradient is the plain critic's.
+    """
+    env = MultiDiscreteToBox(IdentityEnvMultiDiscrete(4))
+    kwargs = dict(policy_kwargs=dict(categorical=[0], categorical_expectation=True, net_arch=[16]), seed=0)
+    model = algorithm("MlpPolicy", env, **kwargs)
+    model.policy.set_training_mode(False)
+    actor, critic, dist = model.actor, model.critic, model.actor.action_dist
+    obs = model.policy.obs_to_tensor(np.array([[0, 1], [1, 2], [2, 3], [3, 0], [0, 0], [1, 1]]))[0]
+    th.manual_seed(0)
+    logits = actor.get_logits(obs).detach().requires_grad_(True)
+    actions, _ = dist.log_prob_from_params(logits)
+    surrogate = critic(obs, attach_one_hot(actions, dist.sampled_one_hot, dist.log_softmax))
+    plain = critic(obs, attach_one_hot(actions.detach(), dist.sampled_one_hot.detach()))
+    surrogate, plain = (
+        th.stack(v).sum(0) if isinstance(v, tuple) else v.sum(dim=tuple(range(1, v.dim()))) for v in (surrogate, plain)
+    )
+    assert th.allclose(surrogate, plain)  # the forward value: Q of the sample
+    (gradient,) = th.autograd.grad(surrogate.sum(), logits)
+    # the exact expectation over dimension 0's four integers, dimension 1 held at its sample
+    p = th.softmax(dist.block_logits(logits.detach())[:, 0], -1)  # (B, 4)
+    q = []
+    for j in range(4):
+        one_hot = dist.sampled_one_hot.detach().clone()
+        one_hot[:, 0] = 0.0
+        one_hot[:, 0, j] = 1.0
+        with th.no_grad():
+            value = critic(obs, attach_one_hot(actions.detach().clone(), one_hot))
+        q.append(th.stack(value).sum(0)[:, 0] if isinstance(value, tuple) else value.sum(dim=tuple(range(1, value.dim()))))
+    q = th.stack(q, 1)  # (B, 4)
+    expected = p * (q - (p * q).sum(1, keepdim=True))
+    assert th.allclose(dist.block_logits(gradient)[:, 0], expected, atol=1e-5)
+    # dimension 1 (ordinal): the straight-through gradient through its grid value, as without the expectation
+    logits2 = logits.detach().clone().requires_grad_(True)
+    th.manual_seed(0)
+    actions2, _ = dist.log_prob_from_params(logits2)
+    one_hot = dist.sampled_one_hot
+    value = critic(obs, attach_one_hot(actions2, one_hot.detach()))
+    value = th.stack(value).sum(0) if isinstance(value, tuple) else value.sum(dim=tuple(range(1, value.dim())))
+    (straight,) = th.autograd.grad(value.sum(), logits2)
+    assert th.allclose(dist.block_logits(gradient)[:, 1], dist.block_logits(straight)[:, 1], atol=1e-6)
+
+
+def test_expectation_step_needs_a_categorical_dimension_and_is_saved(tmp_path):
+    env = MultiDiscreteToBox(IdentityEnvMultiDiscrete(4))
+    with pytest.raises(ValueError, match="categorical_expectation=True .* this policy has none"):
+        IntegerSAC("MlpPolicy", env, policy_kwargs=dict(categorical=False, categorical_expectation=True))
+    model = IntegerSAC("MlpPolicy", env, policy_kwargs=dict(categorical=True, categorical_expectation=True))
+    model.save(tmp_path / "model")
+    loaded = IntegerSAC.load(tmp_path / "model")
+    assert loaded.policy.categorical_expectation and loaded.critic.action_encoder.expectation
+    assert not IntegerSAC("MlpPolicy", env, policy_kwargs=dict(categorical=True)).critic.action_encoder.expectation

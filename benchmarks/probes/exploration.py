@@ -21,10 +21,14 @@ specification (preset, env, algorithm, seed, YAML entry, evaluations), up to ``-
 The evaluations are the run's own (the same callback, episodes and schedule), and the probe reads the model
 without drawing random numbers, so a run that trains the same way again has the result file's curve: the JSON
 records both and whether they agree (``reproduced``). One JSON file per run under ``--out`` (written atomically;
-a finished one is skipped), then ``table.md`` there from all of them::
+a finished one is skipped), then ``table.md`` there from all of them. ``--params`` (with a ``--label``) trains a
+variant of the run instead (its entry's keys overridden as by ``benchmarks.compare``)::
 
     python -m benchmarks.probes.exploration --results docs/benchmarks/classic --env Acrobot-v1 --algo intsac-cat \\
         --seeds 0 1 --timesteps 50000 --out docs/benchmarks/classic-probe
+    python -m benchmarks.probes.exploration --results docs/benchmarks/classic --env Acrobot-v1 --algo intsac-cat \\
+        --seeds 1 --timesteps 50000 --out docs/benchmarks/classic-probe --label expectation \\
+        --params policy_kwargs="'dict(net_arch=[256, 256], categorical_expectation=True)'"
 """
 
 import argparse
@@ -45,6 +49,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from benchmarks.probes.critic_probe import integer_sweep, straight_through_step
 from benchmarks.runner.algos import Run
 from benchmarks.runner.results import read_result, result_path, write_atomic, write_text_atomic
+from benchmarks.runner.spec import env_kwarg
 from benchmarks.runner.zoo import TermsEvalCallback, experiment_manager
 from sb3_intsac import zoo
 from sb3_intsac.common import IntegerActionsMixin
@@ -137,16 +142,19 @@ class Trace(BaseCallback):
         return row
 
 
-def trace_run(result: dict[str, Any], timesteps: int, every: int) -> dict[str, Any]:
+def trace_run(result: dict[str, Any], timesteps: int, every: int, params: dict[str, Any] | None = None) -> dict[str, Any]:
     """
     Train the run of ``result`` again from step 0 up to ``timesteps`` and trace it (one torch thread).
 
+    :param params: overrides of the run's entry (``benchmarks.compare``'s ``--params``): a variant of the run
     :return: ``run``, ``timesteps``, ``every``, ``rows`` (one per ``every`` env steps), ``curve`` (the run's own
         evaluations up to ``timesteps``: steps and mean) and ``reproduced`` (every evaluation of the trace equals
-        the curve's of the same step)
+        the curve's of the same step; None for a variant)
     """
     th.set_num_threads(1)
     run = Run(**{**result["run"], "checkpoint": None})
+    if params:
+        run = dataclasses.replace(run, params={**run.params, **params})
     with tempfile.TemporaryDirectory(prefix="sb3_intsac_probe_") as log_folder:
         manager = experiment_manager(run, log_folder)
         with contextlib.redirect_stdout(io.StringIO()):  # rl_zoo3's account of the hyperparameters and paths
@@ -171,8 +179,11 @@ def trace_run(result: dict[str, Any], timesteps: int, every: int) -> dict[str, A
     curve = [dict(timesteps=p["timesteps"], mean=p["mean"]) for p in result["curve"] if p["timesteps"] <= timesteps]
     by_step = {p["timesteps"]: p["mean"] for p in curve}
     evaluated = [r for r in trace.rows if r["evaluation"] is not None]
-    reproduced = bool(evaluated) and all(
-        r["timesteps"] in by_step and np.isclose(r["evaluation"], by_step[r["timesteps"]]) for r in evaluated
+    reproduced = (
+        None
+        if params
+        else bool(evaluated)
+        and all(r["timesteps"] in by_step and np.isclose(r["evaluation"], by_step[r["timesteps"]]) for r in evaluated)
     )
     return dict(
         run=dataclasses.asdict(run), timesteps=timesteps, every=every, rows=trace.rows, curve=curve, reproduced=reproduced
@@ -191,10 +202,17 @@ def table(traces: list[dict[str, Any]]) -> str:
     for t in traces:
         run = t["run"]
         lines += [
-            f"## {run['env']} {run['algo']} seed {run['seed']}",
+            f"## {run['env']} {run['algo']} seed {run['seed']}"
+            + "".join(f", {key}={value}" for key, value in t.get("params", {}).items()),
             "",
             f"Trained again from step 0 to {t['timesteps']} env steps; the evaluations "
-            + ("equal the result file's (the same run)." if t["reproduced"] else "differ from the result file's."),
+            + (
+                "of this variant beside the result file's (its run without the variant)."
+                if t["reproduced"] is None
+                else "equal the result file's (the same run)."
+                if t["reproduced"]
+                else "differ from the result file's."
+            ),
             "",
             "| env steps | ent_coef | target | entropy | top probability | Q | Q spread | critic's best = policy's | "
             "step toward the critic's best | episodes | before the limit | in all | evaluation | result file |",
@@ -229,10 +247,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", required=True, help="the runs to trace")
     parser.add_argument("--timesteps", type=int, required=True, help="env steps to train each again")
     parser.add_argument("--every", type=int, default=2500, help="env steps between two rows (default: %(default)s)")
+    parser.add_argument(
+        "--params",
+        type=env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="overrides of the run's YAML entry, as benchmarks.compare's --params: a variant of the run",
+    )
+    parser.add_argument("--label", help="the variant's name in its JSON file's name (needed with --params)")
     parser.add_argument("--out", type=Path, required=True, help="folder of the JSON files and table.md")
     args = parser.parse_args(argv)
     if args.every <= 0 or args.timesteps < args.every:
         parser.error(f"--every must be > 0 and at most --timesteps, got {args.every} and {args.timesteps}")
+    if bool(args.params) != bool(args.label):
+        parser.error("--params and --label go together: a variant's file is named by its label")
+    params = dict(args.params)
 
     zoo.register_algorithm()
     zoo.import_env_packages()
@@ -241,7 +271,7 @@ def main(argv: list[str] | None = None) -> None:
         if not source.exists():
             print(f"error: no finished run of {args.algo} seed {seed} on {args.env} in {args.results}", file=sys.stderr)
             sys.exit(2)
-        out = args.out / f"{args.env}-{args.algo}-seed_{seed}.json"
+        out = args.out / f"{args.env}-{args.algo}{'-' + args.label if args.label else ''}-seed_{seed}.json"
         if out.exists() and json.loads(out.read_text())["timesteps"] == args.timesteps:
             print(f"{out} is done: skipped")
             continue
@@ -250,7 +280,7 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"the run has {result['run']['timesteps']} env steps, fewer than --timesteps {args.timesteps}")
         print(f"{args.env} {args.algo} seed {seed}: training again to {args.timesteps} env steps", flush=True)
         try:
-            traced = trace_run(result, args.timesteps, args.every)
+            traced = {**trace_run(result, args.timesteps, args.every, params), "params": params}
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             sys.exit(2)
