@@ -476,7 +476,16 @@ def test_exploration_probe_trains_the_run_again_and_traces_it(tmp_path, data_dir
         assert row["episodes"] > 0 and row["reached"] == row["episodes"]
     assert data["rows"][-1]["reached_total"] == sum(r["reached"] for r in data["rows"])
     assert "| 200 |" in (probe / "table.md").read_text()
+    assert data["status"] == "done" and data["params"] == {}
     # a second call finds the run traced and skips it
     again = subprocess.run(command, cwd=REPO, env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT)
     assert_ok(again)
     assert "is done: skipped" in again.stdout
+    # a variant of the run (--params, named by --label) is traced beside it, not compared with the result file
+    variant = [*command, "--params", "learning_starts=0", "--label", "start0"]
+    assert_ok(subprocess.run(variant, cwd=REPO, env=environment(data_dir), capture_output=True, text=True, timeout=TIMEOUT))
+    data = json.loads((probe / "CartPole-v1-intsac-cat-start0-seed_0.json").read_text())
+    assert data["params"] == {"learning_starts": 0} and data["reproduced"] is None and data["status"] == "done"
+    assert "CartPole-v1 intsac-cat seed 0, learning_starts=0" in (probe / "table.md").read_text()
+    refused = subprocess.run([*command, "--params", "learning_starts=0"], cwd=REPO, capture_output=True, text=True)
+    assert refused.returncode == 2 and "--params and --label go together" in refused.stderr

@@ -128,8 +128,9 @@ def training_episodes(
 
 def straight_through_step(q: Callable[[Any, Any], Any], model: Any, observations: Any, n_samples: int = 16) -> np.ndarray:
     """
-    Where the actor's straight-through step moves the logits: ``dQ(s, a)/dlogits`` at the actor's own STGS samples
-    (their one-hots attached for a categorical critic, :func:`sb3_intsac.critics.attach_one_hot`), averaged over
+    Where the actor's step moves the logits: ``dQ(s, a)/dlogits`` at the actor's own STGS samples (their one-hots
+    and log-probabilities attached for a categorical critic, :func:`sb3_intsac.critics.attach_one_hot`: the
+    straight-through gradient, or with ``categorical_expectation`` the exact expectation's), averaged over
     ``n_samples`` samples. The actor's loss is ``alpha log pi - Q``, so a plain gradient step raises the logits in
     proportion to it: its largest entry is the integer the critic's part of the step favours.
 
@@ -147,7 +148,7 @@ def straight_through_step(q: Callable[[Any, Any], Any], model: Any, observations
     for _ in range(n_samples):
         logits = model.actor.get_logits(observations).detach().requires_grad_(True)
         actions, _ = dist.log_prob_from_params(logits)
-        value = q(observations, attach_one_hot(actions, dist.sampled_one_hot)).sum()
+        value = q(observations, attach_one_hot(actions, dist.sampled_one_hot, dist.log_softmax)).sum()
         gradient += th.autograd.grad(value, logits)[0]
     return dist.block_logits(gradient / n_samples).numpy()
 

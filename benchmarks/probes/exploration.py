@@ -20,9 +20,10 @@ specification (preset, env, algorithm, seed, YAML entry, evaluations), up to ``-
 
 The evaluations are the run's own (the same callback, episodes and schedule), and the probe reads the model
 without drawing random numbers, so a run that trains the same way again has the result file's curve: the JSON
-records both and whether they agree (``reproduced``). One JSON file per run under ``--out`` (written atomically;
-a finished one is skipped), then ``table.md`` there from all of them. ``--params`` (with a ``--label``) trains a
-variant of the run instead (its entry's keys overridden as by ``benchmarks.compare``)::
+records both and whether they agree (``reproduced``). One JSON file per run under ``--out``, written atomically
+after every row (``status`` "partial" until the run is done; a finished one is skipped), then ``table.md`` there
+from all of them. ``--params`` (with a ``--label``) trains a variant of the run instead (its entry's keys
+overridden as by ``benchmarks.compare``)::
 
     python -m benchmarks.probes.exploration --results docs/benchmarks/classic --env Acrobot-v1 --algo intsac-cat \\
         --seeds 0 1 --timesteps 50000 --out docs/benchmarks/classic-probe
@@ -39,6 +40,7 @@ import json
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -62,11 +64,12 @@ class Trace(BaseCallback):
     :param every: env steps between two rows (and the size of the buffer window they read), > 0
     :param until: the env steps to train
     :param evaluation: the run's evaluation callback (its latest result is reported where it is of this step)
+    :param on_row: called with the rows so far after each new one (to save them as they come)
     """
 
-    def __init__(self, every: int, until: int, evaluation: Any) -> None:
+    def __init__(self, every: int, until: int, evaluation: Any, on_row: Callable[[list[dict[str, Any]]], None] | None = None):
         super().__init__()
-        self.every, self.until, self.evaluation = every, until, evaluation
+        self.every, self.until, self.evaluation, self.on_row = every, until, evaluation, on_row
         self.rows: list[dict[str, Any]] = []
         self.ended = self.reached = 0  # episodes since the last row, and those that ended before a time limit
         self.reached_total = 0
@@ -78,6 +81,8 @@ class Trace(BaseCallback):
                 self.reached += int(not info.get("TimeLimit.truncated", False))
         if self.num_timesteps % self.every == 0:
             self.rows.append(self.row())
+            if self.on_row is not None:
+                self.on_row(self.rows)
         return self.num_timesteps < self.until
 
     def row(self) -> dict[str, Any]:
@@ -142,11 +147,18 @@ class Trace(BaseCallback):
         return row
 
 
-def trace_run(result: dict[str, Any], timesteps: int, every: int, params: dict[str, Any] | None = None) -> dict[str, Any]:
+def trace_run(
+    result: dict[str, Any],
+    timesteps: int,
+    every: int,
+    params: dict[str, Any] | None = None,
+    on_row: Callable[[list[dict[str, Any]]], None] | None = None,
+) -> dict[str, Any]:
     """
     Train the run of ``result`` again from step 0 up to ``timesteps`` and trace it (one torch thread).
 
     :param params: overrides of the run's entry (``benchmarks.compare``'s ``--params``): a variant of the run
+    :param on_row: called with the rows so far after each new one (:class:`Trace`)
     :return: ``run``, ``timesteps``, ``every``, ``rows`` (one per ``every`` env steps), ``curve`` (the run's own
         evaluations up to ``timesteps``: steps and mean) and ``reproduced`` (every evaluation of the trace equals
         the curve's of the same step; None for a variant)
@@ -170,7 +182,7 @@ def trace_run(result: dict[str, Any], timesteps: int, every: int, params: dict[s
             deterministic=manager.deterministic_eval,
             verbose=0,
         )
-        trace = Trace(every, timesteps, evaluation)
+        trace = Trace(every, timesteps, evaluation, on_row)
         model.learn(run.timesteps, callback=[*manager.callbacks, evaluation, trace])
         env = model.get_env()
         if env is not None:
@@ -190,6 +202,20 @@ def trace_run(result: dict[str, Any], timesteps: int, every: int, params: dict[s
     )
 
 
+def partial_saver(
+    out: Path, result: dict[str, Any], timesteps: int, every: int, params: dict[str, Any]
+) -> Callable[[list[dict[str, Any]]], None]:
+    """What saves the rows so far to ``out`` as a partial trace (a stopped probe keeps them; a re-run starts again)."""
+    run = {**result["run"], "checkpoint": None}
+    curve = [dict(timesteps=p["timesteps"], mean=p["mean"]) for p in result["curve"] if p["timesteps"] <= timesteps]
+
+    def save(rows: list[dict[str, Any]]) -> None:
+        partial = dict(run=run, timesteps=timesteps, every=every, rows=rows, curve=curve, reproduced=None)
+        write_atomic(out, {**partial, "params": params, "status": "partial"})
+
+    return save
+
+
 def table(traces: list[dict[str, Any]]) -> str:
     """``table.md``: one block per traced run, one row per ``every`` env steps."""
     lines = [
@@ -205,7 +231,13 @@ def table(traces: list[dict[str, Any]]) -> str:
             f"## {run['env']} {run['algo']} seed {run['seed']}"
             + "".join(f", {key}={value}" for key, value in t.get("params", {}).items()),
             "",
-            f"Trained again from step 0 to {t['timesteps']} env steps; the evaluations "
+            (
+                f"Trained again from step 0 to {t['rows'][-1]['timesteps'] if t['rows'] else 0} of {t['timesteps']} "
+                "env steps (stopped there: a partial trace)"
+                if t.get("status") == "partial"
+                else f"Trained again from step 0 to {t['timesteps']} env steps"
+            )
+            + "; the evaluations "
             + (
                 "of this variant beside the result file's (its run without the variant)."
                 if t["reproduced"] is None
@@ -272,7 +304,8 @@ def main(argv: list[str] | None = None) -> None:
             print(f"error: no finished run of {args.algo} seed {seed} on {args.env} in {args.results}", file=sys.stderr)
             sys.exit(2)
         out = args.out / f"{args.env}-{args.algo}{'-' + args.label if args.label else ''}-seed_{seed}.json"
-        if out.exists() and json.loads(out.read_text())["timesteps"] == args.timesteps:
+        done = json.loads(out.read_text()) if out.exists() else {}
+        if done.get("status", "done") == "done" and done.get("timesteps") == args.timesteps:
             print(f"{out} is done: skipped")
             continue
         result = read_result(source)
@@ -280,11 +313,13 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"the run has {result['run']['timesteps']} env steps, fewer than --timesteps {args.timesteps}")
         print(f"{args.env} {args.algo} seed {seed}: training again to {args.timesteps} env steps", flush=True)
         try:
-            traced = {**trace_run(result, args.timesteps, args.every, params), "params": params}
+            args.out.mkdir(parents=True, exist_ok=True)
+
+            save_rows = partial_saver(out, result, args.timesteps, args.every, params)
+            traced = {**trace_run(result, args.timesteps, args.every, params, save_rows), "params": params, "status": "done"}
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             sys.exit(2)
-        args.out.mkdir(parents=True, exist_ok=True)
         write_atomic(out, traced)
     traces = [json.loads(p.read_text()) for p in sorted(args.out.glob("*.json"))]
     write_text_atomic(args.out / "table.md", table(traces))
