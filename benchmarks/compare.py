@@ -98,7 +98,7 @@ from benchmarks.runner.algos import (
 from benchmarks.runner.bookkeeping import finish, finished_meanwhile, modified_ns, plan, steps_trained_here, unwritable_folder
 from benchmarks.runner.execute import execute_local, execute_ray
 from benchmarks.runner.results import result_path
-from benchmarks.runner.spec import checkpoint_spec, env_kwarg, given_entry
+from benchmarks.runner.spec import add_params_argument, checkpoint_spec, env_kwarg, given_entry
 from sb3_intsac import zoo
 from sb3_intsac.stopping import TrainingStopped
 
@@ -336,13 +336,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "validation trains on the fit days and evaluates on the validation days, the splits "
         "of benchmarks.tune, to choose between entries without the test days",
     )
-    parser.add_argument(
-        "--params",
-        type=env_kwarg,
-        nargs="+",
-        default=[],
-        metavar="KEY=VALUE",
-        help="overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
+    add_params_argument(
+        parser,
+        "overrides of every learner's YAML entry (VALUE a Python literal, e.g. "
         "ent_coef=\"'auto_0.01'\"); put such a variant in its own --out folder",
     )
     parser.add_argument(

@@ -53,7 +53,7 @@ from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
 from benchmarks.runner.algos import env_settings, is_powergym
 from benchmarks.runner.lifetime import preexec_exit_with_parent
 from benchmarks.runner.results import atomic_path, write_text_atomic
-from benchmarks.runner.spec import env_kwarg
+from benchmarks.runner.spec import add_params_argument
 from sb3_intsac.family import HYPERPARAMS_DIR
 from sb3_intsac.zoo import HyperparameterError, add_discount_range_argument, register_algorithm, select_entry
 
@@ -382,13 +382,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "search the discount over [LOW, HIGH] for every algorithm (the launcher's --discount-range; default: the "
         "samplers' 0.97..0.9999)",
     )
-    parser.add_argument(
-        "--params",
-        type=env_kwarg,
-        nargs="+",
-        default=[],
-        metavar="KEY=VALUE",
-        help="keys fixed in every trial of every study, as benchmarks.compare's --params (the "
+    add_params_argument(
+        parser,
+        "keys fixed in every trial of every study, as benchmarks.compare's --params (the "
         "launcher's -params), e.g. env_wrapper=sb3_intsac.wrappers.FiniteHorizon",
     )
     parser.add_argument(

@@ -37,7 +37,6 @@ import contextlib
 import dataclasses
 import io
 import json
-import os
 import sys
 import tempfile
 from collections.abc import Callable
@@ -51,8 +50,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from benchmarks.probes.critic_probe import integer_sweep, straight_through_step
 from benchmarks.runner.algos import Run
 from benchmarks.runner.results import read_result, result_path, write_atomic, write_text_atomic
-from benchmarks.runner.spec import env_kwarg
-from benchmarks.runner.zoo import TermsEvalCallback, experiment_manager
+from benchmarks.runner.spec import add_params_argument
+from benchmarks.runner.zoo import experiment_manager, run_evaluation
 from sb3_intsac import zoo
 from sb3_intsac.common import IntegerActionsMixin
 
@@ -174,14 +173,7 @@ def trace_run(
         if not isinstance(model, IntegerActionsMixin):
             raise ValueError(f"{run.algo} is a continuous learner: the probe reads an integer policy")
         eval_env = manager.create_envs(manager.n_eval_envs, eval_env=True)
-        evaluation = TermsEvalCallback(
-            eval_env,
-            n_eval_episodes=run.eval_episodes,
-            eval_freq=max(run.eval_freq // manager.n_envs, 1),
-            log_path=os.path.join(log_folder, "evaluations"),
-            deterministic=manager.deterministic_eval,
-            verbose=0,
-        )
+        evaluation = run_evaluation(run, manager, eval_env, log_folder)
         trace = Trace(every, timesteps, evaluation, on_row)
         model.learn(run.timesteps, callback=[*manager.callbacks, evaluation, trace])
         env = model.get_env()
@@ -279,14 +271,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", required=True, help="the runs to trace")
     parser.add_argument("--timesteps", type=int, required=True, help="env steps to train each again")
     parser.add_argument("--every", type=int, default=2500, help="env steps between two rows (default: %(default)s)")
-    parser.add_argument(
-        "--params",
-        type=env_kwarg,
-        nargs="+",
-        default=[],
-        metavar="KEY=VALUE",
-        help="overrides of the run's YAML entry, as benchmarks.compare's --params: a variant of the run",
-    )
+    add_params_argument(parser, "overrides of the run's YAML entry, as benchmarks.compare's --params: a variant of the run")
     parser.add_argument("--label", help="the variant's name in its JSON file's name (needed with --params)")
     parser.add_argument("--out", type=Path, required=True, help="folder of the JSON files and table.md")
     args = parser.parse_args(argv)

@@ -135,6 +135,11 @@ def given_entry(path: Path, env_id: str) -> dict[str, Any]:
     return json.loads(json.dumps(entries[env_id]))  # as a result file records it
 
 
+def add_params_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--params KEY=VALUE ...`` (:func:`env_kwarg` items): overrides of a YAML entry's keys (the launcher's ``-params``)."""
+    parser.add_argument("--params", type=env_kwarg, nargs="+", default=[], metavar="KEY=VALUE", help=help)
+
+
 def env_kwarg(text: str) -> tuple[str, Any]:
     """
     One ``--env-kwargs`` or ``--params`` item: ``KEY=VALUE`` with VALUE a Python literal (``2``, ``True``, ``None``,

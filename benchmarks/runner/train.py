@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from benchmarks.runner import checkpoint, lifetime
 from benchmarks.runner.algos import BASELINES, Run
 from benchmarks.runner.spec import EntryChanged, changed_entry, checkpoint_spec, extension
-from benchmarks.runner.zoo import CheckpointEvery, EpisodeTerms, TermsEvalCallback, experiment_manager, recorded_hyperparams
+from benchmarks.runner.zoo import CheckpointEvery, EpisodeTerms, experiment_manager, recorded_hyperparams, run_evaluation
 from sb3_intsac.buffers import end_stored_episodes
 from sb3_intsac.stopping import StopTrainingOnRequest, TrainingStopped, stop_on_signals
 from sb3_intsac.zoo import import_env_packages, register_algorithm
@@ -141,15 +141,7 @@ def _train(run: Run, start: float, label: str) -> tuple[list[dict[str, Any]], di
                 _print_point(label, curve[-1], run.timesteps)
                 return True
 
-        evaluation = TermsEvalCallback(
-            eval_env,
-            n_eval_episodes=run.eval_episodes,
-            eval_freq=max(run.eval_freq // manager.n_envs, 1),
-            log_path=os.path.join(log_folder, "evaluations"),
-            deterministic=manager.deterministic_eval,
-            callback_after_eval=Record(),
-            verbose=0,
-        )
+        evaluation = run_evaluation(run, manager, eval_env, log_folder, Record())
         evaluation.n_calls = model.num_timesteps // manager.n_envs  # a resumed run keeps its evaluation schedule
         callbacks = [*manager.callbacks, evaluation]
         if run_dir is not None:

@@ -164,6 +164,24 @@ class TermsEvalCallback(EvalCallback):
         self.terms(locals_, globals_)
 
 
+def run_evaluation(
+    run: Run, manager: Any, eval_env: Any, log_folder: str, callback_after_eval: Any = None
+) -> TermsEvalCallback:
+    """
+    The evaluation of a run: SB3's ``EvalCallback`` (with the episodes' terms) on its evaluation env, every
+    ``run.eval_freq`` env steps over ``run.eval_episodes`` episodes, deterministic where rl_zoo3 says.
+    """
+    return TermsEvalCallback(
+        eval_env,
+        n_eval_episodes=run.eval_episodes,
+        eval_freq=max(run.eval_freq // manager.n_envs, 1),
+        log_path=os.path.join(log_folder, "evaluations"),
+        deterministic=manager.deterministic_eval,
+        callback_after_eval=callback_after_eval,
+        verbose=0,
+    )
+
+
 def experiment_manager(run: Run, log_folder: str) -> Any:
     """The RL Zoo experiment manager that builds a run (its YAML entry, ``--params``, wrappers, envs, seed)."""
     algo = parse_algo(run.algo)
