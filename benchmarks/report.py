@@ -102,7 +102,8 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
     :param groups: the env's results by algorithm
     :return: ``(baseline, "ratio" | "difference")``, or None when ``algo`` is not an integer algorithm or has no
         baseline: for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, for a categorical variant
-        ``...-cat`` its ordinal twin ``...-ord`` or the plain name if there, else its continuous parent (``sac`` for
+        ``...-cat`` its ordinal twin ``...-ord`` or the plain name if there (for ``...-catx``, the expectation step,
+        its straight-through twin ``...-cat``), else its continuous parent (``sac`` for
         ``intsac-*``, ``tqc`` for ``inttqc-*``, ``crossq`` for ``intcrossq-*``; for all of these: a ratio where the
         baseline's mean final return is positive, else a difference), else PPO (a difference)
     """

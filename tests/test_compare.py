@@ -769,15 +769,17 @@ def test_unknown_algorithms_are_refused(algo, capsys):
 @pytest.mark.parametrize(
     "name, expected",
     [
-        ("intsac", ("intsac", None, None, None)),
-        ("intsac-d17", ("intsac", 17, None, None)),
-        ("intsac-gr8", ("intsac", None, 8, None)),
-        ("intsac-d17-gr8", ("intsac", 17, 8, None)),
-        ("ppo-d9", ("ppo", 9, None, None)),
-        ("dss", (None, None, None, None)),
-        ("dqn", ("dqn", None, None, None)),
-        ("intsac-cat", ("intsac", None, None, True)),
-        ("inttqc-d9-gr2-ord", ("inttqc", 9, 2, False)),
+        ("intsac", ("intsac", None, None, None, False)),
+        ("intsac-d17", ("intsac", 17, None, None, False)),
+        ("intsac-gr8", ("intsac", None, 8, None, False)),
+        ("intsac-d17-gr8", ("intsac", 17, 8, None, False)),
+        ("ppo-d9", ("ppo", 9, None, None, False)),
+        ("dss", (None, None, None, None, False)),
+        ("dqn", ("dqn", None, None, None, False)),
+        ("intsac-cat", ("intsac", None, None, True, False)),
+        ("inttqc-d9-gr2-ord", ("inttqc", 9, 2, False, False)),
+        ("intsac-catx", ("intsac", None, None, True, True)),
+        ("inttqc-d9-catx", ("inttqc", 9, None, True, True)),
     ],
 )
 def test_algorithm_names(name, expected):
@@ -833,10 +835,12 @@ def test_gumbel_rao_is_refused_for_other_algorithms(tmp_path):
         BenchmarkExperimentManager(args, "sac", "Pendulum-v1", str(tmp_path), gumbel_rao_samples=8)
 
 
-@pytest.mark.parametrize("algo, categorical", [("intsac-cat", True), ("intsac-ord", False), ("intsac", None)])
+@pytest.mark.parametrize(
+    "algo, categorical", [("intsac-cat", True), ("intsac-ord", False), ("intsac", None), ("intsac-catx", True)]
+)
 def test_critic_input_suffix_reaches_the_model(tmp_path, algo, categorical):
     """``-cat`` / ``-ord`` are the launcher's --categorical all / none; without it, Discrete's default
-    (categorical)."""
+    (categorical); ``-catx`` is ``-cat`` with the expectation step."""
     zoo.register_algorithm()
     parsed = parse_algo(algo)
     args = argparse.Namespace(algo="intsac", env="CartPole-v1", seed=0, n_bins=None, categorical=parsed.categorical)
@@ -849,11 +853,16 @@ def test_critic_input_suffix_reaches_the_model(tmp_path, algo, categorical):
         seed=0,
         hyperparams={"policy_kwargs": "dict(net_arch=[8])"},
         verbose=0,
+        categorical_expectation=parsed.categorical_expectation,
     )
     with contextlib.redirect_stdout(io.StringIO()):
         model, saved_hyperparams = manager.setup_experiment()
     assert tuple(model.policy.categorical) == (() if categorical is False else (0,))
     assert saved_hyperparams.get("categorical") == categorical
+    expectation = algo.endswith("-catx")
+    assert model.policy.categorical_expectation == expectation
+    assert getattr(model.critic, "action_encoder", None) is None or model.critic.action_encoder.expectation == expectation
+    assert manager.record.get("categorical_expectation", False) == expectation
 
 
 def test_dqn_needs_a_discrete_action_space():

@@ -57,6 +57,7 @@ def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
         "ppo": [2.0, 2.0],
         "dqn": [3.0, 5.0],
         "intsac-gr8-cat": [6.0, 6.0],
+        "intsac-catx": [7.0, 7.0],
     }
     for algo, values in finals.items():
         for seed, final in enumerate(values):
@@ -67,6 +68,7 @@ def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
         "intsac-cat": "intsac-ord",
         "intsac-ord": "ppo",
         "intsac-gr8-cat": "intsac-cat",
+        "intsac-catx": "intsac-cat",
         "ppo": "",
         "dqn": "",
     }
@@ -74,6 +76,7 @@ def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
     assert rows["intsac-ord"]["ratio or difference [95% CI]"].startswith("difference +0")
     assert tables.label("intsac-cat") == "integer SAC, categorical"
     assert tables.label("intsac-d9-ord") == "integer SAC d9, ordinal" and tables.label("dqn") == "DQN"
+    assert tables.label("intsac-catx") == "integer SAC, categorical, expectation step"
 
 
 def test_several_folders_are_reported_as_one_and_a_run_in_two_is_refused(tmp_path):

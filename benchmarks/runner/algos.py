@@ -8,7 +8,8 @@ Algorithm names: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsa
 ``dss`` and ``oracle`` (PowerGym's upper reference, :mod:`sb3_intsac.envs.powergym.oracle`). An integer algorithm's
 name may end in ``-cat`` or ``-ord``: every integer dimension categorical (the critic sees its one-hot) or ordinal
 (the critic sees the integer), the launcher's ``--categorical all`` / ``none``; without it, the action space's
-default (categorical for ``Discrete``, ordinal otherwise).
+default (categorical for ``Discrete``, ordinal otherwise). ``-catx`` is ``-cat`` with the actor's step on each
+categorical dimension the exact expectation over its integers (``categorical_expectation``, :mod:`sb3_intsac.critics`).
 """
 
 import dataclasses
@@ -23,10 +24,10 @@ POWERGYM_BASELINES = ("dss", "oracle")  # the baselines that exist for PowerGym 
 SAC_ALGOS = (*INTEGER_ALGORITHMS, *CONTINUOUS_PARENT.values())
 _ALGO_PATTERN = re.compile(
     rf"^(?P<zoo>{'|'.join(SAC_ALGOS)}|ppo|dqn)(?:-d(?P<n_bins>\d+))?(?:-gr(?P<rao>\d+))?"
-    r"(?:-(?P<input>cat|ord))?$"
+    r"(?:-(?P<input>catx|cat|ord))?$"
 )
 _GUMBEL_RAO_SUFFIX = re.compile(r"-gr(?P<rao>\d+)(?=(?:-cat|-ord)?$)")
-_INPUT_SUFFIX = re.compile(r"-(?P<input>cat|ord)$")
+_INPUT_SUFFIX = re.compile(r"-(?P<input>catx|cat|ord)$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +171,7 @@ class Algo(NamedTuple):
     n_bins: int | None  # the launcher's --n-bins, None for the entry's
     gumbel_rao_samples: int | None  # an integer algorithm's Gumbel-Rao samples, None for the entry's
     categorical: bool | None  # the launcher's --categorical all (True) / none (False), None for the space's default
+    categorical_expectation: bool = False  # -catx: the actor's step on a categorical dimension is the expectation
 
 
 def parse_algo(name: str) -> Algo:
@@ -178,7 +180,7 @@ def parse_algo(name: str) -> Algo:
     ``--categorical``.
 
     :param name: ``sac``, ``intsac``, ``intsac-d<N>``, ``intsac-gr<R>``, ``intsac-d<N>-gr<R>``, any of these ending
-        in ``-cat`` or ``-ord`` (and the same with ``tqc``/``inttqc`` and ``crossq``/``intcrossq``), ``ppo``,
+        in ``-cat``, ``-catx`` or ``-ord`` (and the same with ``tqc``/``inttqc`` and ``crossq``/``intcrossq``), ``ppo``,
         ``ppo-d<N>``, ``dqn``, ``random``, ``dss`` or ``oracle``
     :return: the :class:`Algo`; all None for the baselines that do not learn
     :raise ValueError: for any other name, ``sac-d<N>`` or ``dqn-d<N>`` (no grid), ``-gr<R>``, ``-cat`` or ``-ord``
@@ -190,7 +192,7 @@ def parse_algo(name: str) -> Algo:
     if match is None or (match["zoo"] in (*CONTINUOUS_PARENT.values(), "dqn") and match["n_bins"]):
         raise ValueError(
             f"unknown algorithm {name!r}: expected sac, intsac, intsac-d<N>, intsac[-d<N>]-gr<R>, any "
-            "of these with -cat or -ord (or the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, "
+            "of these with -cat, -catx or -ord (or the same with tqc/inttqc, crossq/intcrossq), ppo, ppo-d<N>, "
             "dqn, random, dss or oracle"
         )
     if match["rao"] is not None and match["zoo"] not in INTEGER_ALGORITHMS:
@@ -205,8 +207,8 @@ def parse_algo(name: str) -> Algo:
     rao = None if match["rao"] is None else int(match["rao"])
     if rao is not None and rao < 1:
         raise ValueError(f"algorithm {name!r}: Gumbel-Rao needs at least 1 sample")
-    categorical = None if match["input"] is None else match["input"] == "cat"
-    return Algo(match["zoo"], n_bins, rao, categorical)
+    categorical = None if match["input"] is None else match["input"] in ("cat", "catx")
+    return Algo(match["zoo"], n_bins, rao, categorical, match["input"] == "catx")
 
 
 def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
@@ -220,15 +222,18 @@ def gumbel_rao_twin(name: str) -> tuple[str, int] | None:
     return None if match is None else (name[: match.start()] + name[match.end() :], int(match["rao"]))
 
 
-def critic_input_twin(name: str) -> tuple[str, str] | None:
+def critic_input_twin(name: str) -> tuple[str, ...] | None:
     """
-    The ordinal run a categorical variant is compared with.
+    The run a critic-input variant is compared with: the ordinal run for a categorical one, the straight-through
+    categorical run for one with the expectation step.
 
     :param name: a benchmark algorithm name
     :return: ``(name with -ord, name without the suffix)`` for ``...-cat`` (the explicit ordinal run, and the one of
-        the space's default, in the order they are looked for), else None
+        the space's default, in the order they are looked for), ``(name with -cat,)`` for ``...-catx``, else None
     """
     match = _INPUT_SUFFIX.search(name)
-    if match is None or match["input"] != "cat":
+    if match is None or match["input"] == "ord":
         return None
+    if match["input"] == "catx":
+        return (name[: match.start()] + "-cat",)
     return name[: match.start()] + "-ord", name[: match.start()]

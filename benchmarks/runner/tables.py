@@ -55,6 +55,8 @@ def label(algo: str) -> str:
         return algo
     name = LABELS.get(parsed.zoo or algo, algo) + (f" d{parsed.n_bins}" if parsed.n_bins else "")
     name += f", Gumbel-Rao R={parsed.gumbel_rao_samples}" if parsed.gumbel_rao_samples else ""
+    if parsed.categorical_expectation:
+        return name + ", categorical, expectation step"
     return name + ("" if parsed.categorical is None else ", categorical" if parsed.categorical else ", ordinal")
 
 

@@ -58,21 +58,31 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
       replaced by :func:`scaled_update_schedule`
       (the old and new ratios are kept in :attr:`record`);
     * an integer algorithm's ``policy_kwargs`` get ``gumbel_rao_samples`` (the straight-through gradient averaged over that
-      many Gumbel draws given the sampled integers; 1 is plain STGS), also kept in :attr:`record`.
+      many Gumbel draws given the sampled integers; 1 is plain STGS), and with ``categorical_expectation`` (``-catx``)
+      ``categorical_expectation=True``, both also kept in :attr:`record`.
 
     :param update_to_data: gradient steps per env step, or None to keep the entry's
     :param gumbel_rao_samples: Gumbel-Rao samples of integer SAC, or None to keep the entry's
+    :param categorical_expectation: the actor's step on a categorical dimension is the expectation (``-catx``)
     :param args: as for :class:`~sb3_intsac.zoo.IntegerExperimentManager`
     :param kwargs: as for :class:`~sb3_intsac.zoo.IntegerExperimentManager`
     :raise ValueError: ``gumbel_rao_samples`` for an algorithm that is not integer
     """
 
-    def __init__(self, *args, update_to_data: float | None = None, gumbel_rao_samples: int | None = None, **kwargs) -> None:
+    def __init__(
+        self,
+        *args,
+        update_to_data: float | None = None,
+        gumbel_rao_samples: int | None = None,
+        categorical_expectation: bool = False,
+        **kwargs,
+    ) -> None:
         super().__init__(*args, **kwargs)
         if gumbel_rao_samples is not None and self.algo not in INTEGER_ALGORITHMS:
             raise ValueError(f"gumbel_rao_samples is a setting of the integer algorithms, not of {self.algo!r}")
         self.update_to_data = update_to_data
         self.gumbel_rao_samples = gumbel_rao_samples
+        self.categorical_expectation = categorical_expectation
         self.record: dict[str, Any] = {}
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -86,14 +96,14 @@ class BenchmarkExperimentManager(IntegerExperimentManager):
                 for target in (hyperparams, saved_hyperparams):
                     target["train_freq"], target["gradient_steps"] = train_freq, gradient_steps
             self.record["update_to_data"] = update_to_data(train_freq, gradient_steps)
-        if self.gumbel_rao_samples is not None:
+        added = {} if self.gumbel_rao_samples is None else {"gumbel_rao_samples": self.gumbel_rao_samples}
+        if self.categorical_expectation:
+            added["categorical_expectation"] = True
+        if added:
             # the entry's policy_kwargs, a string (as rl_zoo3 reads it) or a dict (the launcher's grid evaluated it)
-            policy_kwargs = {
-                **evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {})),
-                "gumbel_rao_samples": self.gumbel_rao_samples,
-            }
+            policy_kwargs = {**evaluate_policy_kwargs(hyperparams.get("policy_kwargs", {})), **added}
             hyperparams["policy_kwargs"], saved_hyperparams["policy_kwargs"] = policy_kwargs, str(policy_kwargs)
-            self.record["gumbel_rao_samples"] = self.gumbel_rao_samples
+            self.record.update(added)
         return hyperparams, saved_hyperparams
 
 
@@ -205,6 +215,7 @@ def experiment_manager(run: Run, log_folder: str) -> Any:
         verbose=0,
         update_to_data=run.update_to_data,
         gumbel_rao_samples=algo.gumbel_rao_samples,
+        categorical_expectation=algo.categorical_expectation,
     )
 
 
