@@ -172,7 +172,7 @@ def test_critic_probe_of_a_run_that_is_not_powergym(tmp_path, data_dir):
 def test_critic_probe_sweeps_each_dimensions_integers_against_the_slope():
     import torch as th
 
-    from benchmarks.probes.critic_probe import integer_sweep
+    from benchmarks.runner.critic import integer_sweep
 
     # Q = -(x_0 - 0.5)^2 - x_1 on the grids of n = 5 (-1, -0.5, 0, 0.5, 1) and n = 3 (-1, 0, 1): best integers 3 and 0
     def q(observations, actions):

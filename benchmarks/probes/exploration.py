@@ -10,10 +10,10 @@ specification (preset, env, algorithm, seed, YAML entry, evaluations), up to ``-
 * ``ent_coef`` (the temperature) and ``target_entropy``;
 * the policy's mean entropy (nats, over all dimensions; the maximum is ``sum_k log n_k``) and its mean
   probability of its own most likely integer;
-* the critic on those states (:func:`benchmarks.probes.critic_probe.integer_sweep`): ``min_i Q_i`` of the
+* the critic on those states (:func:`benchmarks.runner.critic.integer_sweep`): ``min_i Q_i`` of the
   actions taken, its spread over each dimension's integers (max - min), how often the critic's best integer
   is the policy's most likely one, and how often the actor's straight-through step (the critic's part of it, over
-  16 samples, :func:`benchmarks.probes.critic_probe.straight_through_step`) raises the critic's best integer most;
+  16 samples, :func:`benchmarks.runner.critic.straight_through_step`) raises the critic's best integer most;
 * the training episodes that ended in the window, how many of them before the time limit, and how many did so
   since step 0;
 * the deterministic evaluation of the run at that step, where the run has one there.
@@ -47,8 +47,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from benchmarks.probes.critic_probe import integer_sweep, straight_through_step
 from benchmarks.runner.algos import Run
+from benchmarks.runner.critic import integer_sweep, straight_through_step
 from benchmarks.runner.results import read_result, result_path, write_atomic, write_text_atomic
 from benchmarks.runner.spec import add_params_argument
 from benchmarks.runner.zoo import experiment_manager, run_evaluation

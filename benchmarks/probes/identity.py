@@ -146,7 +146,7 @@ def probe(model: Any, task: str, n_samples: int = 64) -> dict[str, float]:
 
     import torch as th
 
-    from benchmarks.probes.critic_probe import straight_through_step
+    from benchmarks.runner.critic import straight_through_step
     from sb3_intsac.spaces import grid_value
 
     nvec = model.policy.nvec
