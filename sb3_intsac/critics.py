@@ -161,9 +161,9 @@ class CategoricalCriticMixin(_ParentCritic):
                 with th.no_grad():
                     q = super().forward(obs, encoder(attach_one_hot(held.view_as(held), integer)))
                 weight = probabilities[:, k, j]
-                term = _map(lambda v, w=weight: _weigh(w, v), q)
-                expected = term if expected is None else _map2(th.add, expected, term)
-            values = _map2(lambda v, e: v + e - e.detach(), values, expected)
+                term = _each(lambda v, w=weight: _weigh(w, v), q)
+                expected = term if expected is None else _each(th.add, expected, term)
+            values = _each(lambda v, e: v + e - e.detach(), values, expected)
         return values
 
     def q1_forward(self, obs: Any, actions: th.Tensor) -> th.Tensor:
@@ -175,14 +175,11 @@ def _weigh(p: th.Tensor, value: th.Tensor) -> th.Tensor:
     return p.reshape(-1, *[1] * (value.dim() - 1)) * value
 
 
-def _map(function: Any, values: Any) -> Any:
-    """``function`` on a critic's output: one tensor (TQC's quantiles) or a tuple of them (SB3's critics)."""
-    return tuple(function(v) for v in values) if isinstance(values, tuple) else function(values)
-
-
-def _map2(function: Any, a: Any, b: Any) -> Any:
-    """``function`` on two critic outputs of the same structure, element by element."""
-    return tuple(function(x, y) for x, y in zip(a, b, strict=True)) if isinstance(a, tuple) else function(a, b)
+def _each(function: Any, *outputs: Any) -> Any:
+    """``function`` element by element on critic outputs of one structure: a tensor (TQC's) or a tuple (SB3's)."""
+    if isinstance(outputs[0], tuple):
+        return tuple(function(*parts) for parts in zip(*outputs, strict=True))
+    return function(*outputs)
 
 
 _CATEGORICAL_CLASSES: dict[type[nn.Module], type[nn.Module]] = {}  # one subclass per critic class
