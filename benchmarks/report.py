@@ -58,6 +58,7 @@ from benchmarks.runner.statistics import (
     interquartile_mean,
     mean_curve,
     normalized_ci,
+    ratio_or_difference,
     seed_std,
 )
 from benchmarks.runner.tables import add_results_arguments, group_results, label, read_folders, style
@@ -104,8 +105,8 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
         baseline: for a Gumbel-Rao variant ``...-gr<R>`` its plain STGS twin if there, for a categorical variant
         ``...-cat`` its ordinal twin ``...-ord`` or the plain name if there (for ``...-catx``, the expectation step,
         its straight-through twin ``...-cat``), else its continuous parent (``sac`` for
-        ``intsac-*``, ``tqc`` for ``inttqc-*``, ``crossq`` for ``intcrossq-*``; for all of these: a ratio where the
-        baseline's mean final return is positive, else a difference), else PPO (a difference)
+        ``intsac-*``, ``tqc`` for ``inttqc-*``, ``crossq`` for ``intcrossq-*``), else PPO; a ratio where both mean
+        final returns are positive, else a difference (:func:`~benchmarks.runner.statistics.ratio_or_difference`)
     """
     try:
         zoo = parse_algo(algo).zoo
@@ -115,11 +116,9 @@ def comparison(algo: str, groups: dict[str, list[dict[str, Any]]]) -> tuple[str,
         return None
     rao_twin = gumbel_rao_twin(algo)
     candidates = ([rao_twin[0]] if rao_twin else []) + list(critic_input_twin(algo) or ()) + [CONTINUOUS_PARENT[zoo]]
-    for baseline in candidates:
+    for baseline in [*candidates, "ppo"]:
         if baseline in groups:
-            return baseline, "ratio" if final_returns(groups[baseline]).mean() > 0 else "difference"
-    if "ppo" in groups:
-        return "ppo", "difference"
+            return baseline, ratio_or_difference(final_returns(groups[algo]), final_returns(groups[baseline]))
     return None
 
 
@@ -246,7 +245,7 @@ def area_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str
             if found is not None:
                 baseline = found[0]
                 baseline_areas = np.array([curve_area(result) for result in algos[baseline]])
-                statistic = "ratio" if baseline_areas.mean() > 0 else "difference"
+                statistic = ratio_or_difference(areas, baseline_areas)
                 estimate, low, high = bootstrap_ci(areas, baseline_areas, statistic)
                 versus = baseline
                 compared = (

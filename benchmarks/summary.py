@@ -101,8 +101,9 @@ CLAIMS = [
     ),
     Claim("Pendulum, d17", "Pendulum-v1", "intsac-d17", "sac", ("family",), "sac-family.md"),
     *(
-        Claim(f"{env.split('-')[0]}, Discrete, categorical input", env, "intsac-cat", "ppo", ("classic",), "classic.md")
+        Claim(f"{env.split('-')[0]}, Discrete, categorical input", env, "intsac-cat", baseline, ("classic",), "classic.md")
         for env in ("CartPole-v1", "Acrobot-v1", "LunarLander-v3")
+        for baseline in ("ppo", "dqn")  # SB3's two learners for Discrete actions, rl_zoo3's entries
     ),
 ]
 COLUMNS = (
@@ -167,7 +168,7 @@ def claim_row(claim: Claim, root: Path = ROOT, base: str = "") -> dict[str, str]
             )
         )
     a, b = statistics.final_returns(mine), statistics.final_returns(theirs)
-    statistic = "ratio" if b.mean() > 0 else "difference"
+    statistic = statistics.ratio_or_difference(a, b)
     estimate, low, high = statistics.bootstrap_ci(a, b, statistic)
     neutral = 1.0 if statistic == "ratio" else 0.0
     verdict = "**ahead**" if low > neutral else "**behind**" if high < neutral else "tied"

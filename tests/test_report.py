@@ -73,7 +73,7 @@ def test_critic_input_rows_compare_categorical_with_ordinal(tmp_path):
         "dqn": "",
     }
     assert rows["intsac-cat"]["ratio or difference [95% CI]"].startswith("ratio 2.500")
-    assert rows["intsac-ord"]["ratio or difference [95% CI]"].startswith("difference +0")
+    assert rows["intsac-ord"]["ratio or difference [95% CI]"].startswith("ratio 1.000")  # both positive
     assert tables.label("intsac-cat") == "integer SAC, categorical"
     assert tables.label("intsac-d9-ord") == "integer SAC d9, ordinal" and tables.label("dqn") == "DQN"
     assert tables.label("intsac-catx") == "integer SAC, categorical, expectation step"
@@ -201,6 +201,25 @@ def test_statistics():
     assert estimate == pytest.approx(2.0) and low < 2.0 < high and 1.5 < low and high < 2.6
     estimate, low, high = statistics.bootstrap_ci(np.array([5.0, 5.0]), np.array([1.0, 3.0]), "difference")
     assert (estimate, low, high) == pytest.approx((3.0, 2.0, 4.0))
+
+
+@pytest.mark.parametrize(
+    "mine, theirs, expected",
+    [
+        ([2.0, 4.0], [1.0, 3.0], "ratio"),  # both positive: a fraction of the baseline's return
+        ([-2.0, -4.0], [-1.0, -3.0], "difference"),  # costs
+        ([-100.0, -120.0], [190.0, 200.0], "difference"),  # signs differ: a negative "ratio" would read as nothing
+        ([100.0, 120.0], [-150.0, -140.0], "difference"),
+    ],
+)
+def test_ratio_where_both_are_positive_else_difference(tmp_path, mine, theirs, expected):
+    assert statistics.ratio_or_difference(np.array(mine), np.array(theirs)) == expected
+    for seed, (a, b) in enumerate(zip(mine, theirs)):  # the report's table makes the same choice
+        fake_result(tmp_path, "LunarLander-v3", "intsac-cat", seed, a)
+        fake_result(tmp_path, "LunarLander-v3", "ppo", seed, b)
+    rows = {row["algorithm"]: row for row in report.parse_table(report.write_report(tmp_path))}
+    assert rows["intsac-cat"]["vs"] == "ppo"
+    assert rows["intsac-cat"]["ratio or difference [95% CI]"].startswith(expected)
 
 
 def test_result_files_are_checked(tmp_path):

@@ -52,6 +52,18 @@ def interquartile_mean(values: np.ndarray) -> float:
     return float(values[cut : len(values) - cut].mean())
 
 
+def ratio_or_difference(a: np.ndarray, b: np.ndarray) -> str:
+    """
+    How ``a`` is compared with its baseline ``b``: ``"ratio"`` where both means are positive (a fraction of the
+    baseline's return then reads as one), else ``"difference"`` (returns that are costs, or a sign that differs).
+
+    :param a: one value per seed of the algorithm (final returns, areas under the curve)
+    :param b: one value per seed of its baseline
+    :return: ``"ratio"`` or ``"difference"``, the ``statistic`` of :func:`bootstrap_ci`
+    """
+    return "ratio" if np.mean(a) > 0 and np.mean(b) > 0 else "difference"
+
+
 def bootstrap_ci(
     a: np.ndarray, b: np.ndarray, statistic: str, n_samples: int = BOOTSTRAP_SAMPLES, seed: int = 0
 ) -> tuple[float, float, float]:
