@@ -13,9 +13,9 @@ writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
   to OpenDSS's controllers (``return / dss's mean return``: 1 is ``dss``, lower is better), on an axis zoomed to
   where the learners and ``dss`` differ, uniform random named in the legend with its value when off the axis;
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, ``ddof=1``, and the interquartile mean),
-  integer SAC against its baseline (the ratio integer / continuous SAC where continuous SAC's mean is positive,
-  else the difference; against PPO the difference integer SAC - PPO; a Gumbel-Rao variant ``...-gr<R>`` against
-  the same algorithm with plain STGS, by the same rule) with a 95% bootstrap confidence interval over seeds,
+  integer SAC against its baseline (continuous SAC, else PPO; a Gumbel-Rao variant ``...-gr<R>`` against the
+  same algorithm with plain STGS): the ratio integer / baseline where both mean final returns are positive, else
+  the difference integer - baseline with a 95% bootstrap confidence interval over seeds,
   the budget, the update-to-data ratio, and the wall-clock time per run;
 * ``curves.csv``: every learning curve, one row per (run, evaluation);
 * in ``table.md`` too, the area under the learning curve (the mean return over training) per learner, compared
@@ -231,8 +231,8 @@ def table_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[st
 def area_rows(envs: dict[str, dict[str, list[dict[str, Any]]]]) -> list[dict[str, str]]:
     """
     The rows of the area-under-the-curve table (:data:`AUC_COLUMNS`): per learner the mean over seeds of
-    :func:`curve_area`, and integer SAC against the baseline of :func:`comparison` (a ratio where the
-    baseline's mean area is positive, else the difference) with its bootstrap interval.
+    :func:`curve_area`, and integer SAC against the baseline of :func:`comparison` (a ratio where both
+    mean areas are positive, else the difference) with its bootstrap interval.
     """
     rows = []
     for env, algos in envs.items():

@@ -3,8 +3,8 @@ The summary table: one row per claim the project makes, computed from the commit
 
 Each claim (:data:`CLAIMS`) names an env, an integer algorithm, its baseline and the results folders under
 ``docs/benchmarks`` that hold their runs. Its row gives the budget, the seeds of each, the two final returns (the
-last evaluation of each run, mean over seeds: the per-task tables' ``final return``), the ratio (where the
-baseline's mean is positive) or the difference of the two with the 95% percentile bootstrap interval of
+last evaluation of each run, mean over seeds: the per-task tables' ``final return``), the ratio (where both
+means are positive) or the difference of the two with the 95% percentile bootstrap interval of
 ``benchmarks.report`` (the same numbers as the tables), and a verdict: **ahead** or **behind** where the interval
 excludes no difference (1 for a ratio, 0 for a difference), else **tied** (not separated at these seeds). A claim
 whose runs are not all there yet has a row that says so. Where the folders hold ``random`` and ``oracle`` runs
