@@ -15,7 +15,7 @@ writes into ``RESULTS_DIR`` (or ``--dest``, which several folders need):
 * ``table.md``: per env and algorithm the final return (mean ± std over seeds, ``ddof=1``, and the interquartile mean),
   integer SAC against its baseline (continuous SAC, else PPO; a Gumbel-Rao variant ``...-gr<R>`` against the
   same algorithm with plain STGS): the ratio integer / baseline where both mean final returns are positive, else
-  the difference integer - baseline with a 95% bootstrap confidence interval over seeds,
+  the difference integer - baseline, with a 95% bootstrap confidence interval over seeds,
   the budget, the update-to-data ratio, and the wall-clock time per run;
 * ``curves.csv``: every learning curve, one row per (run, evaluation);
 * in ``table.md`` too, the area under the learning curve (the mean return over training) per learner, compared
