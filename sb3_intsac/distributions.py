@@ -77,6 +77,7 @@ class IntegerDistribution(Distribution):
         self.log_softmax: th.Tensor
         self.sampled_index: th.Tensor | None = None
         self.sampled_one_hot: th.Tensor | None = None
+        self.sampled_log_prob: th.Tensor | None = None
 
     @property
     def max_entropy(self) -> float:
@@ -130,12 +131,14 @@ class IntegerDistribution(Distribution):
         self.logits = logits  # (batch, K, n_max)
         # log softmax(logits_k) in one fused operation (cheaper forward and backward than logits - logsumexp)
         self.log_softmax = th.log_softmax(logits, dim=-1)  # (batch, K, n_max)
-        if not bool(th.isfinite(self.log_softmax).all()):  # NaN or an infinite logit
+        # NaN or an infinite logit, in one reduction: log_softmax <= 0, so its sum is finite exactly when every
+        # entry is (short of an overflow, which only logits beyond about 1e33 can cause)
+        if not bool(th.isfinite(self.log_softmax.sum())):
             raise ValueError(
                 "the actor produced non-finite logits (NaN or inf) from finite observations: training "
                 "has diverged (its weights are not finite, or too large)"
             )
-        self.sampled_index = self.sampled_one_hot = None
+        self.sampled_index = self.sampled_one_hot = self.sampled_log_prob = None
         return self
 
     def rsample(self) -> th.Tensor:
@@ -143,14 +146,16 @@ class IntegerDistribution(Distribution):
         Draw integers with STGS and map them onto the grid; gradients reach the logits.
 
         With ``gumbel_rao_samples = R > 1`` the gradient is the Gumbel-Rao average over R draws given the integers.
+        Without a gradient (the target's next actions, the env's) the same integers are drawn from the same
+        random numbers, with no straight-through softmax, and the log-probability is read off by index.
 
         :return: grid actions, shape ``(batch, K)``, exactly on the grid
         """
-        uniform = th.rand_like(self.logits).clamp_(min=th.finfo(self.logits.dtype).tiny)
-        gumbel = uniform.log_().neg_().log_().neg_()  # -log(-log(U)), in place
-        perturbed = self.logits + gumbel
-        index = perturbed.argmax(dim=-1)  # Gumbel-max: an exact sample of softmax(logits)
-        one_hot = th.zeros_like(perturbed).scatter_(-1, index.unsqueeze(-1), 1.0)
+        logits = self.logits
+        uniform = th.rand_like(logits).clamp_(min=th.finfo(logits.dtype).tiny)
+        perturbed = logits - uniform.log_().neg_().log_()  # logits + G, G = -log(-log(U)), in place
+        index = perturbed.detach().max(dim=-1).indices  # Gumbel-max: an exact sample of softmax(logits)
+        one_hot = th.zeros_like(logits).scatter_(-1, index.unsqueeze(-1), 1.0)
         if perturbed.requires_grad:  # straight-through: the forward value of (soft - soft.detach()) is exactly 0
             tempered = perturbed if self.gumbel_temperature == 1.0 else perturbed / self.gumbel_temperature
             soft = th.softmax(tempered, dim=-1)
@@ -159,7 +164,11 @@ class IntegerDistribution(Distribution):
                 soft_given_index = th.softmax((self.logits + gumbel_given_index) / self.gumbel_temperature, dim=-1)
                 soft = (soft + soft_given_index.sum(dim=0)) / self.gumbel_rao_samples
             one_hot = one_hot + (soft - soft.detach())
-        a_int = one_hot @ self.integers  # <[0, 1, ..., n_k - 1], D>: exactly the sampled integer
+            a_int = one_hot @ self.integers  # <[0, 1, ..., n_k - 1], D>: exactly the sampled integer
+            self.sampled_log_prob = (one_hot * self.log_softmax).sum(dim=(-2, -1))  # <D, log_softmax>
+        else:
+            a_int = index.to(logits.dtype)
+            self.sampled_log_prob = self.index_log_prob(index)
         self.sampled_index = index
         self.sampled_one_hot = one_hot
         return grid_value(a_int, self.n)
@@ -198,7 +207,7 @@ class IntegerDistribution(Distribution):
 
     def mode(self) -> th.Tensor:
         """The most likely integer of each dimension, mapped onto the grid, shape ``(batch, K)``."""
-        return grid_value(self.logits.argmax(dim=-1).to(self.n.dtype), self.n)
+        return grid_value(self.logits.max(dim=-1).indices.to(self.n.dtype), self.n)
 
     def index_log_prob(self, index: th.Tensor) -> th.Tensor:
         """
@@ -251,5 +260,5 @@ class IntegerDistribution(Distribution):
         :return: grid actions ``(batch, K)`` and their log-probability ``(batch,)``
         """
         actions = self.actions_from_params(logits, mask=mask)
-        assert self.sampled_one_hot is not None
-        return actions, (self.sampled_one_hot * self.log_softmax).sum(dim=(-2, -1))
+        assert self.sampled_log_prob is not None
+        return actions, self.sampled_log_prob

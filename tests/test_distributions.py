@@ -156,3 +156,31 @@ def test_log_prob_gradient_follows_the_entropy(nvec, temperature):
     (-IntegerDistribution(nvec).proba_distribution(reference).entropy().sum()).backward()
     cosine = th.nn.functional.cosine_similarity(logits.grad.sum(0), reference.grad[0], dim=0)
     assert cosine > 0.9
+
+
+@pytest.mark.parametrize("nvec", NVECS)
+@pytest.mark.parametrize("masked", [False, True])
+def test_the_sample_is_the_gumbel_max_of_its_random_numbers_with_and_without_gradient(nvec, masked):
+    """The integers are argmax(logits + G) of one uniform per logit, the first of ties, with or without a gradient
+    (no gradient: no straight-through softmax, the log-probability read off by index, the same value)."""
+    batch, flat = 64, int(np.sum(nvec))
+    generator = th.Generator().manual_seed(3)
+    logits = th.randn(batch, flat, generator=generator) * 2
+    mask = None
+    if masked:  # about a third of the integers infeasible, the first of each dimension always feasible
+        mask = th.rand(batch, flat, generator=generator) > 0.3
+        mask[:, np.cumsum([0, *nvec[:-1]])] = True
+    dist = IntegerDistribution(nvec)
+    th.manual_seed(7)
+    actions, log_prob = dist.log_prob_from_params(logits.clone().requires_grad_(True), mask)
+    th.manual_seed(7)
+    with th.no_grad():
+        no_grad_actions, no_grad_log_prob = dist.log_prob_from_params(logits, mask)
+    th.manual_seed(7)
+    gumbel = -th.log(-th.log(th.rand_like(dist.logits).clamp(min=th.finfo(th.float32).tiny)))
+    index = (dist.logits + gumbel).argmax(-1)
+    assert th.equal(dist.sampled_index, index) and th.equal(actions, no_grad_actions)
+    assert th.equal(actions.detach(), grid_value(index.float(), dist.n))
+    assert th.allclose(log_prob, no_grad_log_prob, atol=1e-5) and th.allclose(no_grad_log_prob, dist.index_log_prob(index))
+    if mask is not None:
+        assert dist.block_logits(mask.float()).gather(-1, index.unsqueeze(-1)).all()  # never an infeasible integer

@@ -147,14 +147,16 @@ def test_log_prob_and_entropy_are_those_of_the_renormalized_law():
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "algorithm, kwargs", [(IntegerSAC, {}), (IntegerCrossQ, {"policy_delay": 1, "policy_kwargs": dict(net_arch=[64, 64])})]
+    "algorithm, kwargs, steps",
+    [(IntegerSAC, {}, 1500), (IntegerCrossQ, {"policy_delay": 1, "policy_kwargs": dict(net_arch=[64, 64])}, 3000)],
 )
-def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned(algorithm, kwargs):
-    # CrossQ: an actor update per critic update, and batch renormalization in a trunk wider than one layer of 32
+def test_a_bandit_whose_best_integer_is_infeasible_half_of_the_time_is_learned(algorithm, kwargs, steps):
+    # CrossQ: an actor update per critic update, and batch renormalization in a trunk wider than one layer of 32;
+    # at 1500 steps it settles dimension 1 (0.2 against 0) on 4 of seeds 0-5, at 3000 on all 6
     model = algorithm(
         "MlpPolicy", MaskedBandit(), ent_coef=0.02, learning_rate=3e-3, **{**TINY, "learning_starts": 100, **kwargs}
     )
-    model.learn(1500)
+    model.learn(steps)
     obs = np.array([[1, 0], [0, 1]], np.float32)
     mask = np.ones((2, NVEC.sum()), bool)
     mask[1, 3] = False
