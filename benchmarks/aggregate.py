@@ -37,7 +37,7 @@ from benchmarks.report import markdown_table
 from benchmarks.runner.algos import BASELINES, parse_algo
 from benchmarks.runner.results import atomic_path, write_text_atomic
 from benchmarks.runner.statistics import seed_std
-from benchmarks.runner.tables import add_results_arguments, group_results, label, read_folders, style
+from benchmarks.runner.tables import add_results_arguments, group_results, label, read_for_writing, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 LAST_EVALUATIONS = 3  # a run's final score: the mean of its last evaluations (one evaluation swings too much)
@@ -405,16 +405,7 @@ def write_aggregate(
     :raise ValueError: no valid result, several folders without ``dest``, a task without ``random`` runs or a
         reference score
     """
-    folders = [Path(d) for d in results_dirs]
-    if dest is None and len(folders) != 1:
-        raise ValueError(f"{len(folders)} results folders need a destination (--dest)")
-    dest = folders[0] if dest is None else Path(dest)
-    results, problems = read_folders(folders)
-    for problem in problems:
-        print(f"left out: {problem}", file=sys.stderr)
-    if not results:
-        raise ValueError(f"no finished result file under {', '.join(map(str, folders))}")
-    dest.mkdir(parents=True, exist_ok=True)
+    dest, results = read_for_writing(results_dirs, dest)
     sections, numbers_by_preset = [], {}
     if envs is not None:
         unknown = sorted(set(envs) - {result["run"]["env"] for result in results})

@@ -61,7 +61,7 @@ from benchmarks.runner.statistics import (
     ratio_or_difference,
     seed_std,
 )
-from benchmarks.runner.tables import add_results_arguments, group_results, label, read_folders, style
+from benchmarks.runner.tables import add_results_arguments, group_results, label, read_for_writing, style
 from sb3_intsac.family import CONTINUOUS_PARENT
 
 COLUMNS = (
@@ -428,22 +428,13 @@ def write_report(results_dirs: Path | Sequence[Path], dest: Path | None = None) 
     """
     Write the figures, ``table.md`` and ``curves.csv`` of a results folder, or of several read as one.
 
-    :param results_dirs: the folder ``benchmarks.compare`` wrote, or several (:func:`read_folders`)
+    :param results_dirs: the folder ``benchmarks.compare`` wrote, or several (:func:`benchmarks.runner.tables.read_folders`)
     :param dest: where to write (default: the one folder; several folders need it)
     :return: the markdown of ``table.md``
     :raise ValueError: when the folders hold no valid result, hold the same run twice, or are several without
         ``dest``
     """
-    folders = [Path(results_dirs)] if isinstance(results_dirs, (str, Path)) else [Path(d) for d in results_dirs]
-    if dest is None and len(folders) != 1:
-        raise ValueError(f"{len(folders)} results folders need a destination (--dest)")
-    dest = folders[0] if dest is None else Path(dest)
-    results, problems = read_folders(folders)
-    for problem in problems:
-        print(f"left out: {problem}", file=sys.stderr)
-    if not results:
-        raise ValueError(f"no finished result file under {', '.join(map(str, folders))}")
-    dest.mkdir(parents=True, exist_ok=True)
+    dest, results = read_for_writing(results_dirs, dest)
     sections = []
     for preset, envs in group_results(results).items():
         plot(envs, dest / f"{preset}.png", f"{preset}: evaluation return (mean over seeds, 95% CI)")

@@ -12,6 +12,7 @@ pytest.importorskip("rliable")
 
 from benchmarks import aggregate  # noqa: E402
 from benchmarks.runner.results import FORMAT, result_path, write_atomic  # noqa: E402
+from benchmarks.runner.tables import read_folders  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 REPS = 200  # bootstrap resamples: enough for the checks, far fewer than the command's default
@@ -141,7 +142,5 @@ def test_a_learner_with_one_seed_on_every_task_is_not_aggregated(tmp_path, monke
     assert "| intsac-d9 (" not in text and "| intsac-d9 | sac |" not in text  # in no aggregate or comparison row
     for env in REFERENCES:  # a second seed everywhere: aggregated
         fake_result(tmp_path, env, "intsac-d9", 1, [0.0, 6.0])
-    numbers = aggregate.aggregate(
-        aggregate.group_results(aggregate.read_folders([tmp_path])[0])["bullet"], REFERENCES, reps=REPS
-    )
+    numbers = aggregate.aggregate(aggregate.group_results(read_folders([tmp_path])[0])["bullet"], REFERENCES, reps=REPS)
     assert numbers["aggregates"]["intsac-d9"]["seeds"] == [0, 1] and not numbers["too_few_seeds"]

@@ -4,6 +4,7 @@ algorithm in a stable order, and each algorithm's legend name and line style.
 """
 
 import argparse
+import sys
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -115,6 +116,29 @@ def read_folders(results_dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], li
             where[key] = path
             results.append(result)
     return results, problems
+
+
+def read_for_writing(results_dirs: Path | Sequence[Path], dest: Path | None = None) -> tuple[Path, list[dict[str, Any]]]:
+    """
+    What a tool that writes beside results folders (``benchmarks.report``, ``benchmarks.aggregate``) reads: the
+    destination and the folders' valid results; the invalid files are named on stderr, and the destination is made.
+
+    :param results_dirs: a folder ``benchmarks.compare`` wrote, or several (:func:`read_folders`)
+    :param dest: where to write (default: the one folder; several folders need it)
+    :return: the destination, the results
+    :raise ValueError: several folders without ``dest``, no valid result, or the same run twice
+    """
+    folders = [Path(results_dirs)] if isinstance(results_dirs, (str, Path)) else [Path(d) for d in results_dirs]
+    if dest is None and len(folders) != 1:
+        raise ValueError(f"{len(folders)} results folders need a destination (--dest)")
+    dest = folders[0] if dest is None else Path(dest)
+    results, problems = read_folders(folders)
+    for problem in problems:
+        print(f"left out: {problem}", file=sys.stderr)
+    if not results:
+        raise ValueError(f"no finished result file under {', '.join(map(str, folders))}")
+    dest.mkdir(parents=True, exist_ok=True)
+    return dest, results
 
 
 def add_results_arguments(parser: argparse.ArgumentParser) -> None:
