@@ -27,7 +27,8 @@ import argparse
 import json
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -175,11 +176,30 @@ def _improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
     return np.array([metrics.probability_of_improvement(scores_x, scores_y)])
 
 
+@contextmanager
+def seeded_numpy(seed: int) -> Iterator[None]:
+    """
+    NumPy's global generator seeded with ``seed`` inside the block, and given back its state after it.
+
+    rliable's ``StratifiedBootstrap`` draws its resamples with ``np.random.choice`` (rliable 1.2), not from the
+    ``random_state`` it is handed, so only the global generator makes its intervals reproducible.
+    """
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
 def interval(
     score_dict: dict[str, Any], func: Any, reps: int = BOOTSTRAP_REPS, seed: int = 0
 ) -> dict[str, tuple[float, float, float]]:
     """
     rliable's stratified bootstrap estimate of ``func`` for each entry of ``score_dict``.
+
+    Each entry is resampled on its own from the same ``seed``, so its interval depends on its scores alone (not on
+    which other entries the folder has, nor on their order).
 
     :param score_dict: ``{name: matrix}`` or ``{name: [matrix_x, matrix_y]}`` (runs x tasks)
     :param func: an aggregate of one matrix, or of two
@@ -189,12 +209,16 @@ def interval(
     """
     from rliable import library as rly  # lazy: rliable comes with the extra extra
 
-    with warnings.catch_warnings():  # rliable hands arch the RandomState that arch now calls deprecated
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        points, intervals = rly.get_interval_estimates(
-            score_dict, func, reps=reps, confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed)
-        )
-    return {name: (float(points[name][0]), float(intervals[name][0][0]), float(intervals[name][1][0])) for name in score_dict}
+    estimates = {}
+    for name, scores in score_dict.items():
+        with warnings.catch_warnings(), seeded_numpy(seed):
+            # rliable hands arch the RandomState that arch now calls deprecated
+            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+            points, intervals = rly.get_interval_estimates(
+                {name: scores}, func, reps=reps, confidence_interval_size=CONFIDENCE
+            )
+        estimates[name] = (float(points[name][0]), float(intervals[name][0][0]), float(intervals[name][1][0]))
+    return estimates
 
 
 def pairs(algos: Sequence[str]) -> list[tuple[str, str]]:
@@ -256,11 +280,14 @@ def aggregate(
         paired = {f"{x},{y}": [matrices[x][_rows(seeds_used, x, y)], matrices[y][_rows(seeds_used, y, x)]] for x, y in found}
         ratios, improvements = interval(paired, _iqm_ratio, reps), interval(paired, _improvement, reps)
         comparisons = [dict(x=x, y=y, iqm_ratio=ratios[f"{x},{y}"], improvement=improvements[f"{x},{y}"]) for x, y in found]
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        profiles, profile_cis = rly.create_performance_profile(
-            matrices, PROFILE_TAUS, reps=reps, confidence_interval_size=CONFIDENCE
-        )
+    profiles, profile_cis = {}, {}
+    for algo, matrix in matrices.items():  # each on its own, from the same seed, as interval()
+        with warnings.catch_warnings(), seeded_numpy(0):
+            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+            profile, profile_ci = rly.create_performance_profile(
+                {algo: matrix}, PROFILE_TAUS, reps=reps, confidence_interval_size=CONFIDENCE
+            )
+        profiles[algo], profile_cis[algo] = profile[algo], profile_ci[algo]
     return dict(
         format="sb3-intsac-aggregate/1",
         last_evaluations=LAST_EVALUATIONS,

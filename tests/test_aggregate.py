@@ -83,6 +83,34 @@ def test_aggregate_numbers(tmp_path):
     assert profile["fraction"][0] == 1.0 and profile["fraction"][-1] == 0.0  # all above 0, none above 1.5
 
 
+def test_intervals_are_reproducible_and_each_depends_on_its_own_runs(tmp_path):
+    from benchmarks.runner.tables import group_results, read_folders
+
+    write_campaign(tmp_path)
+    envs = group_results(read_folders([tmp_path])[0])["bullet"]
+    np.random.seed(1)
+    first = aggregate.aggregate(envs, REFERENCES, reps=REPS)
+    state = np.random.get_state()
+    np.random.seed(2)  # another global state before the second call: rliable resamples with np.random
+    second = aggregate.aggregate(envs, REFERENCES, reps=REPS)
+    assert first == second
+    np.random.seed(3)
+    state = np.random.get_state()
+    aggregate.aggregate(envs, REFERENCES, reps=REPS)
+    after = np.random.get_state()
+    assert after[0] == state[0] and np.array_equal(after[1], state[1]) and after[2:] == state[2:]  # given back
+    for env, top in (("A-v0", 110.0), ("B-v0", 20.0)):  # a third learner before sac in the folder's order
+        for seed in range(4):
+            fake_result(tmp_path, env, "intsac-d9", seed, [0.0, top * 0.3, top * 0.3 + 2 * seed])
+    envs = group_results(read_folders([tmp_path])[0])["bullet"]
+    third = aggregate.aggregate(envs, REFERENCES, reps=REPS)
+    assert set(third["aggregates"]) == {"sac", "intsac-d17", "intsac-d9"}
+    for algo in ("sac", "intsac-d17"):
+        assert third["aggregates"][algo] == first["aggregates"][algo]
+        assert third["profiles"][algo] == first["profiles"][algo]
+    assert [c for c in third["comparisons"] if c["x"] == "intsac-d17"] == first["comparisons"]
+
+
 def test_a_task_without_random_runs_or_reference_is_refused(tmp_path, monkeypatch):
     write_campaign(tmp_path)
     (tmp_path / "B-v0" / "random" / "seed_0.json").unlink()
