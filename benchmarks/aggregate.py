@@ -26,7 +26,6 @@ all its tasks have (rliable's matrices are runs x tasks); the tables say how man
 import argparse
 import json
 import sys
-import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -211,9 +210,7 @@ def interval(
 
     estimates = {}
     for name, scores in score_dict.items():
-        with warnings.catch_warnings(), seeded_numpy(seed):
-            # rliable hands arch the RandomState that arch now calls deprecated
-            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        with seeded_numpy(seed):
             points, intervals = rly.get_interval_estimates(
                 {name: scores}, func, reps=reps, confidence_interval_size=CONFIDENCE
             )
@@ -282,8 +279,7 @@ def aggregate(
         comparisons = [dict(x=x, y=y, iqm_ratio=ratios[f"{x},{y}"], improvement=improvements[f"{x},{y}"]) for x, y in found]
     profiles, profile_cis = {}, {}
     for algo, matrix in matrices.items():  # each on its own, from the same seed, as interval()
-        with warnings.catch_warnings(), seeded_numpy(0):
-            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        with seeded_numpy(0):
             profile, profile_ci = rly.create_performance_profile(
                 {algo: matrix}, PROFILE_TAUS, reps=reps, confidence_interval_size=CONFIDENCE
             )

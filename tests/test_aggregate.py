@@ -90,7 +90,6 @@ def test_intervals_are_reproducible_and_each_depends_on_its_own_runs(tmp_path):
     envs = group_results(read_folders([tmp_path])[0])["bullet"]
     np.random.seed(1)
     first = aggregate.aggregate(envs, REFERENCES, reps=REPS)
-    state = np.random.get_state()
     np.random.seed(2)  # another global state before the second call: rliable resamples with np.random
     second = aggregate.aggregate(envs, REFERENCES, reps=REPS)
     assert first == second
