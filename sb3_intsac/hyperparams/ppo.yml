@@ -146,28 +146,18 @@ PowerGym-13Bus-v0:
   max_grad_norm: 0.745269693854206
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)"
 
-# 34Bus, not tuned itself, takes 13Bus's first-study entry, as intsac.yml's 34Bus takes integer SAC's 13Bus
-# first-study entry (its 1e5-step runs were made with these): the best of 20 trials of 1e4 steps on 13Bus's
-# validation days, written by the study (docs/benchmarks/tuning, ppo-PowerGym-<feeder>-v0.yml; the same
-# command ran 123Bus's first study):
-#   python -m benchmarks.tune --envs PowerGym-13Bus-v0 PowerGym-123Bus-v0 --algos ppo --trials 20 \
-#       --timesteps 10000 --storage-dir docs/benchmarks/tuning/journals --out docs/benchmarks/tuning
-# 13Bus trial 12 (-5.341): its batch_size of 128 is more than a rollout of n_steps 32, so each epoch is one
-# mini-batch of the 32 transitions; batch_size 32 below is that same update, without SB3's warning.
+# 34Bus: SB3's defaults, chosen at 1e5 steps on the validation days among four entries, as intsac.yml's 34Bus
+# entry is (issue 43: the same procedure as 13Bus and 123Bus): the finite-horizon study's two best trials
+# (docs/benchmarks/tuning-finite, ppo-PowerGym-34Bus-v0.yml: trial 12, -17.544 at 1e4 steps; -trial7.yml),
+# the entry it had until then (13Bus's first-study best) and SB3's defaults, one seed each at 1e5 steps:
+# -25.69, -28.37, -14.50 and -6.53 (docs/benchmarks/powergym-34bus-rescore, the commands in
+# docs/benchmarks/powergym-notes.md#34bus-the-same-rescoring):
+#   python -m benchmarks.tune --envs PowerGym-34Bus-v0 --algos ppo --trials 20 --timesteps 10000 \
+#       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 1 --top 2 \
+#       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
 PowerGym-34Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
-  normalize: true
-  n_steps: 32
-  batch_size: 32
-  n_epochs: 20
-  gamma: 0.9820766385665746
-  gae_lambda: 0.9112263605524054
-  learning_rate: 0.00011623622508081826
-  ent_coef: 8.61692420953221e-06
-  clip_range: 0.3
-  max_grad_norm: 1.3376559010680171
-  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)"
 
 # 123Bus: tuned, the best of its two studies of the same budget as intsac's (20 trials of 1e4 steps, validation
 # days): trial 13 of the finite-horizon study, -8.066 (its first study's best,
