@@ -93,7 +93,7 @@ LunarLander-v3:
 # validation days, one seed each, for both learners alike (docs/benchmarks/powergym-13bus-rescore; the
 # commands in docs/benchmarks/powergym-notes.md, "Entries chosen at the budget they are run at"). This is the best of them:
 # trial 15 of the finite-horizon study, -5.27 at 1e5 steps (-5.760 in its study), where the first study's
-# best (trial 6, -5.015 in its study, 34Bus's entry below) ends at -5.53. The file it came from is
+# best (trial 6, -5.015 in its study, 34Bus's entry until issue 43) ends at -5.53. The file it came from is
 # docs/benchmarks/tuning-finite/intsac-PowerGym-13Bus-v0.yml.
 PowerGym-13Bus-v0:
   n_timesteps: !!float 1e5
@@ -112,23 +112,18 @@ PowerGym-13Bus-v0:
   batch_size: 256
   policy_kwargs: "dict(net_arch=[256, 256], gumbel_temperature=0.11614504325185679, gumbel_rao_samples=1)"
 
-# 34Bus, not tuned itself, takes 13Bus's first-study entry (ppo.yml's 34Bus takes its 13Bus first-study entry
-# too), with which its 1e5-step runs were made: trial 6 of docs/benchmarks/tuning/intsac-PowerGym-13Bus-v0.yml,
-# the best of 20 trials of 1e4 steps (-5.015 on 13Bus's validation days). Its buffer of 1e4 transitions was
-# the whole of a trial; over 1e5 steps it keeps the last 1e4 (417 days).
+# 34Bus: SB3's defaults, chosen at 1e5 steps on the validation days among four entries, as ppo.yml's 34Bus entry
+# is (issue 43: the same procedure as 13Bus and 123Bus): the finite-horizon study's two best trials
+# (docs/benchmarks/tuning-finite, intsac-PowerGym-34Bus-v0.yml: trial 12, -7.529 at 1e4 steps; -trial4.yml),
+# the entry it had until then (13Bus's first-study best, trial 6 of docs/benchmarks/tuning) and SB3's defaults,
+# one seed each at 1e5 steps: -18.35, -6.46, -5.40 and -5.29 (docs/benchmarks/powergym-34bus-rescore, the
+# commands in docs/benchmarks/powergym-notes.md#34bus-the-same-rescoring):
+#   python -m benchmarks.tune --envs PowerGym-34Bus-v0 --algos intsac --trials 20 --timesteps 10000 \
+#       --discount-range 0.8 0.9999 --params env_wrapper=sb3_intsac.wrappers.FiniteHorizon --workers 1 --top 2 \
+#       --storage-dir docs/benchmarks/tuning-finite/journals --out docs/benchmarks/tuning-finite
 PowerGym-34Bus-v0:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
-  learning_rate: 0.0017654788473821781
-  buffer_size: 10000
-  train_freq: 1
-  gradient_steps: 1
-  learning_starts: 2000
-  tau: 0.0016824785384946756
-  ent_coef: 0.026710948237086037
-  gamma: 0.999826999479913
-  batch_size: 128
-  policy_kwargs: "dict(net_arch=[256, 256], gumbel_temperature=0.22145204148792186, gumbel_rao_samples=1)"
 
 # 123Bus: tuned, the best of its two studies of the same budget as PPO's (20 trials of 1e4 steps, validation
 # days): trial 19 of the finite-horizon study, -16.086 (its first study's best, docs/benchmarks/tuning: -63.13).

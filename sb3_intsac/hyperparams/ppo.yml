@@ -122,7 +122,7 @@ ReacherBulletEnv-v0:
 # script or hyperparameters.
 # 13Bus: tuned, the best of its two studies of the same budget as intsac's (20 trials of 1e4 steps, validation
 # days): trial 12 of the finite-horizon study, -4.973 (its first study's best, trial 12 of docs/benchmarks/tuning
-# with the command below, -5.341, is 34Bus's entry). The finite-horizon study searched the discount over
+# with the command below, -5.341, was 34Bus's until issue 43). The finite-horizon study searched the discount over
 # 0.8..0.9999, with the day's end a terminal state and the hour in the observation (FiniteHorizon),
 # docs/benchmarks/tuning-finite/ppo-PowerGym-13Bus-v0.yml:
 #   python -m benchmarks.tune --envs PowerGym-13Bus-v0 --algos intsac ppo --trials 20 --timesteps 10000 \
