@@ -84,6 +84,14 @@ CLAIMS = [
         "powergym.md#34bus",
     ),
     Claim(
+        "PowerGym 34Bus, entries chosen at 1e5 steps",  # issue 43: both learners' entries from the same procedure
+        "PowerGym-34Bus-v0",
+        "intsac",
+        "ppo",
+        ("powergym-34bus-fair",),
+        "powergym.md#34bus-fair-the-plan-and-where-it-stands-issue-43",
+    ),
+    Claim(
         "PowerGym 123Bus, finite-horizon entries",
         "PowerGym-123Bus-v0",
         "intsac",
