@@ -15,7 +15,8 @@ with ``--trials`` finished (complete or pruned) trials. After each study its tri
 trial's number): a trial scored after a few env steps is chosen for what it learns early, so a study's few best
 can be scored again at a run's full budget, on the validation days, before one is chosen (``python -m
 benchmarks.compare --eval-days validation --entry <out>/<study>-trial<N>.yml``). With ``--report-only`` this
-writes them from the studies' journals without running a trial.
+writes them from the studies' journals without running a trial. Either way the study's recorded command names
+``python``, not the interpreter's path on the machine that ran it (:func:`path_free_command`).
 
 ``--discount-range LOW HIGH`` searches the discount over ``[LOW, HIGH]`` in every study (the launcher's option of
 the same name) instead of rl_zoo3's 0.97..0.9999, which is made for long episodes: with 24-step PowerGym days a
@@ -164,6 +165,25 @@ def fail_stale_trials(storage_path: Path, name: str) -> int:
     for trial in stale:
         storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
     return len(stale)
+
+
+def path_free_command(storage_path: Path, name: str) -> bool:
+    """
+    Record the study's command (rl_zoo3's ``command`` user attribute) with ``python`` for its interpreter.
+
+    rl_zoo3 writes ``sys.orig_argv`` there, whose first item is the interpreter's path on the machine that ran the
+    trials (:func:`optimize_command` starts them with ``sys.executable``); a committed journal names the project
+    alone, so that path is replaced by ``python``, as the trials are started by hand.
+
+    :return: whether the attribute was changed
+    """
+    study, _ = _open_study(storage_path, name)
+    command = str(study.user_attrs.get("command", ""))
+    interpreter, _, rest = command.partition(" ")
+    if "/" not in interpreter and "\\" not in interpreter:  # already a bare name, or no command recorded
+        return False
+    study.set_user_attr("command", f"python {rest}")
+    return True
 
 
 def trials_table(storage_path: Path, name: str) -> list[dict[str, Any]]:
@@ -448,6 +468,7 @@ def main(argv: list[str] | None = None) -> None:
                 if any(codes):
                     print(f"error: study {name} failed (exit codes {codes}); re-run to continue it", file=sys.stderr)
                     sys.exit(1)
+            path_free_command(storage_path, name)
             summaries.append(write_study(args.out, storage_path, name, env_id, algo, args.params, args.top))
             write_summary(args.out, summaries, command)
             best = summaries[-1]["best"]

@@ -92,6 +92,35 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
         tune.tuned_entry(path, "intsac-PowerGym-13Bus-v0", "PowerGym-13Bus-v0", "intsac", trial=2)
 
 
+@pytest.mark.parametrize(
+    "recorded, kept",
+    [
+        (
+            "/opt/envs/x/bin/python3.11 -m sb3_intsac.train --algo intsac -params gamma:0.9",
+            "python -m sb3_intsac.train --algo intsac -params gamma:0.9",
+        ),
+        ("C:\\envs\\x\\python.exe -m sb3_intsac.train --algo intsac", "python -m sb3_intsac.train --algo intsac"),
+        ("python -m sb3_intsac.train --algo ppo", "python -m sb3_intsac.train --algo ppo"),
+    ],
+)
+def test_tuning_studies_record_a_command_without_the_interpreters_path(tmp_path, recorded, kept):
+    import optuna
+
+    from benchmarks import tune
+
+    path = tmp_path / "intsac-PowerGym-13Bus-v0.log"
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(path)))
+    study = optuna.create_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage, direction="maximize")
+    study.set_user_attr("command", recorded)  # as rl_zoo3 records it: sys.orig_argv, the interpreter first
+    study.set_user_attr("policy", "MlpPolicy")
+    assert tune.path_free_command(path, "intsac-PowerGym-13Bus-v0") == (recorded != kept)
+    study = optuna.load_study(study_name="intsac-PowerGym-13Bus-v0", storage=storage)
+    assert study.user_attrs == {"command": kept, "policy": "MlpPolicy"}
+    assert tune.path_free_command(path, "intsac-PowerGym-13Bus-v0") is False  # once is enough
+    if "-params" in kept:  # the --params check reads the same attribute
+        tune.check_study_params(study, "intsac-PowerGym-13Bus-v0", [("gamma", 0.9)])
+
+
 def test_tuning_params_reach_every_trial_and_the_entry(tmp_path, powergym_data_env):
     import optuna
 
