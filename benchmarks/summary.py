@@ -76,15 +76,7 @@ CLAIMS = [
         ("powergym-tuned-1e5",),
     ),
     Claim(
-        "PowerGym 34Bus, first-study entries",
-        "PowerGym-34Bus-v0",
-        "intsac",
-        "ppo",
-        ("powergym-tuned-1e5",),
-        "powergym.md#34bus",
-    ),
-    Claim(
-        "PowerGym 34Bus, entries chosen at 1e5 steps",  # issue 43: both learners' entries from the same procedure
+        "PowerGym 34Bus, entries chosen at 1e5 steps",  # both learners' entries from the same procedure (issue 43)
         "PowerGym-34Bus-v0",
         "intsac",
         "ppo",
