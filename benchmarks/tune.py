@@ -179,10 +179,10 @@ def path_free_command(storage_path: Path, name: str) -> bool:
     """
     study, _ = _open_study(storage_path, name)
     command = str(study.user_attrs.get("command", ""))
-    interpreter, _, rest = command.partition(" ")
-    if "/" not in interpreter and "\\" not in interpreter:  # already a bare name, or no command recorded
+    interpreter, found, rest = command.partition(" -m ")  # the interpreter is all before "-m" (its path may hold spaces)
+    if not found or ("/" not in interpreter and "\\" not in interpreter):  # already a bare name, or none recorded
         return False
-    study.set_user_attr("command", f"python {rest}")
+    study.set_user_attr("command", f"python -m {rest}")
     return True
 
 

@@ -100,6 +100,7 @@ def test_tuning_studies_score_on_validation_days_and_resume(tmp_path, powergym_d
             "python -m sb3_intsac.train --algo intsac -params gamma:0.9",
         ),
         ("C:\\envs\\x\\python.exe -m sb3_intsac.train --algo intsac", "python -m sb3_intsac.train --algo intsac"),
+        ("/srv/my envs/bin/python -m sb3_intsac.train --algo intsac", "python -m sb3_intsac.train --algo intsac"),
         ("python -m sb3_intsac.train --algo ppo", "python -m sb3_intsac.train --algo ppo"),
     ],
 )
