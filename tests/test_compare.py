@@ -956,3 +956,20 @@ def test_update_to_data_schedule(train_freq, ratio, expected):
 def test_update_to_data_needs_steps():
     with pytest.raises(ValueError, match="in steps"):
         scaled_update_schedule([1, "episode"], 1, 0.5)
+
+
+@pytest.mark.parametrize("progress_s, lines", [(0.0, 2 * 200), (float("inf"), 0)])
+def test_a_baselines_evaluation_says_where_it_is(monkeypatch, capsys, progress_s, lines):
+    """A baseline's evaluation (the oracle's takes hours on 8500Node) prints its episode and step as it goes."""
+    from benchmarks.runner import train
+
+    monkeypatch.setattr(train, "PROGRESS_S", progress_s)
+    (run,) = compare.make_runs(
+        compare.parse_args(["--envs", "Pendulum-v1", "--algos", "random", "--seeds", "1", "--eval-episodes", "2"])
+    )
+    result = run_one(run)
+    said = re.findall(r"random seed 0: episode (\d)/2, step (\d+) \(\d+ s\)", capsys.readouterr().out)
+    assert len(said) == lines
+    if lines:  # every step of both episodes, in order (Pendulum's episodes are 200 steps)
+        assert said == [(str(episode), str(step)) for episode in (1, 2) for step in range(1, 201)]
+    assert len(result["curve"][0]["returns"]) == 2

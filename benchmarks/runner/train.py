@@ -32,6 +32,7 @@ from sb3_intsac.stopping import StopTrainingOnRequest, TrainingStopped, stop_on_
 from sb3_intsac.zoo import import_env_packages, register_algorithm
 
 ORACLE_HOURS = 3.0  # the longest search the oracle baseline may take for one run's evaluation (its estimate first)
+PROGRESS_S = 60.0  # a baseline's evaluation says where it is after each env step at least this long after its last word
 
 
 def run_one(run: Run) -> dict[str, Any]:
@@ -213,12 +214,18 @@ def _evaluate_baseline(run: Run, start: float, label: str) -> list[dict[str, Any
     else:
         policy = RandomPolicy(eval_env.action_space, run.seed)  # with dss_control the env ignores the action
     terms = EpisodeTerms()
+    said = [time.time()]
     # SIGTERM (forwarded by the runner) ends the evaluation after the env step in progress (an oracle's hour): a
     # baseline keeps no checkpoint, so a stopped one is evaluated from its start when the command is re-run
     with stop_on_signals(signal.SIGTERM, request=lifetime.WORKER_STOP) as request:
 
         def step_done(locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
             terms(locals_, globals_)
+            now = time.time()
+            if now - said[0] >= PROGRESS_S:  # the oracle on 8500Node searches an hour for minutes
+                said[0] = now
+                episode, step = int(locals_["episode_counts"][locals_["i"]]), int(locals_["current_lengths"][locals_["i"]])
+                print(f"  {label}: episode {episode + 1}/{run.eval_episodes}, step {step} ({now - start:.0f} s)", flush=True)
             if request:
                 raise TrainingStopped(
                     f"stopped by {request.signal} during its evaluation; it is evaluated again "
